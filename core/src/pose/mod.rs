@@ -1,0 +1,4 @@
+//! Rigid motions and the trajectory integrator.
+
+pub mod odometry;
+pub mod se3;

@@ -1,0 +1,39 @@
+//! The error type every `dpvo` subcommand returns, mapped to the exit codes of
+//! DESIGN.md §7: 2 for bad input or usage (the message names the file and the
+//! problem), 1 for an internal failure.
+
+use std::path::Path;
+
+/// A failed subcommand.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    /// Bad input or usage: exit code 2. The message names the file and what is wrong.
+    #[error("{0}")]
+    Input(String),
+    /// Anything else: exit code 1.
+    #[error(transparent)]
+    Internal(#[from] anyhow::Error),
+}
+
+impl CliError {
+    /// A bad-input error about `path`: "`path`: `what`".
+    pub fn input(path: impl AsRef<Path>, what: impl std::fmt::Display) -> Self {
+        CliError::Input(format!("{}: {}", path.as_ref().display(), what))
+    }
+
+    /// A usage error that is not about one file.
+    pub fn usage(what: impl std::fmt::Display) -> Self {
+        CliError::Input(what.to_string())
+    }
+
+    /// The process exit code of DESIGN.md §7.
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            CliError::Input(_) => 2,
+            CliError::Internal(_) => 1,
+        }
+    }
+}
+
+/// Result of a subcommand.
+pub type CliResult<T = ()> = Result<T, CliError>;

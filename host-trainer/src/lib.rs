@@ -1,0 +1,7 @@
+//! dpvo host side: synthetic sequences and the KITTI-layout reader (`data`),
+//! the community-compatible evaluation (`eval`), and the pieces of the `dpvo` CLI.
+
+pub mod atomic_write;
+pub mod cli_error;
+pub mod data;
+pub mod eval;

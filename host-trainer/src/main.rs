@@ -1,0 +1,44 @@
+//! `dpvo`: the host-side command line (DESIGN.md §7).
+//!
+//! Exit codes: 0 success, 2 bad input or usage (the message names the file and
+//! what is wrong), 1 internal failure. `--json` prints exactly one JSON object on
+//! stdout; progress goes to stderr.
+
+use clap::{Parser, Subcommand};
+use dpvo_trainer::cli_error::CliResult;
+use dpvo_trainer::{data, eval};
+
+/// dpvo: unsupervised monocular visual odometry and depth (Almalioglu et al., 2020).
+#[derive(Debug, Parser)]
+#[command(name = "dpvo", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Render a synthetic tunnel or urban sequence with exact depth and poses, in KITTI layout.
+    Synth(data::synth_cli::SynthArgs),
+    /// Evaluate trajectories (KITTI odometry metrics) or depth maps against ground truth.
+    #[command(subcommand)]
+    Eval(eval::cli::EvalCommand),
+}
+
+fn main() {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            // clap prints help/version with exit 0 and usage errors with exit 2.
+            e.exit();
+        }
+    };
+    let result: CliResult = match cli.command {
+        Command::Synth(args) => data::synth_cli::run(&args),
+        Command::Eval(cmd) => eval::cli::run(&cmd),
+    };
+    if let Err(e) = result {
+        eprintln!("dpvo: error: {e:#}");
+        std::process::exit(e.exit_code());
+    }
+}
