@@ -1,0 +1,147 @@
+//! The flash-image reader on a small image: accepts the image as written,
+//! rejects every single-bit flip and every truncation with a typed error, and
+//! never panics.
+
+mod common;
+
+use dpvo_core::flash_image::{FlashImage, CRC_RANGE, HEADER_LEN};
+use dpvo_core::flash_writer::{image_len, random_weights, write_image};
+use dpvo_core::graph::{Net, Program};
+use dpvo_core::{Error, NetSpec, Preset};
+
+/// The smallest network the spec allows: 32×32 input, 4 channels everywhere.
+fn small_spec() -> NetSpec {
+    let mut s = NetSpec::preset(Preset::Custom).with_size(32, 32);
+    s.enc_widths = [4; 5];
+    s.dec_widths = [4; 5];
+    s.pose_widths = [4; 5];
+    s.pose_dec_widths = [4; 5];
+    s
+}
+
+#[test]
+fn image_round_trips_with_weights_in_program_order() {
+    let spec = small_spec();
+    let bytes = common::random_image(&spec, 3);
+    let img = FlashImage::new_checked(&bytes).unwrap();
+    assert_eq!(img.spec(), &spec);
+    assert_eq!(img.intrinsics(), common::intrinsics(&spec));
+    let depth = Program::build(&spec, Net::Depth).unwrap();
+    let mut fill = random_weights(3);
+    for (i, t) in depth.tensors.iter().enumerate() {
+        let mut want = vec![half::f16::ZERO; t.elems()];
+        fill(Net::Depth, i, t, &mut want);
+        assert_eq!(img.tensor(Net::Depth, i).unwrap(), &want[..], "tensor {i}");
+    }
+    assert!(img.tensor(Net::Pose, 10_000).is_none());
+}
+
+#[test]
+fn same_weights_give_identical_bytes() {
+    let spec = small_spec();
+    assert_eq!(common::random_image(&spec, 9), common::random_image(&spec, 9));
+    assert_ne!(common::random_image(&spec, 9), common::random_image(&spec, 10));
+}
+
+#[test]
+fn every_single_bit_flip_is_rejected() {
+    let spec = small_spec();
+    let mut bytes = common::random_image(&spec, 1);
+    assert!(bytes.len() < 64 * 1024, "test image should stay small: {}", bytes.len());
+    for bit in 0..bytes.len() * 8 {
+        bytes[bit / 8] ^= 1 << (bit % 8);
+        let r = FlashImage::new_checked(&bytes);
+        let byte = bit / 8;
+        match r {
+            Ok(_) => panic!("flip of bit {bit} accepted"),
+            Err(e) => {
+                let expected_class = match byte {
+                    0..=3 => e == Error::BadMagic,
+                    4..=5 => matches!(e, Error::UnsupportedVersion(_)),
+                    6..=7 => e == Error::BadHeader("flags"),
+                    8..=11 => e == Error::BadHeader("header_len"),
+                    12..=15 => matches!(e, Error::Truncated { .. } | Error::BadHeader("total_len")),
+                    _ => matches!(e, Error::CrcMismatch { .. }),
+                };
+                assert!(expected_class, "bit {bit} (byte {byte}): unexpected error {e}");
+            }
+        }
+        bytes[bit / 8] ^= 1 << (bit % 8);
+    }
+    FlashImage::new_checked(&bytes).unwrap();
+}
+
+#[test]
+fn every_truncation_is_rejected() {
+    let spec = small_spec();
+    let bytes = common::random_image(&spec, 2);
+    for n in 0..bytes.len() {
+        let e = FlashImage::new_checked(&bytes[..n]).unwrap_err();
+        if n < HEADER_LEN {
+            assert_eq!(e, Error::Truncated { needed: HEADER_LEN, got: n });
+        } else {
+            assert_eq!(e, Error::Truncated { needed: bytes.len(), got: n }, "length {n}");
+        }
+    }
+    let mut longer = bytes.clone();
+    longer.push(0);
+    assert_eq!(FlashImage::new_checked(&longer).unwrap_err(), Error::BadHeader("total_len"));
+}
+
+/// Rewrites the CRC so that a deliberate field change reaches the later checks.
+fn reseal(bytes: &mut [u8]) {
+    let crc = dpvo_core::flash_image::image_crc(bytes);
+    bytes[CRC_RANGE].copy_from_slice(&crc.to_le_bytes());
+}
+
+#[test]
+fn structural_errors_behind_a_valid_crc_are_typed() {
+    let spec = small_spec();
+    let good = common::random_image(&spec, 4);
+    let entry0 = HEADER_LEN;
+    // dtype of tensor 0
+    let mut b = good.clone();
+    b[entry0 + 2] = 7;
+    reseal(&mut b);
+    assert_eq!(FlashImage::new_checked(&b).unwrap_err(), Error::BadDtype(0));
+    // a dim of tensor 0
+    let mut b = good.clone();
+    b[entry0 + 4] ^= 1;
+    reseal(&mut b);
+    assert_eq!(FlashImage::new_checked(&b).unwrap_err(), Error::ShapeMismatch(0));
+    // payload offset of tensor 1 misaligned, then out of bounds
+    let mut b = good.clone();
+    let off = u32::from_le_bytes(b[entry0 + 32 + 20..entry0 + 32 + 24].try_into().unwrap());
+    b[entry0 + 32 + 20..entry0 + 32 + 24].copy_from_slice(&(off + 2).to_le_bytes());
+    reseal(&mut b);
+    assert_eq!(FlashImage::new_checked(&b).unwrap_err(), Error::TensorMisaligned(1));
+    let mut b = good.clone();
+    let aligned_past_end = ((good.len() as u32) / 64 + 1) * 64;
+    b[entry0 + 32 + 20..entry0 + 32 + 24].copy_from_slice(&aligned_past_end.to_le_bytes());
+    reseal(&mut b);
+    assert_eq!(FlashImage::new_checked(&b).unwrap_err(), Error::TensorOutOfBounds(1));
+    // tensor count
+    let mut b = good.clone();
+    b[20] ^= 1;
+    reseal(&mut b);
+    assert!(matches!(FlashImage::new_checked(&b).unwrap_err(), Error::TensorCount { .. }));
+    // arena size in the header disagreeing with the plan
+    let mut b = good.clone();
+    b[24] ^= 0x40;
+    reseal(&mut b);
+    assert_eq!(FlashImage::new_checked(&b).unwrap_err(), Error::BadHeader("depth_arena_bytes"));
+    // spec that fails validation (width 33)
+    let mut b = good.clone();
+    b[48 + 4] = 33;
+    reseal(&mut b);
+    assert!(matches!(FlashImage::new_checked(&b).unwrap_err(), Error::BadSpec(_)));
+}
+
+#[test]
+fn writer_reports_a_short_output_buffer() {
+    let spec = small_spec();
+    let n = image_len(&spec).unwrap();
+    let mut out = vec![0u8; n - 1];
+    let e = write_image(&spec, common::intrinsics(&spec), random_weights(0), &mut out).unwrap_err();
+    assert_eq!(e, Error::OutputTooSmall { needed: n, got: n - 1 });
+}
