@@ -8,12 +8,13 @@ use std::time::Instant;
 use dpvo_core::arena::Plan;
 use dpvo_core::flash_writer::{image_len, random_weights, write_image};
 use dpvo_core::graph::{Net, Program};
+use dpvo_core::kernels::KernelSet;
 use dpvo_core::{DepthNet, FlashImage, Frame, Intrinsics, NetSpec, PoseNet, Preset};
 
 fn main() {
     let skip_paper = std::env::args().any(|a| a == "--skip-paper-timing");
     println!(
-        "| preset | input | params depth / pose | flash bytes | arena depth: plan / bound | arena pose: plan / bound | GFLOP/frame depth + pose | ref ms/frame depth | ref ms/frame pose (head + field) |"
+        "| preset | input | params depth / pose | flash bytes | arena depth: plan / bound | arena pose: plan / bound | GFLOP/frame depth + pose | ms/frame depth: ref / opt | ms/frame pose (head + field): ref / opt |"
     );
     println!("|---|---|---|---|---|---|---|---|---|");
     for preset in [Preset::Tiny, Preset::Edge, Preset::Paper] {
@@ -29,11 +30,10 @@ fn main() {
         let (w, h) = (spec.width as usize, spec.height as usize);
         let frame: Vec<u8> = (0..w * h * 3).map(|i| (i * 7 % 251) as u8).collect();
         let reps = if preset == Preset::Tiny { 5 } else { 2 };
-        let (depth_ms, pose_ms) = if preset == Preset::Paper && skip_paper {
-            (f64::NAN, f64::NAN)
-        } else {
+        let time = |set: KernelSet| -> (f64, f64) {
             let mut arena = vec![0u8; DepthNet::arena_bytes(&img)];
             let mut net = DepthNet::new(&img, &mut arena).unwrap();
+            net.set_kernels(set);
             let mut depth = vec![0f32; w * h];
             net.run(Frame::Rgb(&frame), &mut depth).unwrap();
             let t = Instant::now();
@@ -43,6 +43,7 @@ fn main() {
             let depth_ms = t.elapsed().as_secs_f64() * 1e3 / reps as f64;
             let mut arena = vec![0u8; PoseNet::arena_bytes(&img)];
             let mut pose = PoseNet::new(&img, &mut arena).unwrap();
+            pose.set_kernels(set);
             let mut field = vec![0f32; 6 * w * h];
             let f = [Frame::Rgb(&frame), Frame::Rgb(&frame), Frame::Rgb(&frame)];
             pose.run(f, Some(&mut field)).unwrap();
@@ -52,11 +53,13 @@ fn main() {
             }
             (depth_ms, t.elapsed().as_secs_f64() * 1e3 / reps as f64)
         };
+        let (ref_d, ref_p) = if preset == Preset::Paper && skip_paper { (f64::NAN, f64::NAN) } else { time(KernelSet::Reference) };
+        let (opt_d, opt_p) = time(KernelSet::Optimized);
         println!(
-            "| {} | {}×{} | {} / {} | {} | {} / {} | {} / {} | {:.3} + {:.3} | {:.1} | {:.1} |",
+            "| {} | {}×{} | {} / {} | {} | {} / {} | {} / {} | {:.3} + {:.3} | {:.1} / {:.1} | {:.1} / {:.1} |",
             preset.name(), w, h, d.params(), p.params(), len,
             pd.arena_bytes(), pd.lower_bound_bytes(), pp.arena_bytes(), pp.lower_bound_bytes(),
-            d.flops() as f64 / 1e9, p.flops() as f64 / 1e9, depth_ms, pose_ms,
+            d.flops() as f64 / 1e9, p.flops() as f64 / 1e9, ref_d, opt_d, ref_p, opt_p,
         );
     }
 }

@@ -14,7 +14,7 @@
 
 #![no_std]
 #![deny(missing_docs)]
-#![forbid(unsafe_code)]
+#![deny(unsafe_code)]
 
 #[cfg(target_endian = "big")]
 compile_error!("dpvo-core reads flash images zero-copy and needs a little-endian target");
@@ -26,6 +26,7 @@ pub mod flash_writer;
 pub mod graph;
 pub mod kernels;
 pub mod nets;
+pub mod pipeline;
 pub mod pose;
 pub mod spec;
 
@@ -35,4 +36,5 @@ pub use graph::{Net, Program};
 pub use nets::depth_net::DepthNet;
 pub use nets::frame::Frame;
 pub use nets::pose_net::{Motion, PoseNet, PoseOutput};
+pub use pipeline::VoPipeline;
 pub use spec::{NetSpec, Preset};

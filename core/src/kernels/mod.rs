@@ -9,6 +9,26 @@
 //! same fused multiply-add (`libm::fmaf`, a single rounding) bit for bit.
 
 pub mod reference;
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
+pub mod x86_64;
+
+/// The fastest convolution this build has: AVX2/FMA/F16C on x86-64 built
+/// with those features, the reference elsewhere. Bit-identical either way.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
+pub use x86_64::conv2d as conv2d_optimized;
+/// The fastest convolution this build has (here: the reference).
+#[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]
+pub use reference::conv2d as conv2d_optimized;
+
+/// Which kernels a net runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum KernelSet {
+    /// The scalar reference everywhere.
+    Reference,
+    /// The optimized kernels where this build has them (bit-identical).
+    #[default]
+    Optimized,
+}
 
 use half::f16;
 

@@ -33,51 +33,101 @@ pub fn conv2d(
     residual: Option<&[f16]>,
     y: &mut [f16],
 ) -> Result<()> {
+    check_conv(p, x0, x1, w, b, residual, y)?;
+    for co in 0..p.cout as usize {
+        for oy in 0..p.out_h as usize {
+            for ox in 0..p.out_w as usize {
+                let i = (co * p.out_h as usize + oy) * p.out_w as usize + ox;
+                y[i] = conv_point(p, x0, x1, w, b, residual, co, oy, ox);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The length checks of [`conv2d`], shared with the optimized kernels.
+pub(crate) fn check_conv(
+    p: &Conv2d,
+    x0: &[f16],
+    x1: &[f16],
+    w: &[f16],
+    b: &[f16],
+    residual: Option<&[f16]>,
+    y: &[f16],
+) -> Result<()> {
     check(x0.len() == p.in_len(0), "conv2d x0")?;
     check(x1.len() == p.in_len(1), "conv2d x1")?;
     check(w.len() == p.weight_len(), "conv2d weight")?;
     check(b.len() == p.cout as usize, "conv2d bias")?;
     check(y.len() == p.out_len(), "conv2d output")?;
     check(residual.is_none_or(|r| r.len() == p.out_len()), "conv2d residual")?;
-    check(p.sh > 0 && p.sw > 0, "conv2d stride")?;
+    check(p.sh > 0 && p.sw > 0, "conv2d stride")
+}
+
+/// One output element of [`conv2d`], in the documented order. Lengths must
+/// have passed [`check_conv`].
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub(crate) fn conv_point(
+    p: &Conv2d,
+    x0: &[f16],
+    x1: &[f16],
+    w: &[f16],
+    b: &[f16],
+    residual: Option<&[f16]>,
+    co: usize,
+    oy: usize,
+    ox: usize,
+) -> f16 {
+    conv_point_with(libm::fmaf, p, x0, x1, w, b, residual, co, oy, ox)
+}
+
+/// [`conv_point`] with a given fused multiply-add `fma(w, x, acc)`, which must
+/// round once (IEEE fused): optimized kernels pass the hardware instruction
+/// and get the same bits for their border pixels.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub(crate) fn conv_point_with<F: Fn(f32, f32, f32) -> f32>(
+    fma: F,
+    p: &Conv2d,
+    x0: &[f16],
+    x1: &[f16],
+    w: &[f16],
+    b: &[f16],
+    residual: Option<&[f16]>,
+    co: usize,
+    oy: usize,
+    ox: usize,
+) -> f16 {
     let (in_h, in_w) = (p.in_h as isize, p.in_w as isize);
     let (kh, kw) = (p.kh as usize, p.kw as usize);
     let plane = p.in_h as usize * p.in_w as usize;
-    let out_plane = p.out_h as usize * p.out_w as usize;
     let cin = p.cin_total();
-    for co in 0..p.cout as usize {
-        let wo = &w[co * cin * kh * kw..(co + 1) * cin * kh * kw];
-        for oy in 0..p.out_h as usize {
-            for ox in 0..p.out_w as usize {
-                let mut acc = b[co].to_f32();
-                for ci in 0..cin {
-                    let (src, c) = if ci < p.cin[0] as usize { (x0, ci) } else { (x1, ci - p.cin[0] as usize) };
-                    let xc = &src[c * plane..(c + 1) * plane];
-                    for ky in 0..kh {
-                        let iy = (oy * p.sh as usize + ky) as isize - p.pad_top as isize;
-                        if iy < 0 || iy >= in_h {
-                            continue;
-                        }
-                        for kx in 0..kw {
-                            let ix = (ox * p.sw as usize + kx) as isize - p.pad_left as isize;
-                            if ix < 0 || ix >= in_w {
-                                continue;
-                            }
-                            let xv = xc[iy as usize * p.in_w as usize + ix as usize].to_f32();
-                            let wv = wo[(ci * kh + ky) * kw + kx].to_f32();
-                            acc = libm::fmaf(wv, xv, acc);
-                        }
-                    }
+    let wo = &w[co * cin * kh * kw..(co + 1) * cin * kh * kw];
+    let mut acc = b[co].to_f32();
+    for ci in 0..cin {
+        let (src, c) = if ci < p.cin[0] as usize { (x0, ci) } else { (x1, ci - p.cin[0] as usize) };
+        let xc = &src[c * plane..(c + 1) * plane];
+        for ky in 0..kh {
+            let iy = (oy * p.sh as usize + ky) as isize - p.pad_top as isize;
+            if iy < 0 || iy >= in_h {
+                continue;
+            }
+            for kx in 0..kw {
+                let ix = (ox * p.sw as usize + kx) as isize - p.pad_left as isize;
+                if ix < 0 || ix >= in_w {
+                    continue;
                 }
-                let i = co * out_plane + oy * p.out_w as usize + ox;
-                if let Some(r) = residual {
-                    acc += r[i].to_f32();
-                }
-                y[i] = f16::from_f32(p.act.apply(acc));
+                let xv = xc[iy as usize * p.in_w as usize + ix as usize].to_f32();
+                let wv = wo[(ci * kh + ky) * kw + kx].to_f32();
+                acc = fma(wv, xv, acc);
             }
         }
     }
-    Ok(())
+    if let Some(r) = residual {
+        acc += r[(co * p.out_h as usize + oy) * p.out_w as usize + ox].to_f32();
+    }
+    f16::from_f32(p.act.apply(acc))
 }
 
 /// 2-D max or average pooling (see [`Pool2d`]).

@@ -7,6 +7,7 @@
 use crate::arena::Plan;
 use crate::error::{Error, Result};
 use crate::flash_image::FlashImage;
+use crate::kernels::KernelSet;
 use crate::graph::{Net, Program};
 use crate::nets::executor::Planned;
 use crate::nets::frame::{normalise_into, Frame};
@@ -38,6 +39,11 @@ impl<'a> DepthNet<'a> {
     /// The arena plan.
     pub fn plan(&self) -> &Plan {
         &self.net.plan
+    }
+
+    /// Chooses the kernels (default: optimized; the results are bit-identical).
+    pub fn set_kernels(&mut self, kernels: KernelSet) {
+        self.net.kernels = kernels;
     }
 
     /// Depth of `frame` into `depth` (`height · width`, row-major, network

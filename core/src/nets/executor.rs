@@ -8,7 +8,7 @@ use crate::arena::{split, two_mut, Plan};
 use crate::error::{Error, Result};
 use crate::flash_image::FlashImage;
 use crate::graph::{Net, Op, Program, MAX_TENSORS};
-use crate::kernels;
+use crate::kernels::{self, KernelSet};
 use crate::nets::de_module;
 
 /// The weight slices of one net, in program order, resolved once at `new`.
@@ -34,6 +34,7 @@ pub(crate) struct Planned<'a> {
     pub(crate) plan: Plan,
     pub(crate) weights: Weights<'a>,
     pub(crate) arena: &'a mut [f16],
+    pub(crate) kernels: KernelSet,
 }
 
 impl<'a> Planned<'a> {
@@ -43,7 +44,7 @@ impl<'a> Planned<'a> {
         let plan = Plan::new(&program);
         let weights = resolve(image, net, &program)?;
         let arena = crate::arena::arena_as_f16(arena, plan.arena_bytes())?;
-        Ok(Planned { program, plan, weights, arena })
+        Ok(Planned { program, plan, weights, arena, kernels: KernelSet::default() })
     }
 
     /// The input buffer, to be filled before [`Planned::run`].
@@ -65,14 +66,14 @@ impl<'a> Planned<'a> {
     {
         for i in range {
             let op = self.program.ops[i];
-            run_op(&op, &self.plan, &self.weights, self.arena)?;
+            run_op(&op, &self.plan, &self.weights, self.arena, self.kernels)?;
             after(i, self.arena, &self.plan, &self.program);
         }
         Ok(())
     }
 }
 
-fn run_op(op: &Op, plan: &Plan, w: &[&[f16]], arena: &mut [f16]) -> Result<()> {
+fn run_op(op: &Op, plan: &Plan, w: &[&[f16]], arena: &mut [f16], set: KernelSet) -> Result<()> {
     match *op {
         Op::Conv { p, src, residual, out, weight, .. } => {
             let (s, y) = split(arena, plan.region(out))?;
@@ -83,7 +84,10 @@ fn run_op(op: &Op, plan: &Plan, w: &[&[f16]], arena: &mut [f16]) -> Result<()> {
                 None => None,
             };
             let wi = weight as usize;
-            kernels::conv2d(&p, x0, x1, w[wi], w[wi + 1], r, y)
+            match set {
+                KernelSet::Reference => kernels::conv2d(&p, x0, x1, w[wi], w[wi + 1], r, y),
+                KernelSet::Optimized => kernels::conv2d_optimized(&p, x0, x1, w[wi], w[wi + 1], r, y),
+            }
         }
         Op::Pool { p, src, out } => {
             let (s, y) = split(arena, plan.region(out))?;

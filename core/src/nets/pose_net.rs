@@ -7,6 +7,7 @@ use half::f16;
 use crate::arena::Plan;
 use crate::error::{Error, Result};
 use crate::flash_image::FlashImage;
+use crate::kernels::KernelSet;
 use crate::graph::{Net, PoseOutputs, Program};
 use crate::kernels::sigmoid;
 use crate::nets::executor::Planned;
@@ -68,6 +69,11 @@ impl<'a> PoseNet<'a> {
     /// The arena plan.
     pub fn plan(&self) -> &Plan {
         &self.net.plan
+    }
+
+    /// Chooses the kernels (default: optimized; the results are bit-identical).
+    pub fn set_kernels(&mut self, kernels: KernelSet) {
+        self.net.kernels = kernels;
     }
 
     /// Whether this PoseNet has the residual translation decoder.

@@ -1,0 +1,613 @@
+//! The visual-odometry pipeline: frames in, depth maps and camera-to-world
+//! poses out — the one implementation that both the host (`dpvo run`) and the
+//! device (`dpvo-fw`) call, so that their outputs are bit-identical by
+//! construction (DESIGN.md §5).
+//!
+//! A [`VoPipeline`] owns a [`DepthNet`], a [`PoseNet`], an [`Odometry`]
+//! window and a store for the last three good frames, all carved out of **one**
+//! caller-provided arena ([`VoPipeline::arena_layout`] says how big). It never
+//! allocates and, after [`VoPipeline::new`], fails only on caller buffers of
+//! the wrong length.
+//!
+//! # Which snippet gives which pose
+//!
+//! Frames are numbered `0, 1, 2, …` in the order they are pushed; a frame is
+//! either *good* (its RGB bytes are pushed) or *missing* (`None`: dropped,
+//! corrupt, late). Let `g0 < g1 < g2 < …` be the good frames. PoseNet's
+//! motions are `T_{target→source}` (see [`Motion`]); with camera-to-world
+//! poses `P`, the relative motion of a frame against the one before it is
+//! `M = P_before⁻¹ · P_frame` and `P_frame = P_before · M` (see
+//! [`Odometry`]).
+//!
+//! - **World** is the camera of the first good frame `g0`: `P_g0 = I`
+//!   (estimated). Missing frames before `g0` get `I` with `estimated = false`.
+//! - **`g1`** is known when `g2` arrives: the first snippet `(g0, g1, g2)`
+//!   (target `g1`) gives `P_g1 = P_g0 · T_{g1→g0}` from its `prev` motion
+//!   ([`Source::Prev`]) and `P_g2 = P_g1 · T_{g1→g2}⁻¹` from its `next`
+//!   motion ([`Source::Next`]).
+//! - **Every later good frame `gn`** (n ≥ 3) uses the snippet of the last
+//!   three good frames `(g(n−2), g(n−1), gn)`, target `g(n−1)`, and its `next`
+//!   motion: `P_gn = P_g(n−1) · T_{g(n−1)→gn}⁻¹`. So after a gap the snippet
+//!   simply spans it: the window "continues from the last good frames".
+//! - **A missing frame** gets the pose of the last good frame before it, with
+//!   `estimated = false`. So does a good frame whose motion came out
+//!   non-finite ([`Odometry::advance_by_net`] holds the pose); its image still
+//!   enters the snippet window.
+//!
+//! # When poses come out
+//!
+//! Every pushed frame gets exactly one pose, in frame order, either from the
+//! [`VoPipeline::push_frame`] call that pushed it or from a later one — or,
+//! for the frames still pending at the end, from [`VoPipeline::finish`].
+//! Only `g1` and the missing frames between `g1` and `g2` ever wait (their
+//! pose needs `g2`); every other frame's pose comes out of its own push. Each
+//! call hands back a [`PoseRuns`]: the newly final poses, oldest first. If the
+//! sequence ends before `g2`, [`VoPipeline::finish`] gives `g1` and the frames
+//! after it `P_g0` with `estimated = false`.
+//!
+//! A caller writing a KITTI pose file therefore writes every pose that
+//! `push_frame` and then `finish` return, in order, one line each, as
+//! [`KittiLine`] formats it; depth maps are quantised with [`depth_to_u16`].
+//!
+//! # Arena
+//!
+//! One byte arena, start aligned to 2 bytes (one byte is skipped otherwise),
+//! split as `[DepthNet arena | PoseNet arena | frame store]`, each part a
+//! multiple of 64 bytes: see [`ArenaLayout`]. The frame store holds three RGB
+//! frames at network resolution; the pipeline copies each good frame into it,
+//! so the caller's frame buffer is free again as soon as `push_frame` returns
+//! (a camera's DMA buffer, say).
+
+use core::fmt;
+
+use nalgebra::Isometry3;
+
+use crate::error::{Error, Result};
+use crate::flash_image::FlashImage;
+use crate::nets::depth_net::DepthNet;
+use crate::nets::frame::Frame;
+use crate::nets::pose_net::{Motion, PoseNet};
+use crate::pose::odometry::{FramePose, Odometry, Source};
+use crate::pose::se3::kitti_row;
+use crate::spec::NetSpec;
+
+/// Poses the pipeline's [`Odometry`] keeps in its window.
+pub const ODOMETRY_WINDOW: usize = 4;
+
+/// Frames in the frame store (one PoseNet snippet).
+pub const STORE_FRAMES: usize = 3;
+
+/// Arena parts are placed at multiples of this many bytes.
+pub const ARENA_PART_ALIGN: usize = 64;
+
+fn round_up(n: usize) -> usize {
+    n.div_ceil(ARENA_PART_ALIGN) * ARENA_PART_ALIGN
+}
+
+/// How [`VoPipeline`] splits its one arena, bytes. Parts are laid out in this
+/// order, each starting at a multiple of [`ARENA_PART_ALIGN`] from the
+/// arena's 2-byte-aligned start.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ArenaLayout {
+    /// DepthNet's arena (from the image header, rounded up).
+    pub depth: usize,
+    /// PoseNet's arena (from the image header, rounded up).
+    pub pose: usize,
+    /// The frame store: [`STORE_FRAMES`] RGB frames at network resolution (rounded up).
+    pub frames: usize,
+}
+
+impl ArenaLayout {
+    /// The layout for `image`.
+    pub fn of(image: &FlashImage<'_>) -> ArenaLayout {
+        let spec = image.spec();
+        let frame = 3 * spec.width as usize * spec.height as usize;
+        ArenaLayout {
+            depth: round_up(DepthNet::arena_bytes(image)),
+            pose: round_up(PoseNet::arena_bytes(image)),
+            frames: round_up(STORE_FRAMES * frame),
+        }
+    }
+
+    /// Total bytes the pipeline uses (an arena starting at an odd address
+    /// needs one more).
+    pub fn total(&self) -> usize {
+        self.depth + self.pose + self.frames
+    }
+}
+
+/// Stages of one [`VoPipeline::push_frame`], reported to its observer as each ends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    /// Frame copied into the store and DepthNet run (nothing for a missing frame).
+    Depth,
+    /// PoseNet on the current snippet (nothing when it did not run).
+    Pose,
+    /// Pose integration and the bookkeeping of which poses are final.
+    Integration,
+}
+
+/// One run of consecutive frames sharing one pose and flag.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Run {
+    first: u32,
+    count: u32,
+    pose: Isometry3<f64>,
+    estimated: bool,
+}
+
+/// The poses that became final in one call, oldest first: an iterator of
+/// [`FramePose`] (frame index, camera-to-world pose, `estimated`), held in a
+/// few runs so that it needs no heap however many frames it covers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PoseRuns {
+    runs: [Run; 3],
+    n: u8,
+    /// Index into `runs` of the run being iterated.
+    at: u8,
+    /// Frames of that run already yielded.
+    done: u32,
+}
+
+impl PoseRuns {
+    fn empty() -> PoseRuns {
+        let r = Run { first: 0, count: 0, pose: Isometry3::identity(), estimated: false };
+        PoseRuns { runs: [r; 3], n: 0, at: 0, done: 0 }
+    }
+
+    fn push(&mut self, first: u32, count: u32, pose: Isometry3<f64>, estimated: bool) {
+        if count > 0 && (self.n as usize) < self.runs.len() {
+            self.runs[self.n as usize] = Run { first, count, pose, estimated };
+            self.n += 1;
+        }
+    }
+
+    /// Poses still to be yielded.
+    pub fn remaining(&self) -> usize {
+        let all: u64 = self.runs[self.at as usize..self.n as usize].iter().map(|r| r.count as u64).sum();
+        (all - self.done as u64) as usize
+    }
+}
+
+impl Iterator for PoseRuns {
+    type Item = FramePose;
+
+    fn next(&mut self) -> Option<FramePose> {
+        while (self.at as usize) < self.n as usize {
+            let r = &self.runs[self.at as usize];
+            if self.done < r.count {
+                let p = FramePose { frame: r.first + self.done, pose: r.pose, estimated: r.estimated };
+                self.done += 1;
+                return Some(p);
+            }
+            self.at += 1;
+            self.done = 0;
+        }
+        None
+    }
+
+    fn size_hint(&self) -> (usize, Option<usize>) {
+        let n = self.remaining();
+        (n, Some(n))
+    }
+}
+
+impl ExactSizeIterator for PoseRuns {}
+
+/// What one [`VoPipeline::push_frame`] did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameResult {
+    /// Index of the pushed frame.
+    pub frame: u32,
+    /// Whether `depth_out` now holds this frame's depth (false for a missing frame).
+    pub depth_written: bool,
+    /// Whether PoseNet ran (from the third good frame on).
+    pub pose_ran: bool,
+    /// Poses that became final with this push, oldest first (zero, one, or —
+    /// when `g2` arrives — `g1`'s, the held poses of the frames missing
+    /// between `g1` and `g2`, and `g2`'s).
+    pub poses: PoseRuns,
+}
+
+/// The VO pipeline: see the [module docs](self) for which snippet gives which
+/// pose and when poses come out.
+#[derive(Debug)]
+pub struct VoPipeline<'a> {
+    depth: DepthNet<'a>,
+    pose: PoseNet<'a>,
+    odometry: Odometry<ODOMETRY_WINDOW>,
+    store: &'a mut [u8],
+    frame_bytes: usize,
+    spec: NetSpec,
+    layout: ArenaLayout,
+    /// Index of the next frame to be pushed.
+    next: u32,
+    /// Good frames seen so far.
+    good: u32,
+    /// Frames `[0, finalized)` have their final pose.
+    finalized: u32,
+    /// Index of `g0`.
+    g0: u32,
+    /// The store slots of the last good frames, oldest first (`slots[..min(good, 3)]`).
+    slots: [u8; STORE_FRAMES],
+}
+
+impl<'a> VoPipeline<'a> {
+    /// How the pipeline for `image` splits its arena; `.total()` is the arena size.
+    pub fn arena_layout(image: &FlashImage<'a>) -> ArenaLayout {
+        ArenaLayout::of(image)
+    }
+
+    /// Binds both nets of `image`, the odometry and the frame store to `arena`
+    /// (at least [`ArenaLayout::total`] bytes after aligning its start to 2).
+    /// Fails with [`Error::ArenaTooSmall`] (needed, got) otherwise, or with the
+    /// nets' own errors.
+    pub fn new(image: &FlashImage<'a>, arena: &'a mut [u8]) -> Result<VoPipeline<'a>> {
+        let layout = ArenaLayout::of(image);
+        let skip = arena.as_ptr().align_offset(2).min(arena.len());
+        let arena = &mut arena[skip..];
+        if arena.len() < layout.total() {
+            return Err(Error::ArenaTooSmall { needed: layout.total(), got: arena.len() });
+        }
+        let (depth_arena, rest) = arena.split_at_mut(layout.depth);
+        let (pose_arena, rest) = rest.split_at_mut(layout.pose);
+        let store = &mut rest[..layout.frames];
+        let spec = *image.spec();
+        let frame_bytes = 3 * spec.width as usize * spec.height as usize;
+        Ok(VoPipeline {
+            depth: DepthNet::new(image, depth_arena)?,
+            pose: PoseNet::new(image, pose_arena)?,
+            odometry: Odometry::new(),
+            store,
+            frame_bytes,
+            spec,
+            layout,
+            next: 0,
+            good: 0,
+            finalized: 0,
+            g0: 0,
+            slots: [0, 1, 2],
+        })
+    }
+
+    /// The network spec (frames are `width × height` RGB, depth `width × height`).
+    pub fn spec(&self) -> &NetSpec {
+        &self.spec
+    }
+
+    /// Bytes of one RGB frame at network resolution.
+    pub fn frame_bytes(&self) -> usize {
+        self.frame_bytes
+    }
+
+    /// Elements of one depth map.
+    pub fn depth_len(&self) -> usize {
+        self.spec.width as usize * self.spec.height as usize
+    }
+
+    /// The arena split in use.
+    pub fn layout(&self) -> ArenaLayout {
+        self.layout
+    }
+
+    /// Frames pushed so far.
+    pub fn frames_pushed(&self) -> u32 {
+        self.next
+    }
+
+    /// Frames whose pose is still pending (at most the frames from `g1` on, before `g2`).
+    pub fn pending(&self) -> u32 {
+        self.next - self.finalized
+    }
+
+    /// The integrator (its current pose is the last final one).
+    pub fn odometry(&self) -> &Odometry<ODOMETRY_WINDOW> {
+        &self.odometry
+    }
+
+    /// The DepthNet (program, plan).
+    pub fn depth_net(&self) -> &DepthNet<'a> {
+        &self.depth
+    }
+
+    /// The PoseNet (program, plan).
+    pub fn pose_net(&self) -> &PoseNet<'a> {
+        &self.pose
+    }
+
+    /// [`VoPipeline::push_frame_observed`] without an observer.
+    pub fn push_frame(&mut self, frame: Option<&[u8]>, depth_out: &mut [f32]) -> Result<FrameResult> {
+        self.push_frame_observed(frame, depth_out, |_| {})
+    }
+
+    /// Pushes the next frame: interleaved RGB at network resolution
+    /// ([`VoPipeline::frame_bytes`]), or `None` for a missing one. For a good
+    /// frame its depth is written into `depth_out` ([`VoPipeline::depth_len`],
+    /// row-major, network units); for a missing one `depth_out` is left as it
+    /// was. `mark(stage)` is called as each [`Stage`] ends (all three, in
+    /// order, every call), for timing. Fails only with [`Error::BadLength`] on
+    /// a frame or `depth_out` of the wrong length, before changing anything.
+    pub fn push_frame_observed<F>(&mut self, frame: Option<&[u8]>, depth_out: &mut [f32], mut mark: F) -> Result<FrameResult>
+    where
+        F: FnMut(Stage),
+    {
+        if depth_out.len() != self.depth_len() {
+            return Err(Error::BadLength("depth output"));
+        }
+        if frame.is_some_and(|f| f.len() != self.frame_bytes) {
+            return Err(Error::BadLength("RGB frame"));
+        }
+        let k = self.next;
+        let mut out = FrameResult { frame: k, depth_written: false, pose_ran: false, poses: PoseRuns::empty() };
+        let Some(px) = frame else {
+            mark(Stage::Depth);
+            mark(Stage::Pose);
+            self.next += 1;
+            self.missing(k, &mut out.poses);
+            mark(Stage::Integration);
+            return Ok(out);
+        };
+
+        // Store: overwrite the oldest slot (the frame before the snippet).
+        let n = (self.good as usize).min(STORE_FRAMES);
+        let slot = if n < STORE_FRAMES { self.slots[n] } else { self.slots[0] } as usize;
+        let fb = self.frame_bytes;
+        self.store[slot * fb..(slot + 1) * fb].copy_from_slice(px);
+        self.depth.run(Frame::Rgb(&self.store[slot * fb..(slot + 1) * fb]), depth_out)?;
+        out.depth_written = true;
+        if n == STORE_FRAMES {
+            // The overwritten oldest slot now holds the newest frame.
+            self.slots.rotate_left(1);
+        }
+        mark(Stage::Depth);
+
+        let motion = if self.good >= 2 {
+            let [a, b, c] = self.slots.map(|s| s as usize);
+            let st = &self.store;
+            let snippet = [
+                Frame::Rgb(&st[a * fb..(a + 1) * fb]),
+                Frame::Rgb(&st[b * fb..(b + 1) * fb]),
+                Frame::Rgb(&st[c * fb..(c + 1) * fb]),
+            ];
+            out.pose_ran = true;
+            Some(self.pose.run(snippet, None)?)
+        } else {
+            None
+        };
+        mark(Stage::Pose);
+
+        self.next += 1;
+        self.good += 1;
+        match (self.good, motion) {
+            (1, _) => {
+                // g0: the world frame.
+                self.g0 = k;
+                if k > 0 {
+                    self.odometry.advance(Some(Isometry3::identity()));
+                }
+                let p = self.odometry.current();
+                out.poses.push(k, 1, p.pose, true);
+                self.finalized = k + 1;
+            }
+            (2, _) => {
+                // g1: pending until g2 (finalized stays at k).
+            }
+            (3, Some(m)) => {
+                // g2: the first snippet (g0, g1, g2) gives g1 (prev) and g2 (next).
+                let g1 = self.finalized;
+                let p1 = *self.odometry.advance_by_net(Some(&m.prev), Source::Prev);
+                out.poses.push(g1, 1, p1.pose, p1.estimated);
+                let held = k - g1 - 1;
+                for _ in 0..held {
+                    self.odometry.advance(None);
+                }
+                out.poses.push(g1 + 1, held, p1.pose, false);
+                self.advance_next(k, &m.next, &mut out.poses);
+            }
+            (_, Some(m)) => self.advance_next(k, &m.next, &mut out.poses),
+            (_, None) => {
+                // Unreachable: PoseNet runs from the third good frame on.
+                self.odometry.advance(None);
+                out.poses.push(k, 1, self.odometry.current().pose, false);
+                self.finalized = k + 1;
+            }
+        }
+        mark(Stage::Integration);
+        Ok(out)
+    }
+
+    fn advance_next(&mut self, k: u32, next: &Motion, poses: &mut PoseRuns) {
+        let p = *self.odometry.advance_by_net(Some(next), Source::Next);
+        poses.push(k, 1, p.pose, p.estimated);
+        self.finalized = k + 1;
+    }
+
+    /// Frame `k` is missing.
+    fn missing(&mut self, k: u32, poses: &mut PoseRuns) {
+        if self.good == 2 {
+            // Between g1 and g2: its held pose (g1's) is not known yet.
+            return;
+        }
+        if k > 0 {
+            self.odometry.advance(None);
+        }
+        // Before g0: the identity; otherwise the last good pose, held.
+        poses.push(k, 1, self.odometry.current().pose, false);
+        self.finalized = k + 1;
+    }
+
+    /// Ends the sequence and returns the poses still pending: when it ended
+    /// before `g2`, `g1` and the frames after it get `P_g0` (the identity)
+    /// with `estimated = false`. After this every pushed frame has had
+    /// exactly one pose.
+    pub fn finish(mut self) -> PoseRuns {
+        let mut poses = PoseRuns::empty();
+        let first = self.finalized;
+        let count = self.next - first;
+        for _ in 0..count {
+            self.odometry.advance(None);
+        }
+        poses.push(first, count, self.odometry.current().pose, false);
+        poses
+    }
+
+    /// Index of the first good frame (the world frame), if any was pushed.
+    pub fn world_frame(&self) -> Option<u32> {
+        (self.good > 0).then_some(self.g0)
+    }
+}
+
+/// One KITTI pose line (no newline): the 12 numbers of `[R | t]`
+/// (camera-to-world, row-major, [`kitti_row`]), separated by single spaces,
+/// each as [`CExp`] writes it (C's `%.9e`, e.g. `1.000000000e+00`). Host and
+/// device write `poses.txt` as `KittiLine` + `'\n'` for every frame, so their
+/// files are identical byte for byte.
+#[derive(Debug, Clone, Copy)]
+pub struct KittiLine(pub [f64; 12]);
+
+impl KittiLine {
+    /// The line of a pose.
+    pub fn of(pose: &FramePose) -> KittiLine {
+        KittiLine(kitti_row(&pose.pose))
+    }
+}
+
+impl fmt::Display for KittiLine {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        for (i, v) in self.0.iter().enumerate() {
+            if i > 0 {
+                f.write_str(" ")?;
+            }
+            fmt::Display::fmt(&CExp(*v), f)?;
+        }
+        Ok(())
+    }
+}
+
+/// An `f64` written as C's `printf("%.9e")`: one digit, a point, nine
+/// digits, `e`, the exponent's sign and at least two exponent digits
+/// (`-1.234567890e-05`); `nan`, `inf`, `-inf` for the non-finite. Rust's
+/// float formatting rounds the exact binary value to nearest, ties to even,
+/// as glibc does, so the digits agree with C (and NumPy's `%.9e`).
+#[derive(Debug, Clone, Copy)]
+pub struct CExp(pub f64);
+
+/// A small `fmt::Write` buffer on the stack.
+struct StackBuf {
+    buf: [u8; 40],
+    len: usize,
+}
+
+impl fmt::Write for StackBuf {
+    fn write_str(&mut self, s: &str) -> fmt::Result {
+        let b = s.as_bytes();
+        let end = self.len.checked_add(b.len()).filter(|&e| e <= self.buf.len()).ok_or(fmt::Error)?;
+        self.buf[self.len..end].copy_from_slice(b);
+        self.len = end;
+        Ok(())
+    }
+}
+
+impl fmt::Display for CExp {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let v = self.0;
+        if v.is_nan() {
+            return f.write_str("nan");
+        }
+        if v.is_infinite() {
+            return f.write_str(if v > 0.0 { "inf" } else { "-inf" });
+        }
+        let mut s = StackBuf { buf: [0; 40], len: 0 };
+        fmt::write(&mut s, format_args!("{v:.9e}"))?;
+        let text = core::str::from_utf8(&s.buf[..s.len]).map_err(|_| fmt::Error)?;
+        // Rust writes `1.234567890e-5` / `1.234567890e5`.
+        let (mantissa, exp) = text.split_once('e').ok_or(fmt::Error)?;
+        let (sign, digits) = match exp.strip_prefix('-') {
+            Some(d) => ('-', d),
+            None => ('+', exp),
+        };
+        f.write_str(mantissa)?;
+        f.write_str("e")?;
+        f.write_str(if sign == '-' { "-" } else { "+" })?;
+        if digits.len() < 2 {
+            f.write_str("0")?;
+        }
+        f.write_str(digits)
+    }
+}
+
+/// Metres × 256 per KITTI depth PNGs (DESIGN.md §6), quantised: 0 ("no value")
+/// for a non-finite or non-positive depth; otherwise `round(d · 256)` (ties
+/// away from zero, in f32) clamped to `1..=65535`, so that a valid depth never
+/// reads as "no value" and a far one saturates at 255.996 m.
+pub fn depth_to_u16(d: f32) -> u16 {
+    if !d.is_finite() || d <= 0.0 {
+        return 0;
+    }
+    let q = libm::roundf(d * 256.0);
+    if q >= 65535.0 {
+        65535
+    } else if q < 1.0 {
+        1
+    } else {
+        q as u16
+    }
+}
+
+/// [`depth_to_u16`] over a whole map (`out.len() == depth.len()`, else
+/// [`Error::BadLength`]).
+pub fn quantise_depth(depth: &[f32], out: &mut [u16]) -> Result<()> {
+    if depth.len() != out.len() {
+        return Err(Error::BadLength("quantised depth output"));
+    }
+    for (o, &d) in out.iter_mut().zip(depth) {
+        *o = depth_to_u16(d);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::fmt::Write;
+
+    fn fmt_exp(v: f64) -> StackBuf {
+        let mut s = StackBuf { buf: [0; 40], len: 0 };
+        write!(s, "{}", CExp(v)).unwrap();
+        s
+    }
+
+    fn as_str(s: &StackBuf) -> &str {
+        core::str::from_utf8(&s.buf[..s.len]).unwrap()
+    }
+
+    #[test]
+    fn c_exp_matches_printf() {
+        let cases: [(f64, &str); 9] = [
+            (1.0, "1.000000000e+00"),
+            (0.0, "0.000000000e+00"),
+            (-0.0, "-0.000000000e+00"),
+            (-1.234567890123e-5, "-1.234567890e-05"),
+            (6.02214076e23, "6.022140760e+23"),
+            (1e-300, "1.000000000e-300"),
+            (0.5, "5.000000000e-01"),
+            (f64::NAN, "nan"),
+            (f64::NEG_INFINITY, "-inf"),
+        ];
+        for (v, want) in cases {
+            assert_eq!(as_str(&fmt_exp(v)), want, "{v}");
+        }
+    }
+
+    #[test]
+    fn depth_quantisation() {
+        assert_eq!(depth_to_u16(f32::NAN), 0);
+        assert_eq!(depth_to_u16(-1.0), 0);
+        assert_eq!(depth_to_u16(0.0), 0);
+        assert_eq!(depth_to_u16(1e-6), 1);
+        assert_eq!(depth_to_u16(1.0), 256);
+        assert_eq!(depth_to_u16(1.0 + 1.5 / 256.0), 258);
+        assert_eq!(depth_to_u16(300.0), 65535);
+        assert_eq!(depth_to_u16(f32::INFINITY), 0);
+    }
+}

@@ -1,0 +1,76 @@
+//! Optimized kernels against the scalar reference: bit-identical outputs on
+//! random shapes (odd sizes, both strides, borders, concatenated inputs,
+//! residuals, every activation) and on both whole networks.
+
+mod common;
+
+use dpvo_core::flash_writer::SplitMix64;
+use dpvo_core::kernels::{self, Activation, Conv2d, KernelSet};
+use dpvo_core::{DepthNet, FlashImage, Frame, NetSpec, PoseNet, Preset};
+use half::f16;
+
+fn rand_vec(rng: &mut SplitMix64, n: usize, scale: f32) -> Vec<f16> {
+    (0..n).map(|_| f16::from_f32(scale * rng.uniform_pm1())).collect()
+}
+
+fn bits(v: &[f16]) -> Vec<u16> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+
+#[test]
+fn conv2d_optimized_is_bit_identical_on_random_shapes() {
+    let mut rng = SplitMix64(2024);
+    let acts = [Activation::None, Activation::Relu, Activation::Elu(1.0), Activation::Sigmoid,
+        Activation::Softplus { scale: 1.0, offset: 0.01 }];
+    let mut vector_cases = 0;
+    for case in 0..150 {
+        let r = |rng: &mut SplitMix64, lo: u64, hi: u64| lo + rng.next_u64() % (hi - lo + 1);
+        let k = [1u8, 3, 5, 7][case % 4];
+        let s = 1 + (case / 4 % 2) as u8;
+        let cin = [r(&mut rng, 1, 9) as u16, if case % 3 == 0 { r(&mut rng, 1, 5) as u16 } else { 0 }];
+        let cout = r(&mut rng, 1, 11) as u16;
+        let (h, w) = (r(&mut rng, 1, 12) as u16, r(&mut rng, 1, 70) as u16);
+        let p = Conv2d::same(cin, cout, h, w, k, s, acts[case % acts.len()]);
+        if p.out_w >= 16 + 2 * k as u16 {
+            vector_cases += 1;
+        }
+        let x0 = rand_vec(&mut rng, p.in_len(0), 3.0);
+        let x1 = rand_vec(&mut rng, p.in_len(1), 3.0);
+        let wt = rand_vec(&mut rng, p.weight_len(), 0.5);
+        let b = rand_vec(&mut rng, cout as usize, 0.5);
+        let res = (case % 2 == 1).then(|| rand_vec(&mut rng, p.out_len(), 1.0));
+        let mut y_ref = vec![f16::ZERO; p.out_len()];
+        let mut y_opt = vec![f16::ONE; p.out_len()];
+        kernels::conv2d(&p, &x0, &x1, &wt, &b, res.as_deref(), &mut y_ref).unwrap();
+        kernels::conv2d_optimized(&p, &x0, &x1, &wt, &b, res.as_deref(), &mut y_opt).unwrap();
+        assert!(bits(&y_ref) == bits(&y_opt), "case {case}: {p:?}");
+    }
+    assert!(vector_cases > 20, "too few cases reach the vector path: {vector_cases}");
+}
+
+#[test]
+fn whole_networks_are_bit_identical_with_either_kernel_set() {
+    let spec = NetSpec::preset(Preset::Tiny).with_size(96, 64);
+    let bytes = common::random_image(&spec, 77);
+    let img = FlashImage::new_checked(&bytes).unwrap();
+    let frames = [common::frame(96, 64, 4), common::frame(96, 64, 5), common::frame(96, 64, 6)];
+    let mut results = vec![];
+    for set in [KernelSet::Reference, KernelSet::Optimized] {
+        let mut arena = vec![0u8; DepthNet::arena_bytes(&img)];
+        let mut d = DepthNet::new(&img, &mut arena).unwrap();
+        d.set_kernels(set);
+        let mut depth = vec![0f32; 96 * 64];
+        d.run(Frame::Rgb(&frames[1]), &mut depth).unwrap();
+        let mut arena = vec![0u8; PoseNet::arena_bytes(&img)];
+        let mut pn = PoseNet::new(&img, &mut arena).unwrap();
+        pn.set_kernels(set);
+        let mut field = vec![0f32; 6 * 96 * 64];
+        let f = [Frame::Rgb(&frames[0]), Frame::Rgb(&frames[1]), Frame::Rgb(&frames[2])];
+        let m = pn.run(f, Some(&mut field)).unwrap();
+        let to_bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        results.push((to_bits(&depth), m, to_bits(&field)));
+    }
+    assert!(results[0].0 == results[1].0, "depth differs");
+    assert_eq!(results[0].1, results[1].1, "motions differ");
+    assert!(results[0].2 == results[1].2, "residual field differs");
+}
