@@ -28,6 +28,7 @@ pub mod kernels;
 pub mod nets;
 pub mod pipeline;
 pub mod pose;
+pub mod resize;
 pub mod spec;
 
 pub use error::{Error, Result};

@@ -6,7 +6,7 @@
 
 use clap::{Parser, Subcommand};
 use dpvo_trainer::cli_error::CliResult;
-use dpvo_trainer::{data, eval};
+use dpvo_trainer::{data, eval, run, train};
 
 /// dpvo: unsupervised monocular visual odometry and depth (Almalioglu et al., 2020).
 #[derive(Debug, Parser)]
@@ -23,6 +23,12 @@ enum Command {
     /// Evaluate trajectories (KITTI odometry metrics) or depth maps against ground truth.
     #[command(subcommand)]
     Eval(eval::cli::EvalCommand),
+    /// Train DepthNet and PoseNet without labels on KITTI-layout sequences (resumable).
+    Train(train::TrainArgs),
+    /// Fold batch norm, quantise to f16 and write a run as a flash image for the edge core.
+    Export(dpvo_trainer::export::ExportArgs),
+    /// Run a sequence through the core (the device's code): poses, depth, plots, figures.
+    Run(run::RunArgs),
 }
 
 fn main() {
@@ -36,6 +42,9 @@ fn main() {
     let result: CliResult = match cli.command {
         Command::Synth(args) => data::synth_cli::run(&args),
         Command::Eval(cmd) => eval::cli::run(&cmd),
+        Command::Train(args) => train::run(&args),
+        Command::Export(args) => dpvo_trainer::export::run(&args),
+        Command::Run(args) => run::run(&args),
     };
     if let Err(e) = result {
         eprintln!("dpvo: error: {e:#}");

@@ -1,0 +1,175 @@
+//! dpvo-firmware-sim: the edge device around the core, simulated on a host the
+//! way TensorFlow Lite Micro users test before flashing a board. The binary
+//! `dpvo-fw` is [`run`] behind a counting global allocator
+//! ([`alloc_guard::CountingAlloc`]), which is what makes `allocations_in_loop`
+//! a measurement: without it installed (a library caller), the count reads 0.
+//!
+//! Boot order: read the flash image once (and flip `--flip-bit`), validate it
+//! with the core (a refusal exits 2 with the core's message), bind the one
+//! arena (`--arena-bytes` too small exits 2 with the core's arena error),
+//! decode and resize the frames (the feed, timed apart), run the per-frame
+//! loop with the allocation counter armed, write `OUT/poses.txt`,
+//! `OUT/depth/%06d.png` and `OUT/report.json`, and print the report.
+
+pub mod alloc_guard;
+pub mod device;
+pub mod feed;
+pub mod report;
+
+use std::path::{Path, PathBuf};
+
+/// Why a run failed, and so its exit code.
+#[derive(Debug, thiserror::Error)]
+pub enum FwError {
+    /// A named input is missing or wrong (exit 2).
+    #[error("{}: {what}", path.display())]
+    Input {
+        /// The file or directory.
+        path: PathBuf,
+        /// What is wrong with it.
+        what: String,
+    },
+    /// A bad argument (exit 2).
+    #[error("{0}")]
+    Usage(String),
+    /// A failure of the simulator itself (exit 1).
+    #[error("internal error: {0}")]
+    Internal(String),
+}
+
+impl FwError {
+    /// A bad input file or directory.
+    pub fn input(path: &Path, what: impl Into<String>) -> FwError {
+        FwError::Input { path: path.to_path_buf(), what: what.into() }
+    }
+
+    /// The process exit code of DESIGN.md §7.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            FwError::Input { .. } | FwError::Usage(_) => 2,
+            FwError::Internal(_) => 1,
+        }
+    }
+}
+
+/// `dpvo-fw run`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RunArgs {
+    /// The flash image (`dpvo export` or the core's writer).
+    #[arg(long)]
+    pub flash: PathBuf,
+    /// Dataset root: frames under DIR/sequences/NN/image_2 (or image_0).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Sequence name, e.g. 00.
+    #[arg(long)]
+    pub sequence: String,
+    /// Output directory (poses.txt, depth/, report.json).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// RAM arena size in bytes (default: what the image header says the pipeline needs).
+    #[arg(long)]
+    pub arena_bytes: Option<usize>,
+    /// Flip bit K of the flash image after loading (byte K/8, bit K%8): fault injection.
+    #[arg(long)]
+    pub flip_bit: Option<u64>,
+    /// Drop this fraction of frames (seeded, 0..=1); dropped frames hold the last pose.
+    #[arg(long, default_value_t = 0.0)]
+    pub drop_frames: f64,
+    /// Camera rate: pace frames at F per second and count deadline misses.
+    #[arg(long)]
+    pub fps: Option<f64>,
+    /// Seed of the drop pattern.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Run only the first K frames.
+    #[arg(long)]
+    pub frames: Option<usize>,
+    /// Print the JSON report on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Boots from `a.flash` and runs the sequence; see the crate docs.
+pub fn run(a: &RunArgs) -> Result<(), FwError> {
+    if !(0.0..=1.0).contains(&a.drop_frames) {
+        return Err(FwError::Usage(format!("--drop-frames {} must be in 0..=1", a.drop_frames)));
+    }
+    if a.fps.is_some_and(|f| !(f.is_finite() && f > 0.0)) {
+        return Err(FwError::Usage("--fps must be a positive number".into()));
+    }
+    if a.frames == Some(0) {
+        return Err(FwError::Usage("--frames must be at least 1".into()));
+    }
+
+    // Flash: read once, read-only from here on, validated at boot.
+    let flash = device::load_flash(&a.flash, a.flip_bit)?;
+    let flash: &[u8] = &flash;
+    let image = device::boot(&a.flash, flash)?;
+    let spec = *image.spec();
+    let (w, h) = (spec.width as u32, spec.height as u32);
+    eprintln!(
+        "dpvo-fw: booted {} ({} bytes, preset {}, {w}×{h}, {} tensors)",
+        a.flash.display(),
+        flash.len(),
+        spec.preset.name(),
+        image.tensor_count()
+    );
+    let layout = dpvo_core::pipeline::ArenaLayout::of(&image);
+    if let Some(n) = a.arena_bytes {
+        // Check now, before the feed's work; the pipeline checks again when it binds.
+        let probe_needed = layout.total();
+        if n < probe_needed {
+            return Err(FwError::Usage(format!(
+                "--arena-bytes {n} refused: {}",
+                dpvo_core::Error::ArenaTooSmall { needed: probe_needed, got: n }
+            )));
+        }
+    }
+
+    // Sensor: decode and resize every frame before the loop.
+    let seq = feed::discover(&a.data, &a.sequence, a.frames)?;
+    eprintln!("dpvo-fw: decoding {} frames from {}", seq.files.len(), seq.image_dir.display());
+    let frames = feed::load(&seq, w, h)?;
+    eprintln!("dpvo-fw: feed ready in {:.1} ms; running", frames.decode_ms);
+
+    std::fs::create_dir_all(a.out.join("depth"))
+        .map_err(|e| FwError::input(&a.out, format!("cannot create output directory: {e}")))?;
+
+    let settings =
+        device::Settings { arena_bytes: a.arena_bytes, drop_frames: a.drop_frames, fps: a.fps, seed: a.seed };
+    let out = device::run(&image, &frames, &settings)?;
+    report::write_outputs(&a.out, &out, w, h)?;
+
+    let cx = report::Context {
+        flash_bytes: flash.len(),
+        fps: a.fps,
+        feed_ms: frames.decode_ms,
+        preset: spec.preset.name(),
+        size: (w, h),
+        image_dir: &seq.image_dir,
+        source_size: frames.source_size,
+    };
+    let rep = report::Report::new(&out, &cx);
+    let json = serde_json::to_string_pretty(&rep).map_err(|e| FwError::Internal(format!("JSON: {e}")))?;
+    report::write_atomic(&a.out.join("report.json"), format!("{json}\n").as_bytes())?;
+    eprintln!(
+        "dpvo-fw: {} frames ({} dropped, {} estimated), latency p50 {:.2} ms p99 {:.2} ms, {} allocations in the loop, arena {}/{} bytes; wrote {}",
+        rep.frames,
+        rep.frames_dropped,
+        rep.frames_estimated,
+        rep.latency_ms_p50,
+        rep.latency_ms_p99,
+        rep.allocations_in_loop,
+        rep.arena_bytes_used,
+        rep.arena_bytes,
+        a.out.display()
+    );
+    if a.json {
+        println!("{json}");
+    }
+    if rep.allocations_in_loop != 0 {
+        return Err(FwError::Internal(format!("{} heap allocations in the per-frame loop", rep.allocations_in_loop)));
+    }
+    Ok(())
+}

@@ -1,0 +1,237 @@
+//! Outputs: `OUT/poses.txt`, `OUT/depth/%06d.png`, the JSON report
+//! (`OUT/report.json` and, with `--json`, stdout). Every file is written
+//! atomically: to a temporary file in the same directory, then renamed.
+//!
+//! # Byte formats the host's `dpvo run` shares
+//!
+//! - `poses.txt`: for every frame in order, [`dpvo_core::pipeline::KittiLine`]
+//!   followed by `'\n'` (C's `%.9e` numbers, camera-to-world, KITTI).
+//! - `depth/%06d.png`: [`dpvo_core::pipeline::depth_to_u16`] of every pixel,
+//!   at network resolution, encoded by [`encode_depth_png`]: an
+//!   `image::ImageBuffer<Luma<u16>, Vec<u16>>` written with
+//!   `write_to(.., ImageFormat::Png)` (the `image` crate's default PNG
+//!   encoder settings). Dropped frames have no depth file.
+
+use std::io::{Cursor, Write};
+use std::path::{Path, PathBuf};
+
+use dpvo_core::pipeline::KittiLine;
+use dpvo_core::pose::odometry::FramePose;
+use image::{ImageBuffer, ImageFormat, Luma};
+use serde::Serialize;
+
+use crate::device::{FrameTiming, RunOutput};
+use crate::FwError;
+
+/// Writes `bytes` to `path` atomically (temporary file beside it, then rename).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FwError> {
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
+    let tmp: PathBuf = dir.join(format!(".{name}.tmp{}", std::process::id()));
+    let io = |e: std::io::Error| FwError::Internal(format!("{}: cannot write: {e}", path.display()));
+    let mut f = std::fs::File::create(&tmp).map_err(io)?;
+    f.write_all(bytes).map_err(io)?;
+    f.sync_all().map_err(io)?;
+    drop(f);
+    std::fs::rename(&tmp, path).map_err(io)
+}
+
+/// The `poses.txt` bytes: one [`KittiLine`] and `'\n'` per frame.
+pub fn poses_text(poses: &[FramePose]) -> String {
+    let mut s = String::with_capacity(poses.len() * 200);
+    for p in poses {
+        use std::fmt::Write as _;
+        let _ = writeln!(s, "{}", KittiLine::of(p));
+    }
+    s
+}
+
+/// A 16-bit grayscale PNG of a quantised depth map (`width · height` values).
+pub fn encode_depth_png(depth: &[u16], width: u32, height: u32) -> Result<Vec<u8>, FwError> {
+    let img: ImageBuffer<Luma<u16>, Vec<u16>> = ImageBuffer::from_raw(width, height, depth.to_vec())
+        .ok_or_else(|| FwError::Internal("depth map of the wrong size".into()))?;
+    let mut out = Cursor::new(Vec::new());
+    img.write_to(&mut out, ImageFormat::Png).map_err(|e| FwError::Internal(format!("PNG encoding: {e}")))?;
+    Ok(out.into_inner())
+}
+
+/// Writes `OUT/poses.txt` and `OUT/depth/%06d.png`.
+pub fn write_outputs(out: &Path, run: &RunOutput, width: u32, height: u32) -> Result<(), FwError> {
+    write_atomic(&out.join("poses.txt"), poses_text(&run.poses).as_bytes())?;
+    let depth_dir = out.join("depth");
+    let hw = width as usize * height as usize;
+    for (k, &has) in run.has_depth.iter().enumerate() {
+        if has {
+            let png = encode_depth_png(&run.depth[k * hw..(k + 1) * hw], width, height)?;
+            write_atomic(&depth_dir.join(format!("{k:06}.png")), &png)?;
+        }
+    }
+    Ok(())
+}
+
+/// p50, p99 and max of a sample, milliseconds (nearest rank; zeros when empty).
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct Stats {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Maximum.
+    pub max: f64,
+}
+
+impl Stats {
+    /// Of seconds, reported in milliseconds.
+    pub fn of_seconds(mut v: Vec<f64>) -> Stats {
+        if v.is_empty() {
+            return Stats::default();
+        }
+        v.sort_by(f64::total_cmp);
+        let rank = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1] * 1e3;
+        Stats { p50: rank(0.50), p99: rank(0.99), max: v[v.len() - 1] * 1e3 }
+    }
+}
+
+/// The JSON report (DESIGN.md §7 keys first).
+#[derive(Debug, Serialize)]
+pub struct Report {
+    /// Frames run (dropped ones included).
+    pub frames: usize,
+    /// Heap allocations (incl. reallocations) inside the per-frame loop: 0.
+    pub allocations_in_loop: u64,
+    /// RAM arena bytes (from the header, or `--arena-bytes`).
+    pub arena_bytes: usize,
+    /// Arena bytes the pipeline uses (DepthNet + PoseNet + frame store).
+    pub arena_bytes_used: usize,
+    /// Flash image bytes.
+    pub flash_bytes: usize,
+    /// Per-frame latency, median, ms.
+    pub latency_ms_p50: f64,
+    /// Per-frame latency, 99th percentile, ms.
+    pub latency_ms_p99: f64,
+    /// Per-frame latency, maximum, ms.
+    pub latency_ms_max: f64,
+    /// DepthNet (with the copy into the frame store), ms, over frames it ran on.
+    pub depth_ms_p50: f64,
+    /// DepthNet, 99th percentile, ms.
+    pub depth_ms_p99: f64,
+    /// DepthNet, maximum, ms.
+    pub depth_ms_max: f64,
+    /// PoseNet (ego-motion head), ms, over frames it ran on.
+    pub pose_ms_p50: f64,
+    /// PoseNet, 99th percentile, ms.
+    pub pose_ms_p99: f64,
+    /// PoseNet, maximum, ms.
+    pub pose_ms_max: f64,
+    /// Pose integration, ms, over all frames.
+    pub integration_ms_p50: f64,
+    /// Integration, 99th percentile, ms.
+    pub integration_ms_p99: f64,
+    /// Integration, maximum, ms.
+    pub integration_ms_max: f64,
+    /// Frames not done before the next one was due (0 without `--fps`).
+    pub deadline_misses: usize,
+    /// `--fps`, if pacing.
+    pub fps: Option<f64>,
+    /// Frames dropped by `--drop-frames`.
+    pub frames_dropped: usize,
+    /// Frames whose pose was estimated (the rest hold the last good pose).
+    pub frames_estimated: usize,
+    /// Heap deallocations inside the loop.
+    pub deallocations_in_loop: u64,
+    /// Arena parts: DepthNet, PoseNet, frame store.
+    pub arena_depth_bytes: usize,
+    /// PoseNet's part.
+    pub arena_pose_bytes: usize,
+    /// The frame store's part.
+    pub arena_frame_store_bytes: usize,
+    /// One past the last arena byte the run wrote (measured with a canary fill).
+    pub arena_bytes_touched: usize,
+    /// Decoding and resizing all frames before the loop, ms.
+    pub feed_ms: f64,
+    /// The loop's wall time, ms.
+    pub loop_ms: f64,
+    /// Frames per second the loop achieved.
+    pub loop_fps: f64,
+    /// Network preset name.
+    pub preset: &'static str,
+    /// Network input width.
+    pub width: u32,
+    /// Network input height.
+    pub height: u32,
+    /// The image directory read.
+    pub image_dir: String,
+    /// Source frame size (width, height) of frame 0.
+    pub source_size: (u32, u32),
+    /// The resize filter of the feed.
+    pub resize_filter: &'static str,
+}
+
+/// Inputs of [`Report::new`] that do not come from the run.
+#[derive(Debug)]
+pub struct Context<'a> {
+    /// Flash image bytes.
+    pub flash_bytes: usize,
+    /// `--fps`.
+    pub fps: Option<f64>,
+    /// Feed time, ms.
+    pub feed_ms: f64,
+    /// Preset name.
+    pub preset: &'static str,
+    /// Network size.
+    pub size: (u32, u32),
+    /// Image directory.
+    pub image_dir: &'a Path,
+    /// Source frame size.
+    pub source_size: (u32, u32),
+}
+
+impl Report {
+    /// Summarises a run.
+    pub fn new(run: &RunOutput, cx: &Context<'_>) -> Report {
+        let t = &run.timings;
+        let pick = |f: fn(&FrameTiming) -> Option<f64>| Stats::of_seconds(t.iter().filter_map(f).collect());
+        let total = pick(|x| Some(x.total));
+        let depth = pick(|x| x.depth_ran.then_some(x.depth));
+        let pose = pick(|x| x.pose_ran.then_some(x.pose));
+        let integ = pick(|x| Some(x.integration));
+        let frames = run.poses.len();
+        Report {
+            frames,
+            allocations_in_loop: run.heap_in_loop.allocations,
+            arena_bytes: run.arena_bytes,
+            arena_bytes_used: run.arena_bytes_used,
+            flash_bytes: cx.flash_bytes,
+            latency_ms_p50: total.p50,
+            latency_ms_p99: total.p99,
+            latency_ms_max: total.max,
+            depth_ms_p50: depth.p50,
+            depth_ms_p99: depth.p99,
+            depth_ms_max: depth.max,
+            pose_ms_p50: pose.p50,
+            pose_ms_p99: pose.p99,
+            pose_ms_max: pose.max,
+            integration_ms_p50: integ.p50,
+            integration_ms_p99: integ.p99,
+            integration_ms_max: integ.max,
+            deadline_misses: run.deadline_misses,
+            fps: cx.fps,
+            frames_dropped: run.has_depth.iter().filter(|&&h| !h).count(),
+            frames_estimated: run.poses.iter().filter(|p| p.estimated).count(),
+            deallocations_in_loop: run.heap_in_loop.deallocations,
+            arena_depth_bytes: run.layout.depth,
+            arena_pose_bytes: run.layout.pose,
+            arena_frame_store_bytes: run.layout.frames,
+            arena_bytes_touched: run.arena_bytes_touched,
+            feed_ms: cx.feed_ms,
+            loop_ms: run.loop_s * 1e3,
+            loop_fps: if run.loop_s > 0.0 { frames as f64 / run.loop_s } else { 0.0 },
+            preset: cx.preset,
+            width: cx.size.0,
+            height: cx.size.1,
+            image_dir: cx.image_dir.display().to_string(),
+            source_size: cx.source_size,
+            resize_filter: "dpvo_core::resize (area down, bilinear up)",
+        }
+    }
+}

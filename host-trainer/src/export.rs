@@ -1,0 +1,541 @@
+//! `dpvo export --run RUN --out model.dpvo`: a trained run as a flash image
+//! (DESIGN.md §4) for the edge core.
+//!
+//! # What it does
+//! 1. Loads `RUN/config.json` and the last checkpoint `RUN/checkpoint.bin`
+//!    ([`crate::train::load_run`]) on the CPU, without autodiff (batch norm in
+//!    inference form: running statistics).
+//! 2. Folds batch norm and PoseNet's learned output scales into each conv's
+//!    weight and bias ([`crate::model::ExportLayer::fold`]) and checks the
+//!    tensors against the core's [`Program`]s (names, shapes, order).
+//! 3. Quantises every value to IEEE binary16 with round-to-nearest-even
+//!    (`half::f16::from_f32`), counting per tensor:
+//!    - **overflow**: `|w| > 65504` (the largest finite f16). Handling: the value
+//!      is *saturated* to `±65504` (never ±∞, which would poison every
+//!      activation downstream);
+//!    - **underflow**: nonzero values that become `±0` or an f16 subnormal
+//!      (`|w| < 2⁻¹⁴ ≈ 6.1e-5`). Handling: kept as round-to-nearest-even gives
+//!      them (the core's kernels read subnormals exactly);
+//!    - **lost precision**: nonzero values whose relative rounding error
+//!      `|q − w| / |w|` exceeds [`REL_PRECISION`] (1e-3). In f16's normal range
+//!      the error is at most 2⁻¹¹ ≈ 4.9e-4, so only overflowed and underflowed
+//!      values can exceed it; the count says how many of those actually matter.
+//!    Non-finite values (a diverged run) are refused: exit 2 naming the checkpoint.
+//! 4. Writes the image ([`dpvo_core::flash_writer::write_image`]: the spec,
+//!    the intrinsics, each net's arena size, the tensors, the CRC), checks it
+//!    with [`FlashImage::new_checked`] and that every tensor reads back as
+//!    quantised, and writes it atomically (temporary file, then rename). The
+//!    writer zeroes all padding and everything here is deterministic, so the
+//!    same run exported twice gives byte-identical files.
+//!
+//! # Intrinsics
+//! The image holds the camera at network resolution in *continuous* pixel
+//! coordinates (the centre of the top-left pixel is `(0.5, 0.5)`, see
+//! [`dpvo_core::Intrinsics`]). By default they come from the calibration of the
+//! run's first training sequence (`config.data` / `sequences[0]`, its
+//! `calib.txt` read by [`crate::data::kitti::Sequence`] and scaled to the
+//! network size with [`crate::data::Intrinsics::scaled_to`]), converted from the
+//! reader's index coordinates by adding 0.5 to `cx`, `cy`
+//! ([`crate::warp::Camera::from_index_intrinsics`], the same camera training
+//! used). `--intrinsics fx,fy,cx,cy` overrides them (network resolution,
+//! continuous coordinates, i.e. the numbers the image stores), e.g. when the
+//! training data is not on this machine or the deployed camera differs;
+//! `--data DIR` reads the same sequence under another dataset root (the
+//! config records `data` as `dpvo train` was given it, possibly relative).
+//!
+//! The human-readable report goes to stderr; `--json` also prints the
+//! [`ExportReport`] as one JSON object on stdout.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use burn::tensor::Device;
+use dpvo_core::flash_writer::{image_len, write_image};
+use dpvo_core::graph::{Net, Program};
+use dpvo_core::{FlashImage, Intrinsics, NetSpec};
+use half::f16;
+use serde::Serialize;
+
+use crate::atomic_write::write_atomic;
+use crate::cli_error::{CliError, CliResult};
+use crate::model::{check_against_program, folded_tensors, FoldedTensor};
+use crate::train::load_run;
+
+/// Relative rounding error above which a value counts as having lost precision.
+pub const REL_PRECISION: f64 = 1e-3;
+
+/// The largest finite f16, the saturation value of overflowing weights.
+pub const F16_MAX: f32 = 65504.0;
+
+/// `dpvo export` arguments.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ExportArgs {
+    /// Run directory of `dpvo train` (config.json, checkpoint.bin).
+    #[arg(long)]
+    pub run: PathBuf,
+    /// The flash image to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Camera intrinsics at network resolution, continuous pixel coordinates
+    /// (top-left pixel centre at 0.5, 0.5): fx,fy,cx,cy. Default: the run's
+    /// first training sequence's calibration, scaled to the network size.
+    #[arg(long, value_name = "FX,FY,CX,CY")]
+    pub intrinsics: Option<String>,
+    /// Dataset root to read the training sequence's calibration from, instead
+    /// of the `data` path recorded in the run's config.json (which is relative
+    /// to where `dpvo train` ran when it was given relative).
+    #[arg(long, value_name = "DIR")]
+    pub data: Option<PathBuf>,
+    /// Print the report as one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Options of [`export_run`].
+#[derive(Debug, Clone, Default)]
+pub struct ExportOptions {
+    /// Intrinsics to store instead of the training data's (network resolution,
+    /// continuous coordinates).
+    pub intrinsics: Option<Intrinsics>,
+    /// Dataset root replacing the run config's `data` when reading the calibration.
+    pub data: Option<PathBuf>,
+}
+
+/// Quantisation counts of one tensor or a whole image.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct QuantStats {
+    /// Values.
+    pub values: usize,
+    /// Nonzero values.
+    pub nonzero: usize,
+    /// `|w| > 65504`, saturated to `±65504`.
+    pub overflow: usize,
+    /// Nonzero values that became `±0`.
+    pub underflow_to_zero: usize,
+    /// Nonzero values that became f16 subnormals.
+    pub underflow_to_subnormal: usize,
+    /// Nonzero values with relative rounding error above [`REL_PRECISION`].
+    pub lost_precision: usize,
+    /// Largest `|w|` (f32, before rounding).
+    pub max_abs: f32,
+    /// Largest relative rounding error over all nonzero values.
+    pub max_rel_err: f64,
+    /// Largest relative rounding error over the values whose f16 is normal and
+    /// not saturated (at most 2⁻¹¹).
+    pub max_rel_err_normal: f64,
+    /// Mean relative rounding error over the nonzero values.
+    pub mean_rel_err: f64,
+}
+
+impl QuantStats {
+    /// Whether any value overflowed, underflowed or lost precision.
+    pub fn flagged(&self) -> bool {
+        self.overflow + self.underflow_to_zero + self.underflow_to_subnormal + self.lost_precision > 0
+    }
+
+    /// Adds `o`'s counts to these.
+    pub fn merge(&mut self, o: &QuantStats) {
+        let n = self.nonzero + o.nonzero;
+        if n > 0 {
+            self.mean_rel_err = (self.mean_rel_err * self.nonzero as f64 + o.mean_rel_err * o.nonzero as f64) / n as f64;
+        }
+        self.values += o.values;
+        self.nonzero = n;
+        self.overflow += o.overflow;
+        self.underflow_to_zero += o.underflow_to_zero;
+        self.underflow_to_subnormal += o.underflow_to_subnormal;
+        self.lost_precision += o.lost_precision;
+        self.max_abs = self.max_abs.max(o.max_abs);
+        self.max_rel_err = self.max_rel_err.max(o.max_rel_err);
+        self.max_rel_err_normal = self.max_rel_err_normal.max(o.max_rel_err_normal);
+    }
+}
+
+/// f16 of `w`: round to nearest even, saturating at `±65504`.
+pub fn to_f16(w: f32) -> f16 {
+    if w.abs() > F16_MAX {
+        f16::from_f32(F16_MAX.copysign(w))
+    } else {
+        f16::from_f32(w)
+    }
+}
+
+/// Quantises `values` to f16 ([`to_f16`]) with their statistics; `Err` with the
+/// number of non-finite values when there are any.
+pub fn quantise(values: &[f32]) -> Result<(Vec<f16>, QuantStats), usize> {
+    let bad = values.iter().filter(|v| !v.is_finite()).count();
+    if bad > 0 {
+        return Err(bad);
+    }
+    let mut s = QuantStats { values: values.len(), ..QuantStats::default() };
+    let mut sum_rel = 0.0f64;
+    let q: Vec<f16> = values
+        .iter()
+        .map(|&w| {
+            let h = to_f16(w);
+            s.max_abs = s.max_abs.max(w.abs());
+            if w != 0.0 {
+                s.nonzero += 1;
+                let rel = ((h.to_f32() as f64 - w as f64) / w as f64).abs();
+                sum_rel += rel;
+                s.max_rel_err = s.max_rel_err.max(rel);
+                let saturated = w.abs() > F16_MAX;
+                if saturated {
+                    s.overflow += 1;
+                } else if !h.is_normal() && h.to_f32() != 0.0 {
+                    s.underflow_to_subnormal += 1;
+                } else if h.to_f32() == 0.0 {
+                    s.underflow_to_zero += 1;
+                } else {
+                    s.max_rel_err_normal = s.max_rel_err_normal.max(rel);
+                }
+                if rel > REL_PRECISION {
+                    s.lost_precision += 1;
+                }
+            }
+            h
+        })
+        .collect();
+    if s.nonzero > 0 {
+        s.mean_rel_err = sum_rel / s.nonzero as f64;
+    }
+    Ok((q, s))
+}
+
+/// One tensor's line in the report.
+#[derive(Debug, Clone, Serialize)]
+pub struct TensorReport {
+    /// `DepthNet` or `PoseNet`.
+    pub net: &'static str,
+    /// The core's tensor name, e.g. `depth.enc.stem.weight`.
+    pub name: String,
+    /// Dims.
+    pub dims: Vec<usize>,
+    /// Its quantisation.
+    pub stats: QuantStats,
+}
+
+/// One network's part of the image.
+#[derive(Debug, Clone, Serialize)]
+pub struct NetReport {
+    /// Tensors.
+    pub tensors: usize,
+    /// Parameters (values).
+    pub params: usize,
+    /// Arena bytes the core needs to run it (as in the image header).
+    pub arena_bytes: usize,
+    /// Quantisation over all its tensors.
+    pub quantisation: QuantStats,
+}
+
+/// Where the stored intrinsics came from and what they are.
+#[derive(Debug, Clone, Serialize)]
+pub struct IntrinsicsReport {
+    /// fx, network pixels.
+    pub fx: f32,
+    /// fy, network pixels.
+    pub fy: f32,
+    /// cx, continuous coordinates.
+    pub cx: f32,
+    /// cy, continuous coordinates.
+    pub cy: f32,
+    /// `--intrinsics`, or the sequence directory whose calibration was scaled.
+    pub source: String,
+}
+
+/// What `dpvo export` did.
+#[derive(Debug, Clone, Serialize)]
+pub struct ExportReport {
+    /// The run directory.
+    pub run: String,
+    /// The image written.
+    pub out: String,
+    /// Image bytes.
+    pub bytes: usize,
+    /// The header's CRC-32, `0x…`.
+    pub crc32: String,
+    /// Preset name of the spec.
+    pub preset: String,
+    /// Network input width.
+    pub width: u16,
+    /// Network input height.
+    pub height: u16,
+    /// The stored intrinsics.
+    pub intrinsics: IntrinsicsReport,
+    /// DepthNet's tensors.
+    pub depth: NetReport,
+    /// PoseNet's tensors.
+    pub pose: NetReport,
+    /// Quantisation over every tensor.
+    pub quantisation: QuantStats,
+    /// The threshold of `lost_precision`.
+    pub rel_precision_threshold: f64,
+    /// How each case is handled.
+    pub handling: Handling,
+    /// Tensors with overflowed, underflowed or imprecise values (all of them).
+    pub flagged_tensors: Vec<TensorReport>,
+    /// The tensor with the largest relative rounding error (normal range).
+    pub worst_tensor: Option<String>,
+}
+
+/// How quantisation problems are handled (fixed; stated in the report).
+#[derive(Debug, Clone, Serialize)]
+pub struct Handling {
+    /// Overflow.
+    pub overflow: &'static str,
+    /// Underflow.
+    pub underflow: &'static str,
+    /// Lost precision.
+    pub lost_precision: &'static str,
+}
+
+const HANDLING: Handling = Handling {
+    overflow: "saturated to +-65504",
+    underflow: "rounded to nearest even (kept as f16 subnormal or zero)",
+    lost_precision: "rounded to nearest even (reported only)",
+};
+
+/// Parses `--intrinsics fx,fy,cx,cy`.
+pub fn parse_intrinsics(s: &str) -> CliResult<Intrinsics> {
+    let bad = |why: &str| CliError::usage(format!("--intrinsics {s:?}: {why} (expected fx,fy,cx,cy in network pixels)"));
+    let v: Vec<f32> = s.split(',').map(|p| p.trim().parse::<f32>()).collect::<Result<_, _>>().map_err(|_| bad("not four numbers"))?;
+    if v.len() != 4 {
+        return Err(bad("not four numbers"));
+    }
+    if v.iter().any(|x| !x.is_finite()) || v[0] <= 0.0 || v[1] <= 0.0 {
+        return Err(bad("focal lengths must be positive and all values finite"));
+    }
+    Ok(Intrinsics { fx: v[0], fy: v[1], cx: v[2], cy: v[3] })
+}
+
+/// The training data's intrinsics at network resolution (continuous coordinates).
+fn data_intrinsics(config: &crate::train::TrainConfig, data: Option<&Path>, spec: &NetSpec) -> CliResult<IntrinsicsReport> {
+    let seq = config.sequences.first().ok_or_else(|| {
+        CliError::usage("the run's config.json names no training sequence; pass --intrinsics fx,fy,cx,cy")
+    })?;
+    let size = (spec.width as u32, spec.height as u32);
+    let root = data.unwrap_or(&config.data);
+    let s = crate::data::kitti::Sequence::open(root, seq, size).map_err(|e| {
+        CliError::Input(format!(
+            "{e} (the intrinsics come from the run's first training sequence; if its data is elsewhere pass --data DIR, or --intrinsics fx,fy,cx,cy)"
+        ))
+    })?;
+    let k = s.intrinsics();
+    debug_assert_eq!((k.width, k.height), size);
+    let c = crate::warp::Camera::from_index_intrinsics(&k);
+    Ok(IntrinsicsReport {
+        fx: c.fx,
+        fy: c.fy,
+        cx: c.cx,
+        cy: c.cy,
+        source: format!("{} (calibration scaled to {}x{})", s.dir().display(), size.0, size.1),
+    })
+}
+
+fn internal(e: impl std::fmt::Display) -> CliError {
+    CliError::Internal(anyhow::anyhow!("{e}"))
+}
+
+/// One net's folded, checked and quantised tensors.
+struct NetTensors {
+    folded: Vec<FoldedTensor>,
+    quantised: Vec<Vec<f16>>,
+    stats: Vec<QuantStats>,
+}
+
+fn prepare(net: Net, tensors: Vec<FoldedTensor>, spec: &NetSpec, ckpt: &Path) -> CliResult<NetTensors> {
+    let program = Program::build(spec, net).map_err(|e| internal(format!("building the core program: {e:?}")))?;
+    check_against_program(&tensors, &program).map_err(|e| internal(format!("the model does not match the core's program: {e}")))?;
+    let mut quantised = Vec::with_capacity(tensors.len());
+    let mut stats = Vec::with_capacity(tensors.len());
+    for t in &tensors {
+        let (q, s) = quantise(&t.data).map_err(|n| {
+            CliError::input(ckpt, format!("tensor {} holds {n} non-finite values (the run diverged); nothing exported", t.name))
+        })?;
+        quantised.push(q);
+        stats.push(s);
+    }
+    Ok(NetTensors { folded: tensors, quantised, stats })
+}
+
+/// Exports `run` as a flash image to `out` (see the module docs).
+pub fn export_run(run: &Path, out: &Path, opts: &ExportOptions) -> CliResult<ExportReport> {
+    if !run.is_dir() {
+        return Err(CliError::input(run, "no such run directory"));
+    }
+    let ckpt = run.join("checkpoint.bin");
+    if !ckpt.is_file() {
+        return Err(CliError::input(&ckpt, "no checkpoint in the run directory (has `dpvo train` saved one?)"));
+    }
+    let device = Device::flex();
+    let (config, nets) = load_run(run, &device)?;
+    let spec = config.spec.to_spec().map_err(|e| CliError::input(run.join("config.json"), e))?;
+    let intrinsics = match opts.intrinsics {
+        Some(k) => IntrinsicsReport { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy, source: "--intrinsics".to_string() },
+        None => data_intrinsics(&config, opts.data.as_deref(), &spec)?,
+    };
+    let k = Intrinsics { fx: intrinsics.fx, fy: intrinsics.fy, cx: intrinsics.cx, cy: intrinsics.cy };
+
+    let depth = prepare(Net::Depth, folded_tensors(&nets.depth.export_layers()), &spec, &ckpt)?;
+    let pose = prepare(Net::Pose, folded_tensors(&nets.pose.export_layers()), &spec, &ckpt)?;
+
+    let len = image_len(&spec).map_err(|e| internal(format!("image length: {e:?}")))?;
+    // The writer wants a 2-byte aligned start: over-allocate one byte and skip to it.
+    let mut buf = vec![0u8; len + 1];
+    let off = buf.as_ptr() as usize % 2;
+    let bytes = &mut buf[off..off + len];
+    let fill = |net: Net, i: usize, _desc: &dpvo_core::graph::TensorDesc, dst: &mut [f16]| {
+        let src = match net {
+            Net::Depth => &depth.quantised[i],
+            Net::Pose => &pose.quantised[i],
+        };
+        // Lengths were checked against the program by `check_against_program`.
+        dst.copy_from_slice(src);
+    };
+    let written = write_image(&spec, k, fill, bytes).map_err(|e| internal(format!("writing the image: {e:?}")))?;
+    let bytes = &bytes[..written];
+
+    // Read it back the way the device does.
+    let img = FlashImage::new_checked(bytes).map_err(|e| internal(format!("the written image fails the core's checks: {e:?}")))?;
+    if img.spec() != &spec {
+        return Err(internal("the written image's spec differs from the run's"));
+    }
+    for (net, t) in [(Net::Depth, &depth), (Net::Pose, &pose)] {
+        for (i, q) in t.quantised.iter().enumerate() {
+            let back = img.tensor(net, i).ok_or_else(|| internal(format!("tensor {i} missing from the image")))?;
+            if back.iter().map(|v| v.to_bits()).ne(q.iter().map(|v| v.to_bits())) {
+                return Err(internal(format!("tensor {} reads back differently", t.folded[i].name)));
+            }
+        }
+    }
+    let crc = u32::from_le_bytes(bytes[dpvo_core::flash_image::CRC_RANGE].try_into().expect("4 bytes"));
+    write_atomic(out, bytes).map_err(|e| CliError::input(out, format!("cannot write the flash image: {e:#}")))?;
+
+    let net_report = |t: &NetTensors, net: Net| {
+        let mut q = QuantStats::default();
+        t.stats.iter().for_each(|s| q.merge(s));
+        NetReport {
+            tensors: t.folded.len(),
+            params: t.folded.iter().map(|f| f.data.len()).sum(),
+            arena_bytes: img.arena_bytes(net),
+            quantisation: q,
+        }
+    };
+    let depth_r = net_report(&depth, Net::Depth);
+    let pose_r = net_report(&pose, Net::Pose);
+    let mut total = depth_r.quantisation.clone();
+    total.merge(&pose_r.quantisation);
+    let all = || {
+        [("DepthNet", &depth), ("PoseNet", &pose)]
+            .into_iter()
+            .flat_map(|(n, t)| t.folded.iter().zip(&t.stats).map(move |(f, s)| (n, f, s)))
+    };
+    let flagged_tensors = all()
+        .filter(|(_, _, s)| s.flagged())
+        .map(|(net, f, s)| TensorReport { net, name: f.name.clone(), dims: f.dims.clone(), stats: s.clone() })
+        .collect();
+    let worst_tensor = all()
+        .filter(|(_, _, s)| s.nonzero > 0)
+        .max_by(|a, b| a.2.max_rel_err_normal.total_cmp(&b.2.max_rel_err_normal))
+        .map(|(_, f, _)| f.name.clone());
+    Ok(ExportReport {
+        run: run.display().to_string(),
+        out: out.display().to_string(),
+        bytes: written,
+        crc32: format!("0x{crc:08x}"),
+        preset: spec.preset.name().to_string(),
+        width: spec.width,
+        height: spec.height,
+        intrinsics,
+        depth: depth_r,
+        pose: pose_r,
+        quantisation: total,
+        rel_precision_threshold: REL_PRECISION,
+        handling: HANDLING,
+        flagged_tensors,
+        worst_tensor,
+    })
+}
+
+fn stats_line(s: &QuantStats) -> String {
+    format!(
+        "overflow {} (saturated), underflow {} to zero + {} to subnormal, rel. error > {:e}: {}; max |w| {:.4e}, rel. error max {:.3e} (normal range {:.3e}), mean {:.3e}",
+        s.overflow,
+        s.underflow_to_zero,
+        s.underflow_to_subnormal,
+        REL_PRECISION,
+        s.lost_precision,
+        s.max_abs,
+        s.max_rel_err,
+        s.max_rel_err_normal,
+        s.mean_rel_err
+    )
+}
+
+impl ExportReport {
+    /// The human-readable report (several lines).
+    pub fn text(&self) -> String {
+        let mut t = String::new();
+        let _ = writeln!(t, "dpvo export: {} -> {}", self.run, self.out);
+        let _ = writeln!(t, "  network: {} {}x{}", self.preset, self.width, self.height);
+        let k = &self.intrinsics;
+        let _ = writeln!(
+            t,
+            "  intrinsics (network pixels, continuous coordinates): fx {} fy {} cx {} cy {}, from {}",
+            k.fx, k.fy, k.cx, k.cy, k.source
+        );
+        for (name, n) in [("DepthNet", &self.depth), ("PoseNet", &self.pose)] {
+            let _ = writeln!(t, "  {name}: {} tensors, {} parameters, arena {} bytes", n.tensors, n.params, n.arena_bytes);
+            let _ = writeln!(t, "    f16: {}", stats_line(&n.quantisation));
+        }
+        let q = &self.quantisation;
+        let _ = writeln!(
+            t,
+            "  quantisation to f16 (round to nearest even) of {} values ({} nonzero): {}",
+            q.values,
+            q.nonzero,
+            stats_line(q)
+        );
+        let _ = writeln!(
+            t,
+            "  handling: overflow {}; underflow {}; lost precision {}",
+            self.handling.overflow, self.handling.underflow, self.handling.lost_precision
+        );
+        if self.flagged_tensors.is_empty() {
+            let _ = writeln!(t, "  no tensor has overflowed, underflowed or imprecise values");
+        } else {
+            let _ = writeln!(t, "  tensors with flagged values: {}", self.flagged_tensors.len());
+            const SHOWN: usize = 12;
+            for f in self.flagged_tensors.iter().take(SHOWN) {
+                let s = &f.stats;
+                let _ = writeln!(
+                    t,
+                    "    {} {:?}: overflow {}, underflow {}+{}, imprecise {} of {}",
+                    f.name, f.dims, s.overflow, s.underflow_to_zero, s.underflow_to_subnormal, s.lost_precision, s.values
+                );
+            }
+            if self.flagged_tensors.len() > SHOWN {
+                let _ = writeln!(t, "    ... {} more (all in --json)", self.flagged_tensors.len() - SHOWN);
+            }
+        }
+        if let Some(w) = &self.worst_tensor {
+            let _ = writeln!(t, "  largest normal-range rounding error in {w}");
+        }
+        let _ = write!(t, "  wrote {} bytes, CRC-32 {}", self.bytes, self.crc32);
+        t
+    }
+}
+
+/// `dpvo export`.
+pub fn run(args: &ExportArgs) -> CliResult {
+    let opts = ExportOptions {
+        intrinsics: args.intrinsics.as_deref().map(parse_intrinsics).transpose()?,
+        data: args.data.clone(),
+    };
+    let report = export_run(&args.run, &args.out, &opts)?;
+    eprintln!("{}", report.text());
+    if args.json {
+        println!("{}", serde_json::to_string(&report).map_err(internal)?);
+    }
+    Ok(())
+}

@@ -1,0 +1,256 @@
+//! The training configuration, saved as `RUN/config.json`.
+
+use std::path::PathBuf;
+
+use dpvo_core::spec::{Preset, RotationParam, UpsampleMode};
+use dpvo_core::NetSpec;
+use serde::{Deserialize, Serialize};
+
+/// Loss weights and parameters.
+///
+/// Defaults and where they come from:
+/// - `photometric` 1.0, `smoothness` 0.1, `geometry` 0.5, `ssim_alpha` 0.85:
+///   SC-SfMLearner (Bian et al. 2019), whose geometry-consistency and
+///   occlusion-aware photometric terms the paper builds on;
+/// - `cycle_rotation` 1e-3, `cycle_translation` 1e-2: the rotation and
+///   translation cycle-consistency weights of Gordon et al. 2019 ("Depth from
+///   videos in the wild"), whose normalised form [`crate::loss::cycle_consistency`] uses;
+/// - `d_n` 0.15 (in units of `D_diff = |a − b|/(a + b)`, i.e. depths within a
+///   factor ≈ 1.35 of each other count as the same surface), `residual_sparsity`
+///   0.1 and `residual_smoothness` 0.1: our choice (the paper gives no numbers);
+/// - `weight_photo_by_geometry` true: SC-SfMLearner's `1 − D_diff` weighting of
+///   the photometric error.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct LossConfig {
+    /// Weight of the occlusion-aware photometric loss.
+    pub photometric: f32,
+    /// Weight of the edge-aware disparity smoothness.
+    pub smoothness: f32,
+    /// Weight of the scale-aware geometry consistency.
+    pub geometry: f32,
+    /// Weight of the rotation cycle consistency.
+    pub cycle_rotation: f32,
+    /// Weight of the translation-field cycle consistency.
+    pub cycle_translation: f32,
+    /// Weight of the residual-translation sparsity prior.
+    pub residual_sparsity: f32,
+    /// Weight of the residual-translation smoothness prior.
+    pub residual_smoothness: f32,
+    /// SSIM share α of the photometric error.
+    pub ssim_alpha: f32,
+    /// Neighbourhood distance of the occlusion mask (relative, see [`crate::loss::occlusion_mask`]).
+    pub d_n: f32,
+    /// Apply the occlusion mask (off for the `no-occlusion` ablation).
+    pub occlusion_mask: bool,
+    /// Weight the photometric error by `1 − D_diff`.
+    pub weight_photo_by_geometry: bool,
+}
+
+impl Default for LossConfig {
+    fn default() -> Self {
+        LossConfig {
+            photometric: 1.0,
+            smoothness: 0.1,
+            geometry: 0.5,
+            cycle_rotation: 1e-3,
+            cycle_translation: 1e-2,
+            residual_sparsity: 0.1,
+            residual_smoothness: 0.1,
+            ssim_alpha: 0.85,
+            d_n: 0.15,
+            occlusion_mask: true,
+            weight_photo_by_geometry: true,
+        }
+    }
+}
+
+/// The network spec in JSON form (every field of [`NetSpec`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SpecConfig {
+    /// `paper`, `edge`, `tiny` or `custom`.
+    pub preset: String,
+    /// Input width.
+    pub width: u16,
+    /// Input height.
+    pub height: u16,
+    /// DepthNet encoder widths.
+    pub enc_widths: [u16; 5],
+    /// DepthNet decoder widths.
+    pub dec_widths: [u16; 5],
+    /// PoseNet encoder widths.
+    pub pose_widths: [u16; 5],
+    /// PoseNet residual decoder widths.
+    pub pose_dec_widths: [u16; 5],
+    /// DE reduction ratio.
+    pub de_reduction: u8,
+    /// DE minimum hidden units.
+    pub de_min_hidden: u8,
+    /// DE modules present.
+    pub de_modules: bool,
+    /// Residual translation decoder present.
+    pub residual_field: bool,
+    /// `nearest` or `bilinear`.
+    pub upsample: String,
+    /// Depth scale.
+    pub depth_scale: f32,
+    /// Depth offset.
+    pub depth_offset: f32,
+    /// Input mean.
+    pub input_mean: f32,
+    /// Input std.
+    pub input_std: f32,
+}
+
+impl From<&NetSpec> for SpecConfig {
+    fn from(s: &NetSpec) -> Self {
+        SpecConfig {
+            preset: s.preset.name().to_string(),
+            width: s.width,
+            height: s.height,
+            enc_widths: s.enc_widths,
+            dec_widths: s.dec_widths,
+            pose_widths: s.pose_widths,
+            pose_dec_widths: s.pose_dec_widths,
+            de_reduction: s.de_reduction,
+            de_min_hidden: s.de_min_hidden,
+            de_modules: s.de_modules,
+            residual_field: s.residual_field,
+            upsample: match s.upsample {
+                UpsampleMode::Nearest => "nearest",
+                UpsampleMode::Bilinear => "bilinear",
+            }
+            .to_string(),
+            depth_scale: s.depth_scale,
+            depth_offset: s.depth_offset,
+            input_mean: s.input_mean,
+            input_std: s.input_std,
+        }
+    }
+}
+
+impl SpecConfig {
+    /// The [`NetSpec`], validated.
+    pub fn to_spec(&self) -> Result<NetSpec, String> {
+        let preset = Preset::from_name(&self.preset).unwrap_or(Preset::Custom);
+        let upsample = match self.upsample.as_str() {
+            "nearest" => UpsampleMode::Nearest,
+            "bilinear" => UpsampleMode::Bilinear,
+            other => return Err(format!("unknown upsample mode {other:?}")),
+        };
+        let spec = NetSpec {
+            preset,
+            width: self.width,
+            height: self.height,
+            enc_widths: self.enc_widths,
+            dec_widths: self.dec_widths,
+            pose_widths: self.pose_widths,
+            pose_dec_widths: self.pose_dec_widths,
+            de_reduction: self.de_reduction,
+            de_min_hidden: self.de_min_hidden,
+            de_modules: self.de_modules,
+            residual_field: self.residual_field,
+            upsample,
+            rotation: RotationParam::AxisAngle,
+            depth_scale: self.depth_scale,
+            depth_offset: self.depth_offset,
+            input_mean: self.input_mean,
+            input_std: self.input_std,
+        };
+        spec.validate().map_err(|e| format!("invalid network spec: {e:?}"))?;
+        Ok(spec)
+    }
+}
+
+/// Everything a run is made of.
+///
+/// `batch` 4 and `lr` 5e-4 for `tiny` on CPU: the paper trains with batch 8 and
+/// 1e-3 on a GPU; on 2 CPU cores a step costs about linearly in the batch, so
+/// batch 4 gives twice the updates per hour, and the learning rate follows the
+/// linear scaling rule (Goyal et al. 2017): 1e-3 · 4/8.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// Networks.
+    pub spec: SpecConfig,
+    /// Dataset root (KITTI layout).
+    pub data: PathBuf,
+    /// Training sequences.
+    pub sequences: Vec<String>,
+    /// Validation sequences (held out).
+    pub val_sequences: Vec<String>,
+    /// Snippets per step.
+    pub batch: usize,
+    /// Adam learning rate (constant).
+    pub lr: f64,
+    /// Adam β1.
+    pub beta1: f32,
+    /// Adam β2.
+    pub beta2: f32,
+    /// Adam ε.
+    pub adam_eps: f32,
+    /// Seed of the initial weights, the data order and the augmentation.
+    pub seed: u64,
+    /// Frame distance inside a snippet `[i − s, i, i + s]`.
+    pub snippet_stride: usize,
+    /// Probability of flipping a snippet horizontally.
+    pub flip_prob: f64,
+    /// Brightness factor range: network inputs × U(1 − b, 1 + b), clamped to [0, 1].
+    pub brightness: f64,
+    /// Losses.
+    pub loss: LossConfig,
+    /// Steps between checkpoints.
+    pub checkpoint_every: u64,
+    /// Steps between validations (0: only at the end).
+    pub val_every: u64,
+    /// Most frames per validation sequence used for depth metrics.
+    pub val_depth_frames: usize,
+    /// The ablation this run is (`none`, `no-occlusion`, `no-geometry`, `no-de`).
+    pub ablation: String,
+    /// Compute device (`flex`, or `wgpu` / `cuda` when built with those features).
+    pub device: String,
+}
+
+impl TrainConfig {
+    /// A configuration with the documented defaults for `spec` and `data`.
+    pub fn new(spec: &NetSpec, data: PathBuf, sequences: Vec<String>) -> TrainConfig {
+        TrainConfig {
+            spec: SpecConfig::from(spec),
+            data,
+            sequences,
+            val_sequences: Vec::new(),
+            batch: 4,
+            lr: 5e-4,
+            beta1: 0.9,
+            beta2: 0.999,
+            adam_eps: 1e-8,
+            seed: 1,
+            snippet_stride: 1,
+            flip_prob: 0.5,
+            brightness: 0.2,
+            loss: LossConfig::default(),
+            checkpoint_every: 200,
+            val_every: 500,
+            val_depth_frames: 60,
+            ablation: "none".to_string(),
+            device: "flex".to_string(),
+        }
+    }
+
+    /// Applies an ablation: `no-occlusion` (no occlusion mask), `no-geometry`
+    /// (no geometry-consistency term and no `1 − D_diff` weighting), `no-de`
+    /// (networks without DE modules).
+    pub fn apply_ablation(&mut self, name: &str) -> Result<(), String> {
+        match name {
+            "none" => {}
+            "no-occlusion" => self.loss.occlusion_mask = false,
+            "no-geometry" => {
+                self.loss.geometry = 0.0;
+                self.loss.weight_photo_by_geometry = false;
+            }
+            "no-de" => self.spec.de_modules = false,
+            other => return Err(format!("unknown ablation {other:?} (expected no-occlusion, no-geometry or no-de)")),
+        }
+        self.ablation = name.to_string();
+        Ok(())
+    }
+}

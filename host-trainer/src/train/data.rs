@@ -1,0 +1,195 @@
+//! Training snippets: frames of KITTI-layout sequences held in memory, a
+//! seeded order and augmentation that are pure functions of `(seed, step)`.
+//!
+//! Sample `k` of the whole run (step `k / B`, slot `k % B`) is snippet
+//! `perm_e[k mod N]` of epoch `e = k / N`, where `perm_e` is a Fisher–Yates
+//! shuffle from `SplitMix64(hash(seed, e))`; its flip and brightness come from
+//! `SplitMix64(hash(seed, AUG, k))`. No generator state is carried from step to
+//! step, so a resumed run (which restores the step counter) sees exactly the
+//! batches, in exactly the order, of an uninterrupted one.
+//!
+//! Augmentation: with probability `flip_prob` all three frames are flipped
+//! horizontally and the camera's principal point becomes `cx' = W − cx`
+//! (continuous coordinates, [`crate::warp::Camera::flipped`]); the motions the
+//! networks predict are then those of the mirrored world, consistent with the
+//! mirrored images, so nothing else changes. Brightness multiplies the three
+//! network inputs by one factor `U(1 − b, 1 + b)` (clamped to [0, 1]); the
+//! losses compare the un-brightened frames, so the photometric terms see the
+//! real images.
+
+use std::path::Path;
+
+use burn::tensor::{Device, Tensor};
+
+use crate::data::rng::{hash, unit, SplitMix64};
+use crate::data::{DataError, Sequence};
+use crate::warp::{BatchCamera, Camera};
+
+const AUG: u64 = 0xa06;
+const ORDER: u64 = 0x0de7;
+
+/// One sequence's frames (RGB8, HWC) and camera.
+#[derive(Debug)]
+pub struct LoadedSequence {
+    /// The reader.
+    pub seq: Sequence,
+    /// Frames at network resolution, RGB8 HWC.
+    pub frames: Vec<Vec<u8>>,
+    /// Camera at network resolution (continuous coordinates).
+    pub camera: Camera,
+}
+
+impl LoadedSequence {
+    /// Opens `root/sequences/name` at `(w, h)` and reads every frame.
+    pub fn load(root: &Path, name: &str, size: (u32, u32)) -> Result<LoadedSequence, DataError> {
+        let seq = Sequence::open(root, name, size)?;
+        let frames = (0..seq.len()).map(|i| seq.frame_rgb8(i)).collect::<Result<Vec<_>, _>>()?;
+        let camera = Camera::from_index_intrinsics(&seq.intrinsics());
+        Ok(LoadedSequence { seq, frames, camera })
+    }
+}
+
+/// A batch, ready for the networks.
+#[derive(Debug, Clone)]
+pub struct Batch {
+    /// Previous frames in `[0, 1]`, `[B, 3, H, W]` (what the losses compare).
+    pub prev: Tensor<4>,
+    /// Target frames.
+    pub target: Tensor<4>,
+    /// Next frames.
+    pub next: Tensor<4>,
+    /// Brightness-augmented previous frames (network input, before normalisation).
+    pub prev_in: Tensor<4>,
+    /// Brightness-augmented target frames.
+    pub target_in: Tensor<4>,
+    /// Brightness-augmented next frames.
+    pub next_in: Tensor<4>,
+    /// Per-sample cameras (flip applied).
+    pub cameras: Vec<Camera>,
+    /// The batch cameras as tensors.
+    pub cam: BatchCamera,
+}
+
+/// The training set: every snippet of every sequence.
+#[derive(Debug)]
+pub struct SnippetSet {
+    /// Sequences.
+    pub sequences: Vec<LoadedSequence>,
+    /// `(sequence, [prev, target, next])`.
+    pub snippets: Vec<(usize, [usize; 3])>,
+    width: usize,
+    height: usize,
+    seed: u64,
+    flip_prob: f64,
+    brightness: f64,
+    cached_epoch: Option<(u64, Vec<usize>)>,
+}
+
+impl SnippetSet {
+    /// The snippets of `sequences` with frame distance `stride`.
+    pub fn new(sequences: Vec<LoadedSequence>, stride: usize, size: (usize, usize), seed: u64, flip_prob: f64, brightness: f64) -> SnippetSet {
+        let mut snippets = Vec::new();
+        for (k, s) in sequences.iter().enumerate() {
+            snippets.extend(s.seq.snippets(stride).into_iter().map(|t| (k, t)));
+        }
+        SnippetSet {
+            sequences,
+            snippets,
+            width: size.0,
+            height: size.1,
+            seed,
+            flip_prob,
+            brightness,
+            cached_epoch: None,
+        }
+    }
+
+    /// Number of snippets.
+    pub fn len(&self) -> usize {
+        self.snippets.len()
+    }
+
+    /// Whether there is no snippet.
+    pub fn is_empty(&self) -> bool {
+        self.snippets.is_empty()
+    }
+
+    fn permutation(&mut self, epoch: u64) -> &[usize] {
+        if self.cached_epoch.as_ref().is_none_or(|(e, _)| *e != epoch) {
+            let n = self.snippets.len();
+            let mut p: Vec<usize> = (0..n).collect();
+            let mut rng = SplitMix64::new(hash(&[self.seed, ORDER, epoch]));
+            for i in (1..n).rev() {
+                let j = (rng.next_u64() % (i as u64 + 1)) as usize;
+                p.swap(i, j);
+            }
+            self.cached_epoch = Some((epoch, p));
+        }
+        &self.cached_epoch.as_ref().expect("just set").1
+    }
+
+    /// The snippet index and augmentation `(flip, brightness)` of global sample `k`.
+    pub fn sample(&mut self, k: u64) -> (usize, bool, f32) {
+        let n = self.snippets.len() as u64;
+        let idx = self.permutation(k / n)[(k % n) as usize];
+        let mut rng = SplitMix64::new(hash(&[self.seed, AUG, k]));
+        let flip = unit(rng.next_u64()) < self.flip_prob;
+        let bright = 1.0 + (2.0 * unit(rng.next_u64()) - 1.0) * self.brightness;
+        (idx, flip, bright as f32)
+    }
+
+    /// The batch of step `step` (`batch` samples).
+    pub fn batch(&mut self, step: u64, batch: usize, device: &Device) -> Batch {
+        let (w, h) = (self.width, self.height);
+        let hw = w * h;
+        let mut planes: [Vec<f32>; 3] = Default::default();
+        let mut planes_in: [Vec<f32>; 3] = Default::default();
+        let mut cameras = Vec::with_capacity(batch);
+        for slot in 0..batch {
+            let (idx, flip, bright) = self.sample(step * batch as u64 + slot as u64);
+            let (s, frames) = self.snippets[idx];
+            let seq = &self.sequences[s];
+            cameras.push(if flip { seq.camera.flipped(w) } else { seq.camera });
+            for (f, &fi) in frames.iter().enumerate() {
+                let px = &seq.frames[fi];
+                let base = planes[f].len();
+                planes[f].resize(base + 3 * hw, 0.0);
+                for y in 0..h {
+                    for x in 0..w {
+                        let sx = if flip { w - 1 - x } else { x };
+                        let p = &px[3 * (y * w + sx)..3 * (y * w + sx) + 3];
+                        for c in 0..3 {
+                            planes[f][base + c * hw + y * w + x] = p[c] as f32 / 255.0;
+                        }
+                    }
+                }
+                planes_in[f].extend(planes[f][base..].iter().map(|v| (v * bright).clamp(0.0, 1.0)));
+            }
+        }
+        let t = |v: Vec<f32>| Tensor::<1>::from_floats(v.as_slice(), device).reshape([batch, 3, h, w]);
+        let [p, tg, n] = planes;
+        let [pi, ti, ni] = planes_in;
+        Batch {
+            prev: t(p),
+            target: t(tg),
+            next: t(n),
+            prev_in: t(pi),
+            target_in: t(ti),
+            next_in: t(ni),
+            cam: BatchCamera::new(&cameras, device),
+            cameras,
+        }
+    }
+}
+
+/// A frame (RGB8 HWC) as a `[1, 3, H, W]` tensor in `[0, 1]`.
+pub fn frame_tensor(px: &[u8], w: usize, h: usize, device: &Device) -> Tensor<4> {
+    let hw = w * h;
+    let mut v = vec![0f32; 3 * hw];
+    for (i, p) in px.chunks_exact(3).enumerate() {
+        for c in 0..3 {
+            v[c * hw + i] = p[c] as f32 / 255.0;
+        }
+    }
+    Tensor::<1>::from_floats(v.as_slice(), device).reshape([1, 3, h, w])
+}

@@ -1,0 +1,210 @@
+//! One training step's losses: both networks on a batch of snippets, the
+//! inverse warps in both directions, and every loss term.
+//!
+//! For a snippet `(p, t, n)` (target `t` in the middle):
+//! - DepthNet runs on all three frames (`D_p`, `D_t`, `D_n`);
+//! - PoseNet runs on `[p, t, n]` (forward motions `T_{t→p}`, `T_{t→n}` with
+//!   their fields over the target's pixels) and, for the backward motions, on
+//!   `[n, p, t]` and `[p, n, t]`, whose "next" slots are `T_{p→t}` and
+//!   `T_{n→t}` with fields over the source's pixels — one batched call;
+//! - each source is warped into the target and the target into each source
+//!   (four directions): photometric error (L1 + SSIM) on pixels in view and kept
+//!   by the occlusion mask, weighted by `1 − D_diff`; geometry consistency
+//!   `D_diff` on pixels in view;
+//! - cycle consistency pairs each forward motion with its backward motion, the
+//!   backward field sampled at the forward projections, occlusion-masked;
+//! - edge-aware smoothness on the three disparities; the residual prior on the
+//!   four residual fields.
+
+use burn::module::Module;
+use burn::tensor::Tensor;
+
+use super::config::LossConfig;
+use super::data::Batch;
+use crate::loss::{cycle_consistency, depth_diff, masked_mean, photometric_error, residual_prior, smoothness, EPS};
+use crate::model::{DepthNet, PoseNet};
+use crate::warp::{inverse_warp, sample, so3_exp, BatchCamera};
+
+/// Both networks, trained together (one optimizer).
+#[derive(Module, Debug)]
+pub struct Nets {
+    /// DepthNet.
+    pub depth: DepthNet,
+    /// PoseNet.
+    pub pose: PoseNet,
+}
+
+/// Names of the logged loss columns, in order (`RUN/losses.csv`).
+pub const TERMS: [&str; 9] = [
+    "total",
+    "photometric",
+    "smoothness",
+    "geometry",
+    "cycle_rotation",
+    "cycle_translation",
+    "residual_sparsity",
+    "residual_smoothness",
+    "kept_fraction",
+];
+
+/// The loss terms of one step (unweighted, except `total`).
+#[derive(Debug, Clone)]
+pub struct LossTerms {
+    /// Weighted sum (what is minimised).
+    pub total: Tensor<1>,
+    /// Occlusion-aware photometric loss (mean over the four directions).
+    pub photometric: Tensor<1>,
+    /// Edge-aware smoothness (mean over the three frames).
+    pub smoothness: Tensor<1>,
+    /// Geometry consistency (mean over the four directions).
+    pub geometry: Tensor<1>,
+    /// Rotation cycle consistency.
+    pub cycle_rotation: Tensor<1>,
+    /// Translation cycle consistency.
+    pub cycle_translation: Tensor<1>,
+    /// Residual-translation sparsity.
+    pub residual_sparsity: Tensor<1>,
+    /// Residual-translation smoothness.
+    pub residual_smoothness: Tensor<1>,
+    /// Fraction of pixels the in-view and occlusion masks keep (diagnostic, no gradient).
+    pub kept_fraction: Tensor<1>,
+}
+
+impl LossTerms {
+    /// The terms in [`TERMS`] order, as f32.
+    pub fn values(&self) -> Vec<f32> {
+        let all = [
+            &self.total,
+            &self.photometric,
+            &self.smoothness,
+            &self.geometry,
+            &self.cycle_rotation,
+            &self.cycle_translation,
+            &self.residual_sparsity,
+            &self.residual_smoothness,
+            &self.kept_fraction,
+        ];
+        let v = Tensor::cat(all.iter().map(|t| (*t).clone().detach()).collect(), 0);
+        v.into_data().try_into_vec_as::<f32>().expect("f32 losses")
+    }
+}
+
+/// One direction `ref ← src`: photometric, geometry, kept fraction, and the
+/// warp's grid and masks for the cycle term.
+struct Direction {
+    photo: Tensor<1>,
+    geo: Tensor<1>,
+    kept: Tensor<1>,
+    grid: Tensor<4>,
+    mask: Tensor<4>,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn direction(ref_img: &Tensor<4>, ref_depth: &Tensor<4>, src_img: &Tensor<4>, src_depth: &Tensor<4>, rot: Tensor<3>, trans: Tensor<4>, cam: &BatchCamera, cfg: &LossConfig) -> Direction {
+    let src = Tensor::cat(vec![src_img.clone(), src_depth.clone()], 1);
+    let w = inverse_warp(src, ref_depth.clone(), rot, trans, cam);
+    let img = w.sampled.clone().narrow(1, 0, 3);
+    let sampled_depth = w.sampled.narrow(1, 3, 1);
+    let diff = depth_diff(w.projected_depth, sampled_depth);
+    let mut mask = w.in_view.clone();
+    if cfg.occlusion_mask {
+        mask = mask * diff.clone().lower_elem(cfg.d_n).float().detach();
+    }
+    let mut pe = photometric_error(ref_img.clone(), img, cfg.ssim_alpha);
+    if cfg.weight_photo_by_geometry {
+        pe = pe * (-diff.clone() + 1.0);
+    }
+    Direction {
+        photo: masked_mean(pe, mask.clone()),
+        geo: masked_mean(diff, w.in_view),
+        kept: mask.clone().mean(),
+        grid: w.grid,
+        mask,
+    }
+}
+
+/// All loss terms of `batch` under `cfg`.
+pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms {
+    let [b, _, _, _] = batch.target.dims();
+    // Depth of all three frames in one call.
+    let imgs_in = Tensor::cat(vec![batch.prev_in.clone(), batch.target_in.clone(), batch.next_in.clone()], 0);
+    let depth = nets.depth.forward_images(imgs_in);
+    let d_p = depth.clone().narrow(0, 0, b);
+    let d_t = depth.clone().narrow(0, b, b);
+    let d_n = depth.narrow(0, 2 * b, b);
+    // Forward [p,t,n], backward [n,p,t] and [p,n,t] in one call.
+    let (pi, ti, ni) = (batch.prev_in.clone(), batch.target_in.clone(), batch.next_in.clone());
+    let first = Tensor::cat(vec![pi.clone(), ni.clone(), pi.clone()], 0);
+    let middle = Tensor::cat(vec![ti.clone(), pi, ni.clone()], 0);
+    let last = Tensor::cat(vec![ni, ti.clone(), ti], 0);
+    let pose = nets.pose.forward_images(first, middle, last, true);
+    let part2 = |t: Tensor<2>, k: usize| t.narrow(0, k * b, b);
+    let part4 = |t: Tensor<4>, k: usize| t.narrow(0, k * b, b);
+    let (r_tp, r_tn) = (part2(pose.rot(0), 0), part2(pose.rot(1), 0));
+    let (r_pt, r_nt) = (part2(pose.rot(1), 1), part2(pose.rot(1), 2));
+    let field0 = pose.translation_field(0);
+    let field1 = pose.translation_field(1);
+    let (t_tp, t_tn) = (part4(field0, 0), part4(field1.clone(), 0));
+    let (t_pt, t_nt) = (part4(field1.clone(), 1), part4(field1, 2));
+    let cam = &batch.cam;
+    let (i_p, i_t, i_n) = (&batch.prev, &batch.target, &batch.next);
+    let dirs = [
+        (direction(i_t, &d_t, i_p, &d_p, so3_exp(r_tp.clone()), t_tp.clone(), cam, cfg), r_tp, t_tp, r_pt.clone(), t_pt.clone()),
+        (direction(i_t, &d_t, i_n, &d_n, so3_exp(r_tn.clone()), t_tn.clone(), cam, cfg), r_tn, t_tn, r_nt.clone(), t_nt.clone()),
+    ];
+    let back = [
+        direction(i_p, &d_p, i_t, &d_t, so3_exp(r_pt), t_pt, cam, cfg),
+        direction(i_n, &d_n, i_t, &d_t, so3_exp(r_nt), t_nt, cam, cfg),
+    ];
+    let mut photo = back[0].photo.clone() + back[1].photo.clone();
+    let mut geo = back[0].geo.clone() + back[1].geo.clone();
+    let mut kept = back[0].kept.clone() + back[1].kept.clone();
+    let mut cyc_r: Option<Tensor<1>> = None;
+    let mut cyc_t: Option<Tensor<1>> = None;
+    for (d, r_fw, t_fw, r_bw, t_bw) in dirs {
+        photo = photo + d.photo;
+        geo = geo + d.geo;
+        kept = kept + d.kept;
+        let [_, _, th, tw] = t_bw.dims();
+        let t_bw_at = if th * tw == 1 { t_bw } else { sample(t_bw, d.grid) };
+        let (cr, ct) = cycle_consistency(r_fw, t_fw, r_bw, t_bw_at, d.mask);
+        cyc_r = Some(cyc_r.map_or(cr.clone(), |a| a + cr));
+        cyc_t = Some(cyc_t.map_or(ct.clone(), |a| a + ct));
+    }
+    let photo = photo / 4.0;
+    let geo = geo / 4.0;
+    let kept = (kept / 4.0).detach();
+    let cyc_r = cyc_r.expect("two directions") / 2.0;
+    let cyc_t = cyc_t.expect("two directions") / 2.0;
+    let disp = |d: &Tensor<4>| d.clone().clamp_min(EPS).recip();
+    let smooth = (smoothness(disp(&d_p), i_p.clone()) + smoothness(disp(&d_t), i_t.clone()) + smoothness(disp(&d_n), i_n.clone())) / 3.0;
+    let device = photo.device();
+    let (mut sparse, mut rsmooth) = (Tensor::<1>::zeros([1], &device), Tensor::<1>::zeros([1], &device));
+    for s in 0..2 {
+        if let Some(r) = pose.residual(s) {
+            // Slot 0: forward t→p only (rows 0..b); slot 1: t→n, p→t, n→t (all rows).
+            let r = if s == 0 { r.narrow(0, 0, b) } else { r };
+            let (sp, sm) = residual_prior(r);
+            sparse = sparse + sp;
+            rsmooth = rsmooth + sm;
+        }
+    }
+    let total = photo.clone() * cfg.photometric
+        + smooth.clone() * cfg.smoothness
+        + geo.clone() * cfg.geometry
+        + cyc_r.clone() * cfg.cycle_rotation
+        + cyc_t.clone() * cfg.cycle_translation
+        + sparse.clone() * cfg.residual_sparsity
+        + rsmooth.clone() * cfg.residual_smoothness;
+    LossTerms {
+        total,
+        photometric: photo,
+        smoothness: smooth,
+        geometry: geo,
+        cycle_rotation: cyc_r,
+        cycle_translation: cyc_t,
+        residual_sparsity: sparse,
+        residual_smoothness: rsmooth,
+        kept_fraction: kept,
+    }
+}

@@ -1,0 +1,153 @@
+//! Validation on held-out sequences through the evaluation library: depth
+//! metrics with median scaling ([`crate::eval::depth_metrics`]) and KITTI
+//! odometry metrics with 7-DoF alignment ([`crate::eval::evaluate_odometry`]),
+//! plus the score of a constant-velocity straight-line estimate for reference.
+
+use burn::tensor::{Device, Tensor};
+use nalgebra::{Matrix4, Rotation3, Vector3};
+use serde::Serialize;
+
+use super::data::{frame_tensor, LoadedSequence};
+use super::step::Nets;
+use crate::eval::{depth_metrics, evaluate_odometry, AlignMode, DepthMetrics, DepthOptions, OdometryOptions, Trajectory};
+
+/// Validation metrics of one sequence (NaN where there is no ground truth).
+#[derive(Debug, Clone, Serialize)]
+pub struct ValMetrics {
+    /// Sequence name.
+    pub sequence: String,
+    /// Depth AbsRel (median scaling).
+    pub abs_rel: f64,
+    /// Depth RMSE, m.
+    pub rmse: f64,
+    /// δ < 1.25.
+    pub a1: f64,
+    /// KITTI t_err, % (7-DoF).
+    pub t_err_pct: f64,
+    /// KITTI r_err, °/100 m.
+    pub r_err_deg_per_100m: f64,
+    /// ATE RMSE, m.
+    pub ate_rmse_m: f64,
+    /// t_err of a constant-velocity straight line on the same segments.
+    pub cv_t_err_pct: f64,
+}
+
+const BATCH: usize = 8;
+
+/// The camera-to-world trajectory PoseNet's ego-motion head gives for `seq`
+/// (frame 0 at the origin; `T_{i→i+1}` from the snippet centred at `i`, the
+/// first step from the "prev" slot of the snippet centred at 1).
+pub fn predict_trajectory(nets: &Nets, seq: &LoadedSequence, device: &Device) -> Vec<Matrix4<f64>> {
+    let (w, h) = (seq.seq.size().0 as usize, seq.seq.size().1 as usize);
+    let n = seq.frames.len();
+    let mut rel: Vec<Matrix4<f64>> = Vec::new(); // rel[i]: T_{i→i+1} (maps cam i to cam i+1)
+    if n < 3 {
+        return vec![Matrix4::identity(); n];
+    }
+    let centres: Vec<usize> = (1..n - 1).collect();
+    let mut outs: Vec<([f32; 6], [f32; 6])> = Vec::new();
+    for chunk in centres.chunks(BATCH) {
+        let f = |k: usize| Tensor::cat(chunk.iter().map(|&c| frame_tensor(&seq.frames[c + k - 1], w, h, device)).collect(), 0);
+        let o = nets.pose.forward_images(f(0), f(1), f(2), false);
+        let r: Vec<f32> = o.rotation.into_data().try_into_vec_as::<f32>().expect("f32");
+        let t: Vec<f32> = o.translation.into_data().try_into_vec_as::<f32>().expect("f32");
+        for k in 0..chunk.len() {
+            let g = |v: &[f32], s: usize| [v[k * 6 + s * 3], v[k * 6 + s * 3 + 1], v[k * 6 + s * 3 + 2]];
+            let prev = [g(&r, 0), g(&t, 0)].concat();
+            let next = [g(&r, 1), g(&t, 1)].concat();
+            outs.push((prev.try_into().expect("6"), next.try_into().expect("6")));
+        }
+    }
+    let mat = |m: &[f32; 6]| {
+        let r = Rotation3::new(Vector3::new(m[0] as f64, m[1] as f64, m[2] as f64));
+        let mut t = Matrix4::identity();
+        t.fixed_view_mut::<3, 3>(0, 0).copy_from(r.matrix());
+        t[(0, 3)] = m[3] as f64;
+        t[(1, 3)] = m[4] as f64;
+        t[(2, 3)] = m[5] as f64;
+        t
+    };
+    // T_{0→1} = inverse of T_{1→0} (prev slot of the snippet centred at 1).
+    let t10 = mat(&outs[0].0);
+    rel.push(t10.try_inverse().unwrap_or_else(Matrix4::identity));
+    for o in &outs {
+        rel.push(mat(&o.1));
+    }
+    let mut poses = vec![Matrix4::identity()];
+    for t in rel.iter().take(n - 1) {
+        // X_{i+1} = T X_i  ⇒  P_{i+1} = P_i · T⁻¹.
+        let last = *poses.last().expect("non-empty");
+        poses.push(last * t.try_inverse().unwrap_or_else(Matrix4::identity));
+    }
+    poses
+}
+
+fn path_length(poses: &[Matrix4<f64>]) -> f64 {
+    poses.windows(2).map(|p| (p[1].fixed_view::<3, 1>(0, 3) - p[0].fixed_view::<3, 1>(0, 3)).norm()).sum()
+}
+
+/// Validates `nets` (in inference mode, on `device`) on `seq`.
+pub fn validate_sequence(nets: &Nets, seq: &LoadedSequence, name: &str, depth_frames: usize, device: &Device) -> ValMetrics {
+    let (w, h) = (seq.seq.size().0 as usize, seq.seq.size().1 as usize);
+    let n = seq.frames.len();
+    let mut m = ValMetrics {
+        sequence: name.to_string(),
+        abs_rel: f64::NAN,
+        rmse: f64::NAN,
+        a1: f64::NAN,
+        t_err_pct: f64::NAN,
+        r_err_deg_per_100m: f64::NAN,
+        ate_rmse_m: f64::NAN,
+        cv_t_err_pct: f64::NAN,
+    };
+    if seq.seq.has_depth() && depth_frames > 0 {
+        let step = n.div_ceil(depth_frames).max(1);
+        let idx: Vec<usize> = (0..n).step_by(step).collect();
+        let mut all: Vec<DepthMetrics> = Vec::new();
+        for chunk in idx.chunks(BATCH) {
+            let x = Tensor::cat(chunk.iter().map(|&i| frame_tensor(&seq.frames[i], w, h, device)).collect(), 0);
+            let d: Vec<f32> = nets.depth.forward_images(x).into_data().try_into_vec_as::<f32>().expect("f32");
+            for (k, &i) in chunk.iter().enumerate() {
+                if let Ok(Some(gt)) = seq.seq.gt_depth(i) {
+                    let gt = gt.resize_nearest(w as u32, h as u32);
+                    if let Some(dm) = depth_metrics(&gt.data, &d[k * w * h..(k + 1) * w * h], w, h, &DepthOptions::default()) {
+                        all.push(dm);
+                    }
+                }
+            }
+        }
+        if let Some(mean) = DepthMetrics::mean(&all) {
+            m.abs_rel = mean.abs_rel;
+            m.rmse = mean.rmse;
+            m.a1 = mean.a1;
+        }
+    }
+    if let Some(gt) = seq.seq.gt_poses() {
+        let gt: Vec<Matrix4<f64>> = gt.iter().map(|p| p.to_homogeneous()).collect();
+        let est = predict_trajectory(nets, seq, device);
+        let len = path_length(&gt);
+        // Segment lengths suited to the sequence: 10 %, 20 %, …, 50 % of its path.
+        let opts = OdometryOptions {
+            align: AlignMode::SevenDof,
+            lengths_m: (1..=5).map(|k| (len * k as f64 / 10.0).max(1e-3)).collect(),
+            step_frames: 10.min(n.max(2) / 2).max(1),
+        };
+        let gt_t = Trajectory::from_poses(gt);
+        if let Ok(r) = evaluate_odometry(&gt_t, &Trajectory::from_poses(est), &opts) {
+            m.t_err_pct = r.t_err_pct;
+            m.r_err_deg_per_100m = r.r_err_deg_per_100m;
+            m.ate_rmse_m = r.ate_rmse_m;
+        }
+        let cv: Vec<Matrix4<f64>> = (0..n)
+            .map(|i| {
+                let mut p = Matrix4::identity();
+                p[(2, 3)] = i as f64;
+                p
+            })
+            .collect();
+        if let Ok(r) = evaluate_odometry(&gt_t, &Trajectory::from_poses(cv), &opts) {
+            m.cv_t_err_pct = r.t_err_pct;
+        }
+    }
+    m
+}

@@ -1,0 +1,34 @@
+//! Helpers shared by the `train_*` tests: a small network spec and tiny
+//! synthetic KITTI-layout sequences.
+#![allow(dead_code)]
+
+use std::path::Path;
+
+use dpvo_core::spec::Preset;
+use dpvo_core::NetSpec;
+use dpvo_trainer::data::{write_sequence, SceneKind, SynthConfig};
+
+/// A small spec (widths 4–8, 64×32 input) for fast tests.
+pub fn small_spec() -> NetSpec {
+    let mut s = NetSpec::preset(Preset::Tiny).with_size(64, 32);
+    s.preset = Preset::Custom;
+    s.enc_widths = [4, 4, 8, 8, 8];
+    s.dec_widths = [4, 4, 4, 8, 8];
+    s.pose_widths = [4, 4, 8, 8, 8];
+    s.pose_dec_widths = [4, 4, 4, 8, 8];
+    s
+}
+
+/// Writes a synthetic sequence of `frames` 64×32 frames as `root/sequences/name`.
+pub fn synth(root: &Path, name: &str, scene: SceneKind, frames: usize, seed: u64) {
+    let cfg = SynthConfig {
+        scene,
+        frames,
+        seed,
+        width: 64,
+        height: 32,
+        movers: 0,
+        abrupt: false,
+    };
+    write_sequence(&cfg, root, name, false).expect("synthetic sequence");
+}

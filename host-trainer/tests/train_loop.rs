@@ -1,0 +1,99 @@
+//! The training loop on tiny synthetic sequences: gradients reach both
+//! networks, a few steps lower the loss, and a resumed run reproduces the
+//! uninterrupted run's losses bit for bit.
+
+mod train_common;
+
+use std::path::Path;
+
+use burn::module::Module;
+use burn::tensor::{Device, Tensor};
+use dpvo_trainer::data::SceneKind;
+use dpvo_trainer::train::{compute_losses, StopRule, TrainConfig, Trainer};
+
+fn dataset(root: &Path) {
+    train_common::synth(root, "00", SceneKind::Tunnel, 10, 3);
+    train_common::synth(root, "01", SceneKind::Urban, 10, 4);
+}
+
+fn config(root: &Path) -> TrainConfig {
+    let mut c = TrainConfig::new(&train_common::small_spec(), root.to_path_buf(), vec!["00".into(), "01".into()]);
+    c.batch = 2;
+    c.lr = 2e-3;
+    c.checkpoint_every = 3;
+    c.val_every = 0;
+    c
+}
+
+fn device() -> Device {
+    Device::flex().autodiff()
+}
+
+#[test]
+fn gradients_reach_both_networks() {
+    let dir = tempfile::tempdir().unwrap();
+    dataset(dir.path());
+    let mut t = Trainer::open(config(dir.path()), &dir.path().join("run"), false, device()).unwrap();
+    let batch = t.batch(0);
+    let terms = compute_losses(&t.nets, &batch, &t.config.loss);
+    let grads = terms.total.backward();
+    let g = |p: &Tensor<4>| -> f32 { p.grad(&grads).expect("gradient").abs().sum().into_scalar() };
+    let depth_stem = g(&t.nets.depth.stem.conv.weight.val());
+    let depth_disp = g(&t.nets.depth.disp.weight.val());
+    let pose_enc = g(&t.nets.pose.enc[0].conv.weight.val());
+    let pose_head = g(&t.nets.pose.head.weight.val());
+    let field = g(&t.nets.pose.field.as_ref().unwrap().weight.val());
+    for (name, v) in [("depth stem", depth_stem), ("depth disp", depth_disp), ("pose conv1", pose_enc), ("pose head", pose_head), ("pose field", field)] {
+        assert!(v.is_finite() && v > 0.0, "{name}: gradient {v}");
+    }
+    let s = t.nets.pose.trans_log_scale.val().grad(&grads).expect("scale gradient").abs().sum().into_scalar::<f32>();
+    assert!(s > 0.0);
+    assert!(t.nets.num_params() > 0);
+}
+
+#[test]
+fn twenty_steps_lower_the_loss() {
+    let dir = tempfile::tempdir().unwrap();
+    dataset(dir.path());
+    let mut t = Trainer::open(config(dir.path()), &dir.path().join("run"), false, device()).unwrap();
+    let s = t.run(StopRule::Steps(20), false, false).unwrap();
+    assert_eq!(s.steps, 20);
+    let total: Vec<f32> = t.history.iter().map(|r| r[0]).collect();
+    let first = total[..4].iter().sum::<f32>() / 4.0;
+    let last = total[16..].iter().sum::<f32>() / 4.0;
+    assert!(last < first, "loss did not fall: {total:?}");
+    let run = dir.path().join("run");
+    for f in ["config.json", "losses.csv", "checkpoint.bin", "losses.png", "summary.json"] {
+        assert!(run.join(f).is_file(), "{f} missing");
+    }
+    let csv = std::fs::read_to_string(run.join("losses.csv")).unwrap();
+    assert!(csv.starts_with("step,total,photometric,smoothness,geometry,cycle_rotation,"));
+    assert_eq!(csv.lines().count(), 21);
+}
+
+#[test]
+fn resume_reproduces_the_uninterrupted_losses() {
+    let dir = tempfile::tempdir().unwrap();
+    dataset(dir.path());
+    let a = dir.path().join("a");
+    let b = dir.path().join("b");
+    let mut straight = Trainer::open(config(dir.path()), &a, false, device()).unwrap();
+    straight.run(StopRule::Steps(6), false, false).unwrap();
+    let mut first = Trainer::open(config(dir.path()), &b, false, device()).unwrap();
+    first.run(StopRule::Steps(4), false, false).unwrap();
+    drop(first);
+    // Simulate rows written after the last checkpoint by a run that then died.
+    std::fs::OpenOptions::new().append(true).open(b.join("losses.csv")).map(|mut f| {
+        use std::io::Write;
+        writeln!(f, "4,1,2,3").unwrap();
+    }).unwrap();
+    // A fresh run refuses to overwrite it.
+    assert!(Trainer::open(config(dir.path()), &b, false, device()).is_err());
+    let mut resumed = Trainer::open(config(dir.path()), &b, true, device()).unwrap();
+    assert_eq!(resumed.step, 4);
+    resumed.run(StopRule::Steps(6), false, false).unwrap();
+    let la = std::fs::read_to_string(a.join("losses.csv")).unwrap();
+    let lb = std::fs::read_to_string(b.join("losses.csv")).unwrap();
+    assert_eq!(la, lb, "resumed losses differ");
+    assert_eq!(la.lines().count(), 7);
+}

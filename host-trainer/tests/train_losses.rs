@@ -1,0 +1,96 @@
+//! Each loss on hand-built inputs.
+
+use burn::tensor::{Device, Distribution, Tensor};
+use dpvo_trainer::loss::{cycle_consistency, depth_diff, occlusion_mask, photometric_error, residual_prior, smoothness, ssim};
+use dpvo_trainer::warp::{inverse_warp, so3_exp, BatchCamera, Camera};
+
+fn scalar(t: Tensor<1>) -> f32 {
+    t.into_scalar()
+}
+
+#[test]
+fn ssim_of_an_image_with_itself_is_one() {
+    let device = Device::flex();
+    let x = Tensor::<4>::random([2, 3, 16, 24], Distribution::Default, &device);
+    let s = ssim(x.clone(), x.clone());
+    let err: f32 = (s - 1.0).abs().max().into_scalar();
+    assert!(err < 1e-5, "SSIM(x, x) off by {err}");
+    let pe: f32 = photometric_error(x.clone(), x.clone(), 0.85).max().into_scalar();
+    assert!(pe < 1e-6);
+    let y = Tensor::<4>::random([2, 3, 16, 24], Distribution::Default, &device);
+    let s2: f32 = ssim(x, y).mean().into_scalar();
+    assert!(s2 < 0.5, "SSIM of independent noise {s2}");
+}
+
+#[test]
+fn occlusion_mask_marks_a_known_occluded_patch() {
+    // The target sees a wall at 10 m; in the source an object at 2 m covers
+    // rows 8..16, columns 20..40. With the identity motion the wall's points
+    // project onto the object's pixels there: occluded.
+    let device = Device::flex();
+    let (h, w) = (32, 64);
+    let cam = Camera { fx: 40.0, fy: 40.0, cx: 32.0, cy: 16.0 };
+    let d_t = Tensor::<4>::full([1, 1, h, w], 10.0, &device);
+    let mut src = vec![10.0f32; h * w];
+    for y in 8..16 {
+        for x in 20..40 {
+            src[y * w + x] = 2.0;
+        }
+    }
+    let d_s = Tensor::<1>::from_floats(src.as_slice(), &device).reshape([1, 1, h, w]);
+    let rot = so3_exp(Tensor::zeros([1, 3], &device));
+    let warped = inverse_warp(d_s, d_t, rot, Tensor::zeros([1, 3, 1, 1], &device), &BatchCamera::new(&[cam], &device));
+    let mask: Vec<f32> = occlusion_mask(warped.projected_depth, warped.sampled, 0.15).into_data().try_into_vec_as::<f32>().unwrap();
+    for y in 0..h {
+        for x in 0..w {
+            let occluded = (8..16).contains(&y) && (20..40).contains(&x);
+            assert_eq!(mask[y * w + x], if occluded { 0.0 } else { 1.0 }, "pixel ({x}, {y})");
+        }
+    }
+    // A surface slightly in front or behind (within d_n) is kept: symmetric.
+    let a = Tensor::<4>::full([1, 1, 2, 2], 10.0, &device);
+    let near = occlusion_mask(a.clone(), Tensor::full([1, 1, 2, 2], 9.0, &device), 0.15).min().into_scalar();
+    let far = occlusion_mask(a, Tensor::full([1, 1, 2, 2], 11.0, &device), 0.15).min().into_scalar();
+    assert_eq!((near, far), (1.0f32, 1.0f32));
+}
+
+#[test]
+fn depth_diff_of_consistent_depths_is_zero() {
+    let device = Device::flex();
+    let d = Tensor::<4>::random([2, 1, 8, 8], Distribution::Uniform(0.5, 50.0), &device);
+    assert_eq!(depth_diff(d.clone(), d.clone()).abs().max().into_scalar::<f32>(), 0.0);
+    let v: f32 = depth_diff(Tensor::full([1, 1, 1, 1], 3.0, &device), Tensor::full([1, 1, 1, 1], 1.0, &device)).into_scalar();
+    assert!((v - 0.5).abs() < 1e-6);
+}
+
+#[test]
+fn cycle_loss_of_exactly_inverse_motions_is_zero() {
+    let device = Device::flex();
+    let r = nalgebra::Vector3::new(0.05f64, -0.02, 0.03);
+    let t = nalgebra::Vector3::new(0.3f64, 0.1, 1.2);
+    let rot = nalgebra::Rotation3::new(r);
+    let r_bw = rot.inverse().scaled_axis();
+    let t_bw = -(rot.inverse() * t);
+    let v = |x: nalgebra::Vector3<f64>| Tensor::<1>::from_floats([x[0] as f32, x[1] as f32, x[2] as f32], &device);
+    let (h, w) = (4, 6);
+    let t_fw = v(t).reshape([1, 3, 1, 1]).expand([1, 3, h, w]);
+    let t_bw_field = v(t_bw).reshape([1, 3, 1, 1]).expand([1, 3, h, w]);
+    let mask = Tensor::<4>::ones([1, 1, h, w], &device);
+    let (cr, ct) = cycle_consistency(v(r).reshape([1, 3]), t_fw.clone(), v(r_bw).reshape([1, 3]), t_bw_field, mask.clone());
+    assert!(scalar(cr) < 1e-6 && scalar(ct) < 1e-6);
+    // Not inverse: clearly positive.
+    let (cr, ct) = cycle_consistency(v(r).reshape([1, 3]), t_fw.clone(), v(r).reshape([1, 3]), t_fw, mask);
+    assert!(scalar(cr) > 0.1 && scalar(ct) > 0.1);
+}
+
+#[test]
+fn smoothness_and_residual_prior_vanish_on_constant_maps() {
+    let device = Device::flex();
+    let img = Tensor::<4>::random([1, 3, 8, 8], Distribution::Default, &device);
+    assert!(scalar(smoothness(Tensor::full([1, 1, 8, 8], 0.3, &device), img.clone())) < 1e-7);
+    let ramp: Vec<f32> = (0..64).map(|i| 1.0 + (i % 8) as f32).collect();
+    let disp = Tensor::<1>::from_floats(ramp.as_slice(), &device).reshape([1, 1, 8, 8]);
+    assert!(scalar(smoothness(disp, img)) > 0.05);
+    let (sp, sm) = residual_prior(Tensor::zeros([1, 3, 8, 8], &device));
+    assert_eq!((scalar(sp), scalar(sm)), (0.0, 0.0));
+}

@@ -1,0 +1,71 @@
+//! The Burn models mirror the core's programs: same layers, names, order and
+//! (after folding batch norm) the same tensor shapes.
+
+mod train_common;
+
+use burn::tensor::{Device, Tensor};
+use dpvo_core::graph::{Net, Program};
+use dpvo_core::spec::Preset;
+use dpvo_core::NetSpec;
+use dpvo_trainer::model::{check_against_program, folded_tensors, DepthNet, PoseNet};
+
+#[test]
+fn tiny_models_match_the_core_programs() {
+    let device = Device::flex();
+    let spec = NetSpec::preset(Preset::Tiny);
+    let depth = DepthNet::new(&spec, &device);
+    let pose = PoseNet::new(&spec, &device);
+    let dp = Program::build(&spec, Net::Depth).unwrap();
+    let pp = Program::build(&spec, Net::Pose).unwrap();
+    check_against_program(&folded_tensors(&depth.export_layers()), &dp).unwrap();
+    check_against_program(&folded_tensors(&pose.export_layers()), &pp).unwrap();
+    // Stem, then layer1.0.conv1, then layer1.0.conv2: the core's order.
+    assert_eq!(depth.export_layers()[2].name, "depth.enc.layer1.0.conv2");
+    // Without DE modules and without the residual field the programs shrink alike.
+    let mut bare = spec;
+    bare.de_modules = false;
+    bare.residual_field = false;
+    let depth = DepthNet::new(&bare, &device);
+    let pose = PoseNet::new(&bare, &device);
+    check_against_program(&folded_tensors(&depth.export_layers()), &Program::build(&bare, Net::Depth).unwrap()).unwrap();
+    check_against_program(&folded_tensors(&pose.export_layers()), &Program::build(&bare, Net::Pose).unwrap()).unwrap();
+}
+
+#[test]
+fn forward_shapes_and_positive_depth() {
+    let device = Device::flex();
+    let spec = train_common::small_spec();
+    let depth = DepthNet::new(&spec, &device);
+    let pose = PoseNet::new(&spec, &device);
+    let x = Tensor::<4>::random([2, 3, 32, 64], burn::tensor::Distribution::Default, &device);
+    let d = depth.forward_images(x.clone());
+    assert_eq!(d.dims(), [2, 1, 32, 64]);
+    let min: f32 = d.min().into_scalar();
+    assert!(min >= spec.depth_offset, "depth {min} below the offset");
+    let o = pose.forward_images(x.clone(), x.clone(), x, true);
+    assert_eq!(o.rotation.dims(), [2, 2, 3]);
+    assert_eq!(o.translation_field(1).dims(), [2, 3, 32, 64]);
+    // Small initial motion.
+    let r: f32 = o.rotation.abs().max().into_scalar();
+    let t: f32 = o.translation.abs().max().into_scalar();
+    assert!(r < 0.05 && t < 0.05, "initial motion r {r} t {t}");
+}
+
+#[test]
+fn folding_batch_norm_and_scales_reproduces_the_inference_output() {
+    // The folded head must give the same motion as the module in inference mode.
+    let device = Device::flex();
+    let spec = train_common::small_spec();
+    let pose = PoseNet::new(&spec, &device);
+    let layers = pose.export_layers();
+    let head = layers.iter().find(|l| l.name == "pose.head").unwrap().fold();
+    assert_eq!(head.weight_dims, vec![12, 8, 1, 1]);
+    let s = (pose.rot_log_scale.val().exp().into_scalar::<f32>(), pose.trans_log_scale.val().exp().into_scalar::<f32>());
+    let raw: Vec<f32> = pose.head.weight.val().into_data().try_into_vec_as::<f32>().unwrap();
+    for c in 0..12 {
+        let f = if (c / 3) % 2 == 0 { s.0 } else { s.1 };
+        for i in 0..8 {
+            assert!((head.weight[c * 8 + i] - raw[c * 8 + i] * f).abs() <= 1e-7 * raw[c * 8 + i].abs().max(1.0));
+        }
+    }
+}

@@ -1,0 +1,71 @@
+//! Fixtures shared by the end-to-end tests under `tests/tests/`: random-weight
+//! flash images from the core's writer and KITTI-layout sequences (synthetic,
+//! or the real gray KITTI sample arranged as a sequence).
+
+use std::path::{Path, PathBuf};
+
+use dpvo_core::flash_writer::{image_len, random_weights, write_image};
+use dpvo_core::{Intrinsics, NetSpec, Preset};
+
+/// A very small network (widths 4–8, 64×32): a frame runs in milliseconds.
+pub fn small_spec() -> NetSpec {
+    NetSpec {
+        enc_widths: [4, 4, 8, 8, 8],
+        dec_widths: [4, 4, 4, 8, 8],
+        pose_widths: [4, 4, 8, 8, 8],
+        pose_dec_widths: [4, 4, 4, 8, 8],
+        ..NetSpec::preset(Preset::Custom).with_size(64, 32)
+    }
+}
+
+/// Writes a flash image of `spec` with seeded random weights to `dir/model.dpvo`.
+pub fn write_flash(dir: &Path, spec: &NetSpec, seed: u64) -> PathBuf {
+    let (w, h) = (f32::from(spec.width), f32::from(spec.height));
+    let fx = 718.856 / 1241.0 * w;
+    let k = Intrinsics { fx, fy: fx, cx: w / 2.0 - 0.5, cy: h / 2.0 - 0.5 };
+    let mut out = vec![0u8; image_len(spec).expect("spec fits the core's tables")];
+    write_image(spec, k, random_weights(seed), &mut out).expect("image written");
+    let p = dir.join("model.dpvo");
+    std::fs::write(&p, out).expect("flash image saved");
+    p
+}
+
+/// The real gray KITTI sample (`../shared/data/kitti-gray-sample`).
+pub fn kitti_gray_sample() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/kitti-gray-sample")
+}
+
+/// Arranges the first `n` frames of the gray KITTI sample as sequence `seq`
+/// under `root` (`image_0/`, its bare-line `calib.txt`, `poses/seq.txt`).
+pub fn arrange_kitti_gray(root: &Path, seq: &str, n: usize) {
+    let src = kitti_gray_sample();
+    let dir = root.join("sequences").join(seq);
+    std::fs::create_dir_all(dir.join("image_0")).expect("sequence dir");
+    std::fs::create_dir_all(root.join("poses")).expect("poses dir");
+    for k in 0..n {
+        let name = format!("{k:06}.png");
+        std::fs::copy(src.join("image_l").join(&name), dir.join("image_0").join(&name)).expect("frame copied");
+    }
+    std::fs::copy(src.join("calib.txt"), dir.join("calib.txt")).expect("calib copied");
+    let poses: String = std::fs::read_to_string(src.join("poses.txt")).expect("poses").lines().take(n).map(|l| format!("{l}\n")).collect();
+    std::fs::write(root.join("poses").join(format!("{seq}.txt")), poses).expect("poses written");
+}
+
+/// Every file under `dir` (recursively) as (relative path, bytes), sorted.
+pub fn tree(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).expect("readable dir") {
+            let p = e.expect("entry").path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let rel = p.strip_prefix(dir).expect("under dir").to_string_lossy().into_owned();
+                out.push((rel, std::fs::read(&p).expect("readable file")));
+            }
+        }
+    }
+    out.sort();
+    out
+}

@@ -1,0 +1,92 @@
+//! `dpvo run` (the host) and `dpvo-fw run` (the device) on the same flash image
+//! and frames write the same `poses.txt` and the same depth PNGs, byte for
+//! byte: both feed the core's `VoPipeline` with the core's resize, and encode
+//! its outputs the same way. Checked on a synthetic RGB sequence rendered at a
+//! size other than the network's (so the resize runs) and on real gray KITTI
+//! frames of real size.
+
+use std::path::Path;
+
+use dpvo_firmware_sim as fw;
+use dpvo_trainer::data::synth::{write_sequence, SceneKind, SynthConfig};
+use dpvo_trainer::run::{run_sequence, PoseFormat, RunArgs};
+use dpvo_tests::{arrange_kitti_gray, small_spec, tree, write_flash};
+
+/// Runs `dpvo run`; returns the frames it reports.
+fn host(flash: &Path, data: &Path, out: &Path) -> u64 {
+    let args = RunArgs {
+        flash: Some(flash.to_path_buf()),
+        data: Some(data.to_path_buf()),
+        sequence: "00".into(),
+        out: out.to_path_buf(),
+        frames: None,
+        format: PoseFormat::Kitti,
+        lengths: None,
+        demo_frames: 0,
+        demo_seed: 0,
+        json: false,
+        quiet: true,
+    };
+    let r = run_sequence(&args).expect("dpvo run succeeds");
+    r.json["frames"].as_u64().expect("frames")
+}
+
+fn device(flash: &Path, data: &Path, out: &Path) {
+    let args = fw::RunArgs {
+        flash: flash.to_path_buf(),
+        data: data.to_path_buf(),
+        sequence: "00".into(),
+        out: out.to_path_buf(),
+        arena_bytes: None,
+        flip_bit: None,
+        drop_frames: 0.0,
+        fps: None,
+        seed: 0,
+        frames: None,
+        json: false,
+    };
+    fw::run(&args).expect("dpvo-fw run succeeds");
+}
+
+/// The files both sides must agree on: `poses.txt` and `depth/*.png`.
+fn shared_outputs(out: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut files: Vec<_> = tree(out).into_iter().filter(|(p, _)| p == "poses.txt" || p.starts_with("depth/")).collect();
+    files.sort();
+    files
+}
+
+fn assert_identical(flash: &Path, data: &Path, frames: usize) {
+    let outs = tempfile::tempdir().unwrap();
+    let (h, d) = (outs.path().join("host"), outs.path().join("device"));
+    assert_eq!(host(flash, data, &h), frames as u64);
+    device(flash, data, &d);
+    let (a, b) = (shared_outputs(&h), shared_outputs(&d));
+    assert_eq!(a.len(), frames + 1, "poses.txt and one depth PNG per frame");
+    assert_eq!(a.iter().map(|f| &f.0).collect::<Vec<_>>(), b.iter().map(|f| &f.0).collect::<Vec<_>>());
+    for ((name, x), (_, y)) in a.iter().zip(&b) {
+        assert!(x == y, "{name} differs between dpvo run and dpvo-fw");
+    }
+    let poses = String::from_utf8(a.iter().find(|f| f.0 == "poses.txt").unwrap().1.clone()).unwrap();
+    assert_eq!(poses.lines().count(), frames);
+}
+
+#[test]
+fn synthetic_rgb_sequence_resized_to_the_network() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = small_spec();
+    let flash = write_flash(dir.path(), &spec, 11);
+    let data = dir.path().join("data");
+    let cfg = SynthConfig { scene: SceneKind::Urban, frames: 12, seed: 5, width: 96, height: 40, movers: 1, abrupt: false };
+    write_sequence(&cfg, &data, "00", false).unwrap();
+    assert_identical(&flash, &data, 12);
+}
+
+#[test]
+fn real_gray_kitti_frames_of_real_size() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = small_spec();
+    let flash = write_flash(dir.path(), &spec, 12);
+    let data = dir.path().join("data");
+    arrange_kitti_gray(&data, "00", 6);
+    assert_identical(&flash, &data, 6);
+}
