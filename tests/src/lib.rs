@@ -22,7 +22,8 @@ pub fn small_spec() -> NetSpec {
 pub fn write_flash(dir: &Path, spec: &NetSpec, seed: u64) -> PathBuf {
     let (w, h) = (f32::from(spec.width), f32::from(spec.height));
     let fx = 718.856 / 1241.0 * w;
-    let k = Intrinsics { fx, fy: fx, cx: w / 2.0 - 0.5, cy: h / 2.0 - 0.5 };
+    // Continuous coordinates (the core's convention): the image centre is (w/2, h/2).
+    let k = Intrinsics { fx, fy: fx, cx: w / 2.0, cy: h / 2.0 };
     let mut out = vec![0u8; image_len(spec).expect("spec fits the core's tables")];
     write_image(spec, k, random_weights(seed), &mut out).expect("image written");
     let p = dir.join("model.dpvo");

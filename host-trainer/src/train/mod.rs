@@ -564,7 +564,12 @@ pub fn load_run(run: &Path, device: &Device) -> CliResult<(TrainConfig, Nets)> {
 pub fn run(args: &TrainArgs) -> CliResult {
     let preset = Preset::from_name(&args.preset).ok_or_else(|| CliError::usage(format!("--preset {:?}: expected paper, edge or tiny", args.preset)))?;
     let spec = NetSpec::preset(preset);
-    let mut config = TrainConfig::new(&spec, args.data.clone(), args.sequences.clone());
+    if !args.data.is_dir() {
+        return Err(CliError::input(&args.data, "no such dataset directory"));
+    }
+    // Absolute, so that `dpvo export` finds the calibration from any directory.
+    let data = std::fs::canonicalize(&args.data).map_err(|e| CliError::input(&args.data, e))?;
+    let mut config = TrainConfig::new(&spec, data, args.sequences.clone());
     config.val_sequences = args.val_sequences.clone();
     if let Some(b) = args.batch {
         config.batch = b;
@@ -588,9 +593,6 @@ pub fn run(args: &TrainArgs) -> CliResult {
         config.apply_ablation(a).map_err(CliError::usage)?;
     }
     config.device = args.device.clone();
-    if !args.data.is_dir() {
-        return Err(CliError::input(&args.data, "no such dataset directory"));
-    }
     let device = make_device(&args.device)?;
     let mut trainer = Trainer::open(config, &args.out, args.resume, device)?;
     let stop = match (args.steps, args.minutes) {

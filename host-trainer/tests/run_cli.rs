@@ -1,0 +1,102 @@
+//! `dpvo run` end to end on small random-weight flash images: the demo path
+//! (no `--data`) writes every output with figures against the synthetic ground
+//! truth; `--format tum` writes TUM lines; bad flash images and arguments exit
+//! 2 naming the file, and leave no half-written output.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use dpvo_core::flash_writer::{image_len, random_weights, write_image};
+use dpvo_core::{Intrinsics, NetSpec, Preset};
+
+fn small_flash(dir: &Path) -> std::path::PathBuf {
+    let spec = NetSpec {
+        enc_widths: [4, 4, 8, 8, 8],
+        dec_widths: [4, 4, 4, 8, 8],
+        pose_widths: [4, 4, 8, 8, 8],
+        pose_dec_widths: [4, 4, 4, 8, 8],
+        ..NetSpec::preset(Preset::Custom).with_size(64, 32)
+    };
+    let k = Intrinsics { fx: 37.0, fy: 37.0, cx: 32.0, cy: 16.0 };
+    let mut bytes = vec![0u8; image_len(&spec).unwrap()];
+    write_image(&spec, k, random_weights(3), &mut bytes).unwrap();
+    let p = dir.join("small.dpvo");
+    std::fs::write(&p, bytes).unwrap();
+    p
+}
+
+fn dpvo(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_dpvo")).args(args).output().expect("dpvo runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn demo_writes_every_output_with_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    let flash = small_flash(dir.path());
+    let out = dir.path().join("out");
+    let o = dpvo(&["run", "--flash", flash.to_str().unwrap(), "--demo-frames", "10", "--out", out.to_str().unwrap(), "--json", "--quiet"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).expect("stdout is one JSON object");
+    assert_eq!(j["frames"], 10);
+    assert_eq!(j["preset"], "custom");
+    for key in ["t_err_pct", "r_err_deg_per_100m", "ate_rmse_m", "rpe_trans_m", "rpe_rot_deg", "segments", "scale_to_gt"] {
+        assert!(j["odometry"][key].is_number(), "odometry.{key} missing: {}", j["odometry"]);
+    }
+    for key in ["abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"] {
+        assert!(j["depth"][key].is_number(), "depth.{key} missing: {}", j["depth"]);
+    }
+    assert_eq!(j["depth"]["images"], 10);
+    let poses = std::fs::read_to_string(out.join("poses.txt")).unwrap();
+    assert_eq!(poses.lines().count(), 10);
+    assert!(poses.lines().all(|l| l.split(' ').count() == 12));
+    let count = |d: &str| std::fs::read_dir(out.join(d)).unwrap().count();
+    assert_eq!((count("depth"), count("depth_preview")), (10, 10), "one PNG per frame, no temporary files");
+    assert_eq!(image::image_dimensions(out.join("depth/000009.png")).unwrap(), (64, 32), "depth at network resolution");
+    for f in ["trajectory.png", "segment_errors.png", "report.json"] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+}
+
+#[test]
+fn tum_format_has_eight_columns() {
+    let dir = tempfile::tempdir().unwrap();
+    let flash = small_flash(dir.path());
+    let out = dir.path().join("out");
+    let o = dpvo(&["run", "--flash", flash.to_str().unwrap(), "--demo-frames", "5", "--format", "tum", "--out", out.to_str().unwrap(), "--quiet"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let poses = std::fs::read_to_string(out.join("poses.txt")).unwrap();
+    assert_eq!(poses.lines().count(), 5);
+    assert!(poses.lines().all(|l| l.split_whitespace().count() == 8), "{poses}");
+}
+
+#[test]
+fn bad_flash_images_and_arguments_exit_2_naming_the_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let missing = dir.path().join("nope.dpvo");
+    let o = dpvo(&["run", "--flash", missing.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains(missing.to_str().unwrap()), "{}", stderr(&o));
+
+    let flash = small_flash(dir.path());
+    let mut bytes = std::fs::read(&flash).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 0x10;
+    let bad = dir.path().join("bad.dpvo");
+    std::fs::write(&bad, bytes).unwrap();
+    let o = dpvo(&["run", "--flash", bad.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(err.contains(bad.to_str().unwrap()) && err.contains("CRC"), "{err}");
+    assert!(!out.exists(), "nothing written for a refused image");
+
+    let o = dpvo(&["run", "--flash", flash.to_str().unwrap(), "--data", dir.path().to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("sequences"), "{}", stderr(&o));
+    let o = dpvo(&["run", "--flash", flash.to_str().unwrap(), "--frames", "0", "--out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}
