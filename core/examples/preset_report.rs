@@ -53,10 +53,15 @@ fn main() {
             }
             (depth_ms, t.elapsed().as_secs_f64() * 1e3 / reps as f64)
         };
-        let (ref_d, ref_p) = if preset == Preset::Paper && skip_paper { (f64::NAN, f64::NAN) } else { time(KernelSet::Reference) };
+        let (ref_d, ref_p) = if preset == Preset::Paper && skip_paper {
+            ("skipped".to_string(), "skipped".to_string())
+        } else {
+            let (d, p) = time(KernelSet::Reference);
+            (format!("{d:.1}"), format!("{p:.1}"))
+        };
         let (opt_d, opt_p) = time(KernelSet::Optimized);
         println!(
-            "| {} | {}×{} | {} / {} | {} | {} / {} | {} / {} | {:.3} + {:.3} | {:.1} / {:.1} | {:.1} / {:.1} |",
+            "| {} | {}×{} | {} / {} | {} | {} / {} | {} / {} | {:.3} + {:.3} | {} / {:.1} | {} / {:.1} |",
             preset.name(), w, h, d.params(), p.params(), len,
             pd.arena_bytes(), pd.lower_bound_bytes(), pp.arena_bytes(), pp.lower_bound_bytes(),
             d.flops() as f64 / 1e9, p.flops() as f64 / 1e9, ref_d, opt_d, ref_p, opt_p,

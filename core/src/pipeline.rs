@@ -64,8 +64,10 @@ use nalgebra::Isometry3;
 
 use crate::error::{Error, Result};
 use crate::flash_image::FlashImage;
+use crate::kernels::KernelSet;
 use crate::nets::depth_net::DepthNet;
 use crate::nets::frame::Frame;
+use crate::nets::parallel::Parallelism;
 use crate::nets::pose_net::{Motion, PoseNet};
 use crate::pose::odometry::{FramePose, Odometry, Source};
 use crate::pose::se3::kitti_row;
@@ -288,6 +290,19 @@ impl<'a> VoPipeline<'a> {
     /// The arena split in use.
     pub fn layout(&self) -> ArenaLayout {
         self.layout
+    }
+
+    /// Chooses both nets' kernels (default: optimized; bit-identical).
+    pub fn set_kernels(&mut self, kernels: KernelSet) {
+        self.depth.set_kernels(kernels);
+        self.pose.set_kernels(kernels);
+    }
+
+    /// Splits both nets' convolutions across cores (default: serial;
+    /// bit-identical for any [`Parallelism`]).
+    pub fn set_parallelism(&mut self, parallelism: Parallelism) {
+        self.depth.set_parallelism(parallelism);
+        self.pose.set_parallelism(parallelism);
     }
 
     /// Frames pushed so far.

@@ -1,12 +1,14 @@
 //! Optimized kernels against the scalar reference: bit-identical outputs on
 //! random shapes (odd sizes, both strides, borders, concatenated inputs,
-//! residuals, every activation) and on both whole networks.
+//! residuals, every activation) and on both whole networks, serially and with
+//! every convolution split across threads.
 
 mod common;
 
 use dpvo_core::flash_writer::SplitMix64;
 use dpvo_core::kernels::{self, Activation, Conv2d, KernelSet};
-use dpvo_core::{DepthNet, FlashImage, Frame, NetSpec, PoseNet, Preset};
+use dpvo_core::nets::parallel::{ConvPart, Parallelism};
+use dpvo_core::{DepthNet, FlashImage, Frame, NetSpec, PoseNet, PoseOutput, Preset};
 use half::f16;
 
 fn rand_vec(rng: &mut SplitMix64, n: usize, scale: f32) -> Vec<f16> {
@@ -48,29 +50,58 @@ fn conv2d_optimized_is_bit_identical_on_random_shapes() {
     assert!(vector_cases > 20, "too few cases reach the vector path: {vector_cases}");
 }
 
+/// Runs every part on its own OS thread (what a host does).
+fn threads(parts: &mut [ConvPart<'_>], work: &(dyn Fn(&mut ConvPart<'_>) + Sync)) {
+    std::thread::scope(|s| {
+        for p in parts.iter_mut() {
+            s.spawn(move || work(p));
+        }
+    });
+}
+
+/// Runs the parts last to first (any order must give the same bits).
+fn reversed(parts: &mut [ConvPart<'_>], work: &(dyn Fn(&mut ConvPart<'_>) + Sync)) {
+    for p in parts.iter_mut().rev() {
+        work(p);
+    }
+}
+
+/// Depth, motions and residual field of both nets with `set` and `par`, as bits.
+fn run_nets(img: &FlashImage<'_>, frames: &[Vec<u8>; 3], set: KernelSet, par: Parallelism) -> (Vec<u32>, PoseOutput, Vec<u32>) {
+    let mut arena = vec![0u8; DepthNet::arena_bytes(img)];
+    let mut d = DepthNet::new(img, &mut arena).unwrap();
+    d.set_kernels(set);
+    d.set_parallelism(par);
+    let mut depth = vec![0f32; 96 * 64];
+    d.run(Frame::Rgb(&frames[1]), &mut depth).unwrap();
+    let mut arena = vec![0u8; PoseNet::arena_bytes(img)];
+    let mut pn = PoseNet::new(img, &mut arena).unwrap();
+    pn.set_kernels(set);
+    pn.set_parallelism(par);
+    let mut field = vec![0f32; 6 * 96 * 64];
+    let f = [Frame::Rgb(&frames[0]), Frame::Rgb(&frames[1]), Frame::Rgb(&frames[2])];
+    let m = pn.run(f, Some(&mut field)).unwrap();
+    let to_bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    (to_bits(&depth), m, to_bits(&field))
+}
+
 #[test]
-fn whole_networks_are_bit_identical_with_either_kernel_set() {
+fn whole_networks_are_bit_identical_with_either_kernel_set_and_any_split() {
     let spec = NetSpec::preset(Preset::Tiny).with_size(96, 64);
     let bytes = common::random_image(&spec, 77);
     let img = FlashImage::new_checked(&bytes).unwrap();
     let frames = [common::frame(96, 64, 4), common::frame(96, 64, 5), common::frame(96, 64, 6)];
-    let mut results = vec![];
-    for set in [KernelSet::Reference, KernelSet::Optimized] {
-        let mut arena = vec![0u8; DepthNet::arena_bytes(&img)];
-        let mut d = DepthNet::new(&img, &mut arena).unwrap();
-        d.set_kernels(set);
-        let mut depth = vec![0f32; 96 * 64];
-        d.run(Frame::Rgb(&frames[1]), &mut depth).unwrap();
-        let mut arena = vec![0u8; PoseNet::arena_bytes(&img)];
-        let mut pn = PoseNet::new(&img, &mut arena).unwrap();
-        pn.set_kernels(set);
-        let mut field = vec![0f32; 6 * 96 * 64];
-        let f = [Frame::Rgb(&frames[0]), Frame::Rgb(&frames[1]), Frame::Rgb(&frames[2])];
-        let m = pn.run(f, Some(&mut field)).unwrap();
-        let to_bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        results.push((to_bits(&depth), m, to_bits(&field)));
+    let serial = run_nets(&img, &frames, KernelSet::Reference, Parallelism::SERIAL);
+    let mut cases = vec![("optimized, serial", KernelSet::Optimized, Parallelism::SERIAL)];
+    for parts in [2, 3, 7, 16] {
+        cases.push(("reference, threads", KernelSet::Reference, Parallelism::new(parts, threads).unwrap()));
+        cases.push(("optimized, threads", KernelSet::Optimized, Parallelism::new(parts, threads).unwrap()));
+        cases.push(("optimized, reversed", KernelSet::Optimized, Parallelism::new(parts, reversed).unwrap()));
     }
-    assert!(results[0].0 == results[1].0, "depth differs");
-    assert_eq!(results[0].1, results[1].1, "motions differ");
-    assert!(results[0].2 == results[1].2, "residual field differs");
+    for (what, set, par) in cases {
+        let r = run_nets(&img, &frames, set, par);
+        assert!(r.0 == serial.0, "{what} ({} parts): depth differs", par.parts());
+        assert_eq!(r.1, serial.1, "{what} ({} parts): motions differ", par.parts());
+        assert!(r.2 == serial.2, "{what} ({} parts): residual field differs", par.parts());
+    }
 }

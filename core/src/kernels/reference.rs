@@ -34,15 +34,32 @@ pub fn conv2d(
     y: &mut [f16],
 ) -> Result<()> {
     check_conv(p, x0, x1, w, b, residual, y)?;
-    for co in 0..p.cout as usize {
-        for oy in 0..p.out_h as usize {
-            for ox in 0..p.out_w as usize {
-                let i = (co * p.out_h as usize + oy) * p.out_w as usize + ox;
-                y[i] = conv_point(p, x0, x1, w, b, residual, co, oy, ox);
+    conv2d_channels(p, x0, x1, w, b, residual, 0..p.cout as usize, y);
+    Ok(())
+}
+
+/// Output channels `cos` of [`conv2d`] into `y_part` (those channels' planes,
+/// contiguous, `cos.len() · out_h · out_w` values). Lengths must have passed
+/// [`check_conv`] for the whole output.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn conv2d_channels(
+    p: &Conv2d,
+    x0: &[f16],
+    x1: &[f16],
+    w: &[f16],
+    b: &[f16],
+    residual: Option<&[f16]>,
+    cos: core::ops::Range<usize>,
+    y_part: &mut [f16],
+) {
+    let (out_h, out_w) = (p.out_h as usize, p.out_w as usize);
+    for (j, co) in cos.enumerate() {
+        for oy in 0..out_h {
+            for ox in 0..out_w {
+                y_part[(j * out_h + oy) * out_w + ox] = conv_point(p, x0, x1, w, b, residual, co, oy, ox);
             }
         }
     }
-    Ok(())
 }
 
 /// The length checks of [`conv2d`], shared with the optimized kernels.

@@ -11,6 +11,7 @@ use crate::kernels::KernelSet;
 use crate::graph::{Net, Program};
 use crate::nets::executor::Planned;
 use crate::nets::frame::{normalise_into, Frame};
+use crate::nets::parallel::Parallelism;
 use crate::spec::NetSpec;
 
 /// A DepthNet bound to its weights and arena.
@@ -44,6 +45,12 @@ impl<'a> DepthNet<'a> {
     /// Chooses the kernels (default: optimized; the results are bit-identical).
     pub fn set_kernels(&mut self, kernels: KernelSet) {
         self.net.kernels = kernels;
+    }
+
+    /// Splits each convolution across cores (default: serial; the results are
+    /// bit-identical for any [`Parallelism`]).
+    pub fn set_parallelism(&mut self, parallelism: Parallelism) {
+        self.net.parallelism = parallelism;
     }
 
     /// Depth of `frame` into `depth` (`height · width`, row-major, network

@@ -10,6 +10,7 @@ use crate::flash_image::FlashImage;
 use crate::graph::{Net, Op, Program, MAX_TENSORS};
 use crate::kernels::{self, KernelSet};
 use crate::nets::de_module;
+use crate::nets::parallel::{ConvPart, Parallelism};
 
 /// The weight slices of one net, in program order, resolved once at `new`.
 pub(crate) type Weights<'a> = Vec<&'a [f16], MAX_TENSORS>;
@@ -35,6 +36,7 @@ pub(crate) struct Planned<'a> {
     pub(crate) weights: Weights<'a>,
     pub(crate) arena: &'a mut [f16],
     pub(crate) kernels: KernelSet,
+    pub(crate) parallelism: Parallelism,
 }
 
 impl<'a> Planned<'a> {
@@ -44,7 +46,7 @@ impl<'a> Planned<'a> {
         let plan = Plan::new(&program);
         let weights = resolve(image, net, &program)?;
         let arena = crate::arena::arena_as_f16(arena, plan.arena_bytes())?;
-        Ok(Planned { program, plan, weights, arena, kernels: KernelSet::default() })
+        Ok(Planned { program, plan, weights, arena, kernels: KernelSet::default(), parallelism: Parallelism::SERIAL })
     }
 
     /// The input buffer, to be filled before [`Planned::run`].
@@ -66,14 +68,14 @@ impl<'a> Planned<'a> {
     {
         for i in range {
             let op = self.program.ops[i];
-            run_op(&op, &self.plan, &self.weights, self.arena, self.kernels)?;
+            run_op(&op, &self.plan, &self.weights, self.arena, self.kernels, &self.parallelism)?;
             after(i, self.arena, &self.plan, &self.program);
         }
         Ok(())
     }
 }
 
-fn run_op(op: &Op, plan: &Plan, w: &[&[f16]], arena: &mut [f16], set: KernelSet) -> Result<()> {
+fn run_op(op: &Op, plan: &Plan, w: &[&[f16]], arena: &mut [f16], set: KernelSet, par: &Parallelism) -> Result<()> {
     match *op {
         Op::Conv { p, src, residual, out, weight, .. } => {
             let (s, y) = split(arena, plan.region(out))?;
@@ -84,6 +86,16 @@ fn run_op(op: &Op, plan: &Plan, w: &[&[f16]], arena: &mut [f16], set: KernelSet)
                 None => None,
             };
             let wi = weight as usize;
+            if par.parts() > 1 {
+                let (wt, b) = (w[wi], w[wi + 1]);
+                kernels::check_conv(&p, x0, x1, wt, b, r, y)?;
+                let plane = p.out_h as usize * p.out_w as usize;
+                par.run_channels(p.cout as usize, plane, y, &|part: &mut ConvPart<'_>| match set {
+                    KernelSet::Reference => kernels::conv2d_channels(&p, x0, x1, wt, b, r, part.channels.clone(), part.out),
+                    KernelSet::Optimized => kernels::conv2d_channels_optimized(&p, x0, x1, wt, b, r, part.channels.clone(), part.out),
+                });
+                return Ok(());
+            }
             match set {
                 KernelSet::Reference => kernels::conv2d(&p, x0, x1, w[wi], w[wi + 1], r, y),
                 KernelSet::Optimized => kernels::conv2d_optimized(&p, x0, x1, w[wi], w[wi + 1], r, y),

@@ -12,6 +12,7 @@ use crate::graph::{Net, PoseOutputs, Program};
 use crate::kernels::sigmoid;
 use crate::nets::executor::Planned;
 use crate::nets::frame::{normalise_into, Frame};
+use crate::nets::parallel::Parallelism;
 use crate::spec::NetSpec;
 
 /// The rigid motion `T_{target→source}`: it maps a point in target-camera
@@ -74,6 +75,12 @@ impl<'a> PoseNet<'a> {
     /// Chooses the kernels (default: optimized; the results are bit-identical).
     pub fn set_kernels(&mut self, kernels: KernelSet) {
         self.net.kernels = kernels;
+    }
+
+    /// Splits each convolution across cores (default: serial; the results are
+    /// bit-identical for any [`Parallelism`]).
+    pub fn set_parallelism(&mut self, parallelism: Parallelism) {
+        self.net.parallelism = parallelism;
     }
 
     /// Whether this PoseNet has the residual translation decoder.
