@@ -25,6 +25,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::{Args, ValueEnum};
+use dpvo_core::nets::parallel::{ConvPart, Parallelism, MAX_PARTS};
 use dpvo_core::pipeline::{quantise_depth, KittiLine, VoPipeline};
 use dpvo_core::pose::odometry::FramePose;
 use dpvo_core::FlashImage;
@@ -82,6 +83,9 @@ pub struct RunArgs {
     /// Seed of the demo sequence (one the shipped model never saw).
     #[arg(long, default_value_t = 9001)]
     pub demo_seed: u64,
+    /// Cores to split each convolution across (outputs are bit-identical for any count).
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
     /// Print the report as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -144,6 +148,18 @@ pub fn kitti_text(poses: &[FramePose]) -> String {
 
 fn trajectory_of(poses: &[FramePose]) -> Trajectory {
     Trajectory::from_poses(poses.iter().map(|p| p.pose.to_homogeneous()).collect())
+}
+
+/// A [`dpvo_core::nets::parallel::Runner`] on OS threads: every part but the
+/// first on a scoped thread, the first on the calling one.
+pub fn scoped_threads(parts: &mut [ConvPart<'_>], work: &(dyn Fn(&mut ConvPart<'_>) + Sync)) {
+    let Some((first, rest)) = parts.split_first_mut() else { return };
+    std::thread::scope(|s| {
+        for p in rest {
+            s.spawn(move || work(p));
+        }
+        work(first);
+    });
 }
 
 /// What `run` did, for the caller and `report.json`.
@@ -216,6 +232,10 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
     let layout = VoPipeline::arena_layout(&image);
     let mut arena = vec![0u8; layout.total() + 1];
     let mut vo = VoPipeline::new(&image, &mut arena).map_err(|e| anyhow::anyhow!("binding the arena: {e}"))?;
+    if args.threads != 1 {
+        let par = Parallelism::new(args.threads, scoped_threads).map_err(|_| CliError::usage(format!("--threads {}: must be 1 to {MAX_PARTS}", args.threads)))?;
+        vo.set_parallelism(par);
+    }
     let hw = size.0 as usize * size.1 as usize;
     let mut depth_f = vec![0f32; hw];
     let mut depth_q = vec![0u16; hw];
@@ -320,6 +340,7 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
         "width": size.0,
         "height": size.1,
         "arena_bytes": layout.total(),
+        "threads": args.threads,
         "core_ms_per_frame_mean": ms.iter().sum::<f64>() / ms.len().max(1) as f64,
         "wall_s": wall_s,
         "units": "network units (poses.txt, depth/); scale_to_gt converts to metres",

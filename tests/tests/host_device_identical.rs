@@ -3,7 +3,8 @@
 //! byte: both feed the core's `VoPipeline` with the core's resize, and encode
 //! its outputs the same way. Checked on a synthetic RGB sequence rendered at a
 //! size other than the network's (so the resize runs) and on real gray KITTI
-//! frames of real size.
+//! frames of real size; and with the host splitting its convolutions over
+//! several threads.
 
 use std::path::Path;
 
@@ -13,7 +14,7 @@ use dpvo_trainer::run::{run_sequence, PoseFormat, RunArgs};
 use dpvo_tests::{arrange_kitti_gray, small_spec, tree, write_flash};
 
 /// Runs `dpvo run`; returns the frames it reports.
-fn host(flash: &Path, data: &Path, out: &Path) -> u64 {
+fn host(flash: &Path, data: &Path, out: &Path, threads: usize) -> u64 {
     let args = RunArgs {
         flash: Some(flash.to_path_buf()),
         data: Some(data.to_path_buf()),
@@ -24,6 +25,7 @@ fn host(flash: &Path, data: &Path, out: &Path) -> u64 {
         lengths: None,
         demo_frames: 0,
         demo_seed: 0,
+        threads,
         json: false,
         quiet: true,
     };
@@ -55,10 +57,10 @@ fn shared_outputs(out: &Path) -> Vec<(String, Vec<u8>)> {
     files
 }
 
-fn assert_identical(flash: &Path, data: &Path, frames: usize) {
+fn assert_identical(flash: &Path, data: &Path, frames: usize, host_threads: usize) {
     let outs = tempfile::tempdir().unwrap();
     let (h, d) = (outs.path().join("host"), outs.path().join("device"));
-    assert_eq!(host(flash, data, &h), frames as u64);
+    assert_eq!(host(flash, data, &h, host_threads), frames as u64);
     device(flash, data, &d);
     let (a, b) = (shared_outputs(&h), shared_outputs(&d));
     assert_eq!(a.len(), frames + 1, "poses.txt and one depth PNG per frame");
@@ -78,7 +80,9 @@ fn synthetic_rgb_sequence_resized_to_the_network() {
     let data = dir.path().join("data");
     let cfg = SynthConfig { scene: SceneKind::Urban, frames: 12, seed: 5, width: 96, height: 40, movers: 1, abrupt: false };
     write_sequence(&cfg, &data, "00", false).unwrap();
-    assert_identical(&flash, &data, 12);
+    assert_identical(&flash, &data, 12, 1);
+    // The host splitting every convolution over 3 threads changes no byte.
+    assert_identical(&flash, &data, 12, 3);
 }
 
 #[test]
@@ -88,5 +92,5 @@ fn real_gray_kitti_frames_of_real_size() {
     let flash = write_flash(dir.path(), &spec, 12);
     let data = dir.path().join("data");
     arrange_kitti_gray(&data, "00", 6);
-    assert_identical(&flash, &data, 6);
+    assert_identical(&flash, &data, 6, 1);
 }
