@@ -1,5 +1,7 @@
-//! `dpvo export --run RUN --out model.dpvo`: a trained run as a flash image
-//! (DESIGN.md §4) for the edge core.
+//! `dpvo export --run RUN --out model.dpvo [--onnx model.onnx]`: a trained run
+//! as a flash image (DESIGN.md §4) for the edge core and, with `--onnx`, as two
+//! ONNX files beside the given name, `model.depth.onnx` and `model.pose.onnx`
+//! (f32 folded weights, opset 17; see [`crate::onnx_export`]).
 //!
 //! # What it does
 //! 1. Loads `RUN/config.json` and the last checkpoint `RUN/checkpoint.bin`
@@ -86,6 +88,11 @@ pub struct ExportArgs {
     /// to where `dpvo train` ran when it was given relative).
     #[arg(long, value_name = "DIR")]
     pub data: Option<PathBuf>,
+    /// Also write the folded networks (f32) as ONNX: `PATH` with a trailing
+    /// `.onnx` removed, plus `.depth.onnx` and `.pose.onnx` (e.g. `model.onnx`
+    /// → `model.depth.onnx`, `model.pose.onnx`); see `onnx_export`.
+    #[arg(long, value_name = "PATH")]
+    pub onnx: Option<PathBuf>,
     /// Print the report as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -276,6 +283,9 @@ pub struct ExportReport {
     pub flagged_tensors: Vec<TensorReport>,
     /// The tensor with the largest relative rounding error (normal range).
     pub worst_tensor: Option<String>,
+    /// The ONNX files, with `--onnx`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub onnx: Option<crate::onnx_export::OnnxReport>,
 }
 
 /// How quantisation problems are handled (fixed; stated in the report).
@@ -454,6 +464,7 @@ pub fn export_run(run: &Path, out: &Path, opts: &ExportOptions) -> CliResult<Exp
         handling: HANDLING,
         flagged_tensors,
         worst_tensor,
+        onnx: None,
     })
 }
 
@@ -522,6 +533,13 @@ impl ExportReport {
             let _ = writeln!(t, "  largest normal-range rounding error in {w}");
         }
         let _ = write!(t, "  wrote {} bytes, CRC-32 {}", self.bytes, self.crc32);
+        if let Some(o) = &self.onnx {
+            let _ = write!(
+                t,
+                "\n  ONNX (opset {}, f32 folded weights): {} ({} bytes), {} ({} bytes)",
+                o.opset, o.depth, o.depth_bytes, o.pose, o.pose_bytes
+            );
+        }
         t
     }
 }
@@ -532,7 +550,10 @@ pub fn run(args: &ExportArgs) -> CliResult {
         intrinsics: args.intrinsics.as_deref().map(parse_intrinsics).transpose()?,
         data: args.data.clone(),
     };
-    let report = export_run(&args.run, &args.out, &opts)?;
+    let mut report = export_run(&args.run, &args.out, &opts)?;
+    if let Some(onnx) = &args.onnx {
+        report.onnx = Some(crate::onnx_export::export_onnx(&args.run, onnx)?);
+    }
     eprintln!("{}", report.text());
     if args.json {
         println!("{}", serde_json::to_string(&report).map_err(internal)?);

@@ -2,12 +2,15 @@
 //! the community-compatible evaluation (`eval`), and the pieces of the `dpvo` CLI.
 
 pub mod atomic_write;
+pub mod check;
 pub mod cli_error;
 pub mod data;
 pub mod eval;
 pub mod export;
+pub mod flash_file;
 pub mod loss;
 pub mod model;
+pub mod onnx_export;
 pub mod run;
 pub mod train;
 pub mod warp;

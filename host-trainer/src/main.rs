@@ -29,6 +29,8 @@ enum Command {
     Export(dpvo_trainer::export::ExportArgs),
     /// Run a sequence through the core (the device's code): poses, depth, plots, figures.
     Run(run::RunArgs),
+    /// Check a flash image against its run: core (reference and optimized kernels), tract and Burn, with the bounds of DESIGN.md §5.
+    Check(dpvo_trainer::check::CheckArgs),
 }
 
 fn main() {
@@ -45,6 +47,7 @@ fn main() {
         Command::Train(args) => train::run(&args),
         Command::Export(args) => dpvo_trainer::export::run(&args),
         Command::Run(args) => run::run(&args),
+        Command::Check(args) => dpvo_trainer::check::run(&args),
     };
     if let Err(e) = result {
         eprintln!("dpvo: error: {e:#}");

@@ -38,6 +38,7 @@ use crate::data::synth::{write_sequence, SceneKind, SynthConfig};
 use crate::eval::depth::{encode_u16_png, evaluate_depth_dirs, DepthOptions};
 use crate::eval::odometry::{evaluate_odometry, trajectory_distances, OdometryOptions};
 use crate::eval::{plot, poses_io, Trajectory};
+use crate::flash_file::FlashBytes;
 
 /// The shipped model, relative to the repository root.
 pub const SHIPPED_MODEL: &str = "models/tiny.dpvo";
@@ -92,25 +93,6 @@ pub struct RunArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
-}
-
-/// The flash image's bytes, 8-byte aligned (the core reads f16 zero-copy).
-struct FlashBytes {
-    words: Vec<u64>,
-    len: usize,
-}
-
-impl FlashBytes {
-    fn read(path: &Path) -> CliResult<FlashBytes> {
-        let bytes = std::fs::read(path).map_err(|e| CliError::input(path, format!("cannot read flash image: {e}")))?;
-        let mut words = vec![0u64; bytes.len().div_ceil(8)];
-        bytemuck::cast_slice_mut::<u64, u8>(&mut words)[..bytes.len()].copy_from_slice(&bytes);
-        Ok(FlashBytes { words, len: bytes.len() })
-    }
-
-    fn bytes(&self) -> &[u8] {
-        &bytemuck::cast_slice::<u64, u8>(&self.words)[..self.len]
-    }
 }
 
 /// The shipped model's path: `models/tiny.dpvo` under the current directory,
@@ -335,7 +317,7 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
         "frames_estimated": poses.iter().filter(|p| p.estimated).count(),
         "frames_unreadable": unreadable,
         "flash": flash_path.display().to_string(),
-        "flash_bytes": flash.len,
+        "flash_bytes": flash.len(),
         "preset": spec.preset.name(),
         "width": size.0,
         "height": size.1,

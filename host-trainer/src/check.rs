@@ -1,0 +1,514 @@
+//! `dpvo check --flash model.dpvo --run RUN --data DIR --sequence NN [--frames K] [--json]`:
+//! the fp16 core against full precision, four ways (DESIGN.md §5, issue 6).
+//!
+//! On the first K frames of the sequence (default 8, at least 3; fewer if the
+//! sequence is shorter) it runs
+//! - (a) the Burn models of `RUN` in f32, inference mode (batch norm on its
+//!   running statistics; no autodiff), the float reference;
+//! - (b) the same networks in f32 through tract, from the ONNX export of `RUN`
+//!   built in memory ([`crate::onnx_export`]: generated from the core's layer
+//!   program with the folded f32 weights), an independent implementation;
+//! - (c) the core on the flash image with its reference kernels;
+//! - (d) the core with its optimized kernels.
+//!
+//! DepthNet runs on every frame; PoseNet on the K − 2 snippets
+//! `[i − 1, i, i + 1]`, `i = 1 … K − 2`, residual field included when the
+//! spec has it.
+//!
+//! # Figures (end to end)
+//! - depth: per-pixel relative error `|core − burn| / burn` over all K maps,
+//!   its p50, p99 and max, and a histogram of the ULP distance between the core's
+//!   f16 depth and Burn's depth rounded to f16 (stderr);
+//! - pose: rotation error `∠(R_core⁻¹ R_burn)` in degrees and translation
+//!   relative error `‖t_core − t_burn‖ / ‖t_burn‖`, max over both motions of
+//!   every snippet;
+//! - trajectory drift: both sets of motions chained the same way (as
+//!   [`crate::train::validate::predict_trajectory`]: the first step from the
+//!   first snippet's "prev" motion inverted, then each snippet's "next"), the
+//!   largest position difference over the K poses as % of the Burn path length;
+//! - tract vs Burn: for each output quantity — a depth map, one 3-vector of the
+//!   pose head (r0 or t0 of one source frame), one channel plane of the residual
+//!   field — `max |tract − burn| / max |burn|` over its elements, the max over
+//!   all quantities (normalising by the quantity's largest magnitude rather
+//!   than per element keeps near-zero elements from dominating);
+//! - whether (c) and (d) gave bit-identical depth maps, motions and fields.
+//!
+//! Per-layer figures are not computed (the end-to-end ones bound them).
+//!
+//! # Bounds and exit codes
+//! Depth p99 ≤ 0.5 %, max ≤ 2 %; rotation ≤ 0.01°; translation ≤ 0.5 %;
+//! tract vs Burn ≤ 1e-4; optimized bit-identical to reference. Any broken:
+//! exit 1 naming each broken bound (the report is printed first). Bad input —
+//! an unreadable or refused flash image, one whose spec is not the run's, a
+//! missing run, checkpoint or sequence, fewer than 3 frames — exit 2 naming
+//! the file. `--json` prints one object with exactly the keys of
+//! [`CheckReport`].
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use burn::tensor::{Device, Tensor};
+use dpvo_core::kernels::KernelSet;
+use dpvo_core::pose::se3::isometry_from_motion;
+use dpvo_core::{DepthNet, FlashImage, Frame, Motion, PoseNet, PoseOutput};
+use half::f16;
+use nalgebra::{Isometry3, Rotation3, Vector3};
+use serde::Serialize;
+
+use crate::cli_error::{CliError, CliResult};
+use crate::flash_file::FlashBytes;
+use crate::data::kitti::Sequence;
+use crate::onnx_export::{frame_chw, run_onnx_bytes, TractNet};
+use crate::train::data::frame_tensor;
+use crate::train::load_run;
+
+/// Depth relative error p99 bound (0.5 %).
+pub const DEPTH_P99_BOUND: f64 = 0.005;
+/// Depth relative error max bound (2 %).
+pub const DEPTH_MAX_BOUND: f64 = 0.02;
+/// Rotation error bound, degrees.
+pub const ROT_DEG_BOUND: f64 = 0.01;
+/// Translation relative error bound (0.5 %).
+pub const TRANS_REL_BOUND: f64 = 0.005;
+/// tract vs Burn relative error bound.
+pub const TRACT_BOUND: f64 = 1e-4;
+/// Frames when `--frames` is not given.
+pub const DEFAULT_FRAMES: usize = 8;
+
+/// `dpvo check` arguments.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CheckArgs {
+    /// Flash image to check (`dpvo export`).
+    #[arg(long)]
+    pub flash: PathBuf,
+    /// The run it was exported from (config.json, checkpoint.bin): the f32 reference.
+    #[arg(long)]
+    pub run: PathBuf,
+    /// Dataset root in KITTI layout.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Sequence name under DIR/sequences/.
+    #[arg(long)]
+    pub sequence: String,
+    /// Frames to check (the first K; at least 3).
+    #[arg(long, default_value_t = DEFAULT_FRAMES)]
+    pub frames: usize,
+    /// Print the figures as one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The `--json` object: exactly these keys.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CheckReport {
+    /// Depth relative error, median.
+    pub depth_rel_err_p50: f64,
+    /// Depth relative error, 99th percentile.
+    pub depth_rel_err_p99: f64,
+    /// Depth relative error, max.
+    pub depth_rel_err_max: f64,
+    /// Rotation error, degrees, max.
+    pub pose_rot_err_deg_max: f64,
+    /// Translation relative error, max.
+    pub pose_trans_rel_err_max: f64,
+    /// Largest position difference of the chained trajectories, % of path length.
+    pub traj_drift_pct: f64,
+    /// tract vs Burn, max relative error (see the module docs).
+    pub tract_vs_burn_rel_err_max: f64,
+    /// Optimized kernels bit-identical to the reference.
+    pub opt_vs_ref_bit_exact: bool,
+    /// Frames checked.
+    pub frames: usize,
+}
+
+/// Figures beyond the JSON keys (stderr report).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckDetails {
+    /// Depth pixels compared.
+    pub depth_pixels: usize,
+    /// Snippets run through PoseNet.
+    pub snippets: usize,
+    /// ULP distance histogram of depth (core f16 vs Burn rounded to f16):
+    /// `(label, count)`.
+    pub depth_ulp_histogram: Vec<(String, usize)>,
+    /// Smallest ‖t_burn‖ (the translation error's denominator).
+    pub smallest_translation: f64,
+    /// Translation field `t(x, y)`: max |core − burn| / max |burn|, when the spec has it.
+    pub field_rel_err_max: Option<f64>,
+    /// The quantity with the largest tract vs Burn error.
+    pub tract_worst: String,
+    /// Burn trajectory path length (network units).
+    pub path_length: f64,
+    /// Smallest and largest Burn depth (network units).
+    pub depth_range: (f32, f32),
+}
+
+/// What `dpvo check` measured.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckOutcome {
+    /// The JSON figures.
+    pub report: CheckReport,
+    /// The rest.
+    pub details: CheckDetails,
+}
+
+/// Options of [`check`].
+#[derive(Debug, Clone)]
+pub struct CheckOptions {
+    /// Flash image.
+    pub flash: PathBuf,
+    /// Run directory.
+    pub run: PathBuf,
+    /// Dataset root.
+    pub data: PathBuf,
+    /// Sequence name.
+    pub sequence: String,
+    /// Frames (at least 3).
+    pub frames: usize,
+}
+
+fn internal(e: impl std::fmt::Display) -> CliError {
+    CliError::Internal(anyhow::anyhow!("{e}"))
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let i = ((p * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len()) - 1;
+    sorted[i]
+}
+
+fn norm(v: &[f32]) -> f64 {
+    v.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt()
+}
+
+fn rot_err_deg(a: [f32; 3], b: [f32; 3]) -> f64 {
+    let r = |v: [f32; 3]| Rotation3::from_scaled_axis(Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64));
+    (r(a).inverse() * r(b)).angle().to_degrees()
+}
+
+/// `max |a − b| / max |b|` (0 when both are all zero).
+pub fn rel_err_max_abs(a: &[f32], b: &[f32]) -> f64 {
+    let scale = b.iter().fold(0f64, |m, &x| m.max((x as f64).abs()));
+    let diff = a.iter().zip(b).fold(0f64, |m, (&x, &y)| m.max((x as f64 - y as f64).abs()));
+    if a.len() != b.len() {
+        return f64::INFINITY;
+    }
+    if diff == 0.0 {
+        0.0
+    } else {
+        diff / scale
+    }
+}
+
+/// f16 bit patterns as a monotone integer line (for ULP distances).
+fn ordered(h: f16) -> i32 {
+    let b = h.to_bits() as i32;
+    if b & 0x8000 != 0 {
+        -(b & 0x7fff)
+    } else {
+        b
+    }
+}
+
+const ULP_BUCKETS: [(u32, &str); 8] =
+    [(0, "0"), (1, "1"), (2, "2"), (4, "3-4"), (8, "5-8"), (16, "9-16"), (64, "17-64"), (u32::MAX, ">64")];
+
+fn ulp_histogram(core: &[f32], burn: &[f32]) -> Vec<usize> {
+    let mut h = vec![0usize; ULP_BUCKETS.len()];
+    for (&c, &b) in core.iter().zip(burn) {
+        let d = (ordered(f16::from_f32(c)) - ordered(f16::from_f32(b))).unsigned_abs();
+        let k = ULP_BUCKETS.iter().position(|&(hi, _)| d <= hi).unwrap_or(ULP_BUCKETS.len() - 1);
+        h[k] += 1;
+    }
+    h
+}
+
+/// Camera-to-world positions of the chain of motions (see the module docs).
+/// `snippets[k]` = (target→prev, target→next) of the snippet centred at k + 1.
+fn chain_positions(snippets: &[(Motion, Motion)]) -> Vec<Vector3<f64>> {
+    let mut rel: Vec<Isometry3<f64>> = Vec::with_capacity(snippets.len() + 1);
+    if let Some(first) = snippets.first() {
+        rel.push(isometry_from_motion(&first.0).inverse());
+    }
+    rel.extend(snippets.iter().map(|s| isometry_from_motion(&s.1)));
+    let mut pose = Isometry3::identity();
+    let mut out = vec![pose.translation.vector];
+    for t in &rel {
+        // X_{i+1} = T X_i  ⇒  P_{i+1} = P_i · T⁻¹.
+        pose *= t.inverse();
+        out.push(pose.translation.vector);
+    }
+    out
+}
+
+fn bits_eq(a: &[f32], b: &[f32]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+}
+
+fn motion_bits_eq(a: &PoseOutput, b: &PoseOutput) -> bool {
+    let v = |o: &PoseOutput| [o.prev.rotation, o.prev.translation, o.next.rotation, o.next.translation].concat();
+    bits_eq(&v(a), &v(b))
+}
+
+fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().try_into_vec_as::<f32>().expect("f32 tensor")
+}
+
+/// Runs the check (see the module docs); bounds are judged by [`CheckOutcome::broken_bounds`].
+pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
+    if opts.frames < 3 {
+        return Err(CliError::usage(format!("--frames {}: at least 3 are needed (PoseNet takes snippets of three)", opts.frames)));
+    }
+    let flash = FlashBytes::read(&opts.flash)?;
+    let img = FlashImage::new_checked(flash.bytes()).map_err(|e| CliError::input(&opts.flash, format!("flash image refused: {e}")))?;
+    if !opts.run.is_dir() {
+        return Err(CliError::input(&opts.run, "no such run directory"));
+    }
+    let ckpt = opts.run.join("checkpoint.bin");
+    if !ckpt.is_file() {
+        return Err(CliError::input(&ckpt, "no checkpoint in the run directory (has `dpvo train` saved one?)"));
+    }
+    let device = Device::flex(); // no autodiff: batch norm in inference form
+    let (config, nets) = load_run(&opts.run, &device)?;
+    let spec = config.spec.to_spec().map_err(|e| CliError::input(opts.run.join("config.json"), e))?;
+    if img.spec() != &spec {
+        let s = img.spec();
+        return Err(CliError::input(
+            &opts.flash,
+            format!(
+                "its network spec ({} {}x{}) is not the run's ({} {}x{}, {}); export this run with `dpvo export --run {}`",
+                s.preset.name(),
+                s.width,
+                s.height,
+                spec.preset.name(),
+                spec.width,
+                spec.height,
+                opts.run.join("config.json").display(),
+                opts.run.display()
+            ),
+        ));
+    }
+    let (w, h) = (spec.width as usize, spec.height as usize);
+    let hw = w * h;
+    let seq = Sequence::open(&opts.data, &opts.sequence, (w as u32, h as u32))?;
+    if seq.len() < 3 {
+        return Err(CliError::input(seq.dir(), format!("{} frames; the check needs at least 3", seq.len())));
+    }
+    let n = opts.frames.min(seq.len());
+    let frames: Vec<Vec<u8>> = (0..n).map(|i| seq.frame_rgb8(i)).collect::<Result<_, _>>()?;
+
+    // (b) tract, from the ONNX export in memory.
+    let (depth_onnx, pose_onnx) = run_onnx_bytes(&spec, &nets).map_err(|e| internal(format!("ONNX export: {e}")))?;
+    let tract_depth = TractNet::load(&depth_onnx, 3, h, w).map_err(|e| internal(format!("tract on the DepthNet ONNX: {e:#}")))?;
+    let tract_pose = TractNet::load(&pose_onnx, 9, h, w).map_err(|e| internal(format!("tract on the PoseNet ONNX: {e:#}")))?;
+
+    // (c), (d) the core.
+    let mut depth_arena = vec![0u8; DepthNet::arena_bytes(&img) + 16];
+    let mut dn = DepthNet::new(&img, &mut depth_arena).map_err(|e| CliError::input(&opts.flash, format!("DepthNet: {e}")))?;
+    let mut pose_arena = vec![0u8; PoseNet::arena_bytes(&img) + 16];
+    let mut pn = PoseNet::new(&img, &mut pose_arena).map_err(|e| CliError::input(&opts.flash, format!("PoseNet: {e}")))?;
+    let with_field = pn.has_field();
+
+    let mut bit_exact = true;
+    let mut tract_worst = (0f64, String::from("-"));
+    let mut tract_note = |err: f64, what: String| {
+        if !(err <= tract_worst.0) {
+            tract_worst = (err, what);
+        }
+    };
+
+    // DepthNet.
+    let mut rel = Vec::with_capacity(n * hw);
+    let mut ulps = vec![0usize; ULP_BUCKETS.len()];
+    let mut depth_range = (f32::INFINITY, f32::NEG_INFINITY);
+    for (i, px) in frames.iter().enumerate() {
+        let burn = to_vec(nets.depth.forward_images(frame_tensor(px, w, h, &device)));
+        depth_range = burn.iter().fold(depth_range, |(lo, hi), &d| (lo.min(d), hi.max(d)));
+        let tract = tract_depth.run(&frame_chw(px, w, h)).map_err(|e| internal(format!("tract DepthNet: {e:#}")))?;
+        tract_note(rel_err_max_abs(&tract[0], &burn), format!("depth map of frame {i}"));
+        let mut core_ref = vec![0f32; hw];
+        let mut core_opt = vec![0f32; hw];
+        dn.set_kernels(KernelSet::Reference);
+        dn.run(Frame::Rgb(px), &mut core_ref).map_err(|e| internal(format!("core DepthNet: {e}")))?;
+        dn.set_kernels(KernelSet::Optimized);
+        dn.run(Frame::Rgb(px), &mut core_opt).map_err(|e| internal(format!("core DepthNet: {e}")))?;
+        bit_exact &= bits_eq(&core_ref, &core_opt);
+        rel.extend(core_ref.iter().zip(&burn).map(|(&c, &b)| ((c as f64 - b as f64) / b as f64).abs()));
+        for (k, c) in ulp_histogram(&core_ref, &burn).into_iter().enumerate() {
+            ulps[k] += c;
+        }
+    }
+    let depth_pixels = rel.len();
+    // NaN (a non-finite core depth) sorts last and so shows as the max.
+    rel.sort_by(f64::total_cmp);
+
+    // PoseNet.
+    let (mut rot_max, mut trans_max, mut t_min, mut field_max) = (0f64, 0f64, f64::INFINITY, 0f64);
+    let mut core_chain = Vec::new();
+    let mut burn_chain = Vec::new();
+    for c in 1..n - 1 {
+        let t = |k: usize| frame_tensor(&frames[k], w, h, &device);
+        let o = nets.pose.forward_images(t(c - 1), t(c), t(c + 1), with_field);
+        let slot = |s: usize| -> [[f32; 3]; 2] {
+            let (r, tr) = (to_vec(o.rot(s)), to_vec(o.trans(s)));
+            [[r[0], r[1], r[2]], [tr[0], tr[1], tr[2]]]
+        };
+        let burn_m = [slot(0), slot(1)];
+        let burn_motion: Vec<f32> = burn_m.iter().flat_map(|s| s.iter().flatten().copied()).collect();
+
+        let input: Vec<f32> = [c - 1, c, c + 1].iter().flat_map(|&k| frame_chw(&frames[k], w, h)).collect();
+        let tract = tract_pose.run(&input).map_err(|e| internal(format!("tract PoseNet: {e:#}")))?;
+        const PARTS: [&str; 4] = ["r0 prev", "t0 prev", "r0 next", "t0 next"];
+        for (q, part) in PARTS.iter().enumerate() {
+            let err = rel_err_max_abs(&tract[0][3 * q..3 * q + 3], &burn_motion[3 * q..3 * q + 3]);
+            tract_note(err, format!("{part} of snippet {c}"));
+        }
+
+        let snippet = [Frame::Rgb(&frames[c - 1]), Frame::Rgb(&frames[c]), Frame::Rgb(&frames[c + 1])];
+        let mut field_ref = vec![0f32; 6 * hw];
+        let mut field_opt = vec![0f32; 6 * hw];
+        pn.set_kernels(KernelSet::Reference);
+        let core = pn.run(snippet, with_field.then_some(&mut field_ref[..])).map_err(|e| internal(format!("core PoseNet: {e}")))?;
+        pn.set_kernels(KernelSet::Optimized);
+        let opt = pn.run(snippet, with_field.then_some(&mut field_opt[..])).map_err(|e| internal(format!("core PoseNet: {e}")))?;
+        bit_exact &= motion_bits_eq(&core, &opt) && bits_eq(&field_ref, &field_opt);
+
+        for (s, m) in [core.prev, core.next].iter().enumerate() {
+            let [r, tr] = burn_m[s];
+            rot_max = rot_max.max(rot_err_deg(m.rotation, r));
+            let d: Vec<f32> = m.translation.iter().zip(&tr).map(|(a, b)| a - b).collect();
+            trans_max = trans_max.max(norm(&d) / norm(&tr));
+            t_min = t_min.min(norm(&tr));
+        }
+        if with_field {
+            let delta = o.delta.clone().ok_or_else(|| internal("Burn PoseNet gave no residual field"))?;
+            let mask = o.mask_logits.clone().ok_or_else(|| internal("Burn PoseNet gave no mask logits"))?;
+            let burn_field = to_vec(Tensor::cat(vec![delta, mask], 1));
+            let tf = tract.get(1).ok_or_else(|| internal("the PoseNet ONNX has no field output"))?;
+            for ch in 0..8 {
+                let err = rel_err_max_abs(&tf[ch * hw..(ch + 1) * hw], &burn_field[ch * hw..(ch + 1) * hw]);
+                tract_note(err, format!("field channel {ch} of snippet {c}"));
+            }
+            for s in 0..2 {
+                let bt = to_vec(o.translation_field(s));
+                field_max = field_max.max(rel_err_max_abs(&field_ref[3 * s * hw..3 * (s + 1) * hw], &bt));
+            }
+        }
+        core_chain.push((core.prev, core.next));
+        let bm = |s: usize| Motion { rotation: burn_m[s][0], translation: burn_m[s][1] };
+        burn_chain.push((bm(0), bm(1)));
+    }
+    let (pc, pb) = (chain_positions(&core_chain), chain_positions(&burn_chain));
+    let path_length: f64 = pb.windows(2).map(|p| (p[1] - p[0]).norm()).sum();
+    let max_dev = pc.iter().zip(&pb).fold(0f64, |m, (a, b)| m.max((a - b).norm()));
+    let traj_drift_pct = if max_dev == 0.0 { 0.0 } else { 100.0 * max_dev / path_length };
+
+    let report = CheckReport {
+        depth_rel_err_p50: percentile(&rel, 0.5),
+        depth_rel_err_p99: percentile(&rel, 0.99),
+        depth_rel_err_max: rel.last().copied().unwrap_or(f64::NAN),
+        pose_rot_err_deg_max: rot_max,
+        pose_trans_rel_err_max: trans_max,
+        traj_drift_pct,
+        tract_vs_burn_rel_err_max: tract_worst.0,
+        opt_vs_ref_bit_exact: bit_exact,
+        frames: n,
+    };
+    let details = CheckDetails {
+        depth_pixels,
+        snippets: n - 2,
+        depth_ulp_histogram: ULP_BUCKETS.iter().zip(ulps).map(|(&(_, l), c)| (l.to_string(), c)).collect(),
+        smallest_translation: t_min,
+        field_rel_err_max: with_field.then_some(field_max),
+        tract_worst: tract_worst.1,
+        path_length,
+        depth_range,
+    };
+    Ok(CheckOutcome { report, details })
+}
+
+impl CheckOutcome {
+    /// The broken bounds, each as `key value > bound (what)`; empty when all hold.
+    pub fn broken_bounds(&self) -> Vec<String> {
+        let r = &self.report;
+        let mut out = Vec::new();
+        let mut bound = |key: &str, v: f64, b: f64, what: &str| {
+            if !(v <= b) {
+                out.push(format!("{key} {v:.4e} > {b:e} ({what})"));
+            }
+        };
+        bound("depth_rel_err_p99", r.depth_rel_err_p99, DEPTH_P99_BOUND, "depth p99 <= 0.5 %");
+        bound("depth_rel_err_max", r.depth_rel_err_max, DEPTH_MAX_BOUND, "depth max <= 2 %");
+        bound("pose_rot_err_deg_max", r.pose_rot_err_deg_max, ROT_DEG_BOUND, "rotation <= 0.01 deg");
+        bound("pose_trans_rel_err_max", r.pose_trans_rel_err_max, TRANS_REL_BOUND, "translation <= 0.5 %");
+        bound("tract_vs_burn_rel_err_max", r.tract_vs_burn_rel_err_max, TRACT_BOUND, "tract vs Burn <= 1e-4");
+        if !r.opt_vs_ref_bit_exact {
+            out.push("opt_vs_ref_bit_exact false (optimized kernels must be bit-identical to the reference)".to_string());
+        }
+        out
+    }
+
+    /// The human-readable report (several lines).
+    pub fn text(&self, flash: &Path, run: &Path) -> String {
+        let (r, d) = (&self.report, &self.details);
+        let mut t = String::new();
+        let _ = writeln!(t, "dpvo check: {} against {} on {} frames ({} snippets)", flash.display(), run.display(), r.frames, d.snippets);
+        let _ = writeln!(
+            t,
+            "  depth, core (reference kernels, f16) vs Burn (f32), {} px: rel. error p50 {:.3e}, p99 {:.3e} (bound {:e}), max {:.3e} (bound {:e})",
+            d.depth_pixels, r.depth_rel_err_p50, r.depth_rel_err_p99, DEPTH_P99_BOUND, r.depth_rel_err_max, DEPTH_MAX_BOUND
+        );
+        let _ = writeln!(t, "  Burn depth range {:.4} .. {:.4} network units", d.depth_range.0, d.depth_range.1);
+        let hist: Vec<String> = d.depth_ulp_histogram.iter().map(|(l, c)| format!("{l}: {c}")).collect();
+        let _ = writeln!(t, "  depth ULP distance (core f16 vs Burn rounded to f16): {}", hist.join(", "));
+        let _ = writeln!(
+            t,
+            "  pose: rotation max {:.3e} deg (bound {:e}), translation rel. error max {:.3e} (bound {:e}; smallest |t| {:.3e})",
+            r.pose_rot_err_deg_max, ROT_DEG_BOUND, r.pose_trans_rel_err_max, TRANS_REL_BOUND, d.smallest_translation
+        );
+        if let Some(f) = d.field_rel_err_max {
+            let _ = writeln!(t, "  translation field t(x, y): max |core - Burn| / max |Burn| {f:.3e}");
+        }
+        let _ = writeln!(
+            t,
+            "  trajectory over {} frames: drift {:.3e} % of the path length ({:.4e} network units)",
+            r.frames, r.traj_drift_pct, d.path_length
+        );
+        let _ = writeln!(
+            t,
+            "  tract (ONNX, f32) vs Burn (f32): max rel. error {:.3e} (bound {:e}), worst in {}",
+            r.tract_vs_burn_rel_err_max, TRACT_BOUND, d.tract_worst
+        );
+        let _ = write!(
+            t,
+            "  optimized kernels vs reference: {}",
+            if r.opt_vs_ref_bit_exact { "bit-identical" } else { "DIFFERENT" }
+        );
+        t
+    }
+}
+
+/// `dpvo check`.
+pub fn run(args: &CheckArgs) -> CliResult {
+    let opts = CheckOptions {
+        flash: args.flash.clone(),
+        run: args.run.clone(),
+        data: args.data.clone(),
+        sequence: args.sequence.clone(),
+        frames: args.frames,
+    };
+    let outcome = check(&opts)?;
+    eprintln!("{}", outcome.text(&args.flash, &args.run));
+    if args.json {
+        println!("{}", serde_json::to_string(&outcome.report).map_err(internal)?);
+    }
+    let broken = outcome.broken_bounds();
+    if broken.is_empty() {
+        eprintln!("  all bounds hold");
+        Ok(())
+    } else {
+        Err(internal(format!("bounds broken (DESIGN.md §5): {}", broken.join("; "))))
+    }
+}
