@@ -20,6 +20,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use dpvo_core::flash_writer::SplitMix64;
+use dpvo_core::nets::parallel::Parallelism;
 use dpvo_core::pipeline::{quantise_depth, ArenaLayout, Stage, VoPipeline};
 use dpvo_core::pose::odometry::FramePose;
 use dpvo_core::FlashImage;
@@ -62,6 +63,8 @@ pub struct Settings {
     pub fps: Option<f64>,
     /// Seed of the drop pattern.
     pub seed: u64,
+    /// How convolutions are split across cores ([`crate::core_pool`]).
+    pub parallelism: Parallelism,
 }
 
 /// Wall times of one frame, seconds.
@@ -136,6 +139,7 @@ pub fn run(image: &FlashImage<'_>, frames: &Frames, s: &Settings) -> Result<RunO
 
     let (heap, loop_s, used) = {
         let mut vo = VoPipeline::new(image, &mut arena).map_err(|e| FwError::Usage(format!("arena refused: {e}")))?;
+        vo.set_parallelism(s.parallelism);
         if frames.frame_bytes != vo.frame_bytes() {
             return Err(FwError::Internal(format!("feed gives {} bytes a frame, the core wants {}", frames.frame_bytes, vo.frame_bytes())));
         }

@@ -12,6 +12,7 @@
 //! `OUT/depth/%06d.png` and `OUT/report.json`, and print the report.
 
 pub mod alloc_guard;
+pub mod core_pool;
 pub mod device;
 pub mod feed;
 pub mod report;
@@ -85,6 +86,10 @@ pub struct RunArgs {
     /// Run only the first K frames.
     #[arg(long)]
     pub frames: Option<usize>,
+    /// Cores: split each convolution over this many threads of a pool
+    /// started at boot (bit-identical outputs; no allocation per layer).
+    #[arg(long, default_value_t = 1)]
+    pub threads: usize,
     /// Print the JSON report on stdout.
     #[arg(long)]
     pub json: bool,
@@ -137,7 +142,7 @@ pub fn run(a: &RunArgs) -> Result<(), FwError> {
         .map_err(|e| FwError::input(&a.out, format!("cannot create output directory: {e}")))?;
 
     let settings =
-        device::Settings { arena_bytes: a.arena_bytes, drop_frames: a.drop_frames, fps: a.fps, seed: a.seed };
+        device::Settings { arena_bytes: a.arena_bytes, drop_frames: a.drop_frames, fps: a.fps, seed: a.seed, parallelism: core_pool::start(a.threads)? };
     let out = device::run(&image, &frames, &settings)?;
     report::write_outputs(&a.out, &out, w, h)?;
 
@@ -149,6 +154,7 @@ pub fn run(a: &RunArgs) -> Result<(), FwError> {
         size: (w, h),
         image_dir: &seq.image_dir,
         source_size: frames.source_size,
+        threads: a.threads,
     };
     let rep = report::Report::new(&out, &cx);
     let json = serde_json::to_string_pretty(&rep).map_err(|e| FwError::Internal(format!("JSON: {e}")))?;

@@ -165,6 +165,8 @@ pub struct Report {
     pub source_size: (u32, u32),
     /// The resize filter of the feed.
     pub resize_filter: &'static str,
+    /// Cores the convolutions were split across.
+    pub threads: usize,
 }
 
 /// Inputs of [`Report::new`] that do not come from the run.
@@ -184,6 +186,8 @@ pub struct Context<'a> {
     pub image_dir: &'a Path,
     /// Source frame size.
     pub source_size: (u32, u32),
+    /// Cores the convolutions were split across.
+    pub threads: usize,
 }
 
 impl Report {
@@ -232,6 +236,7 @@ impl Report {
             image_dir: cx.image_dir.display().to_string(),
             source_size: cx.source_size,
             resize_filter: "dpvo_core::resize (area down, bilinear up)",
+            threads: cx.threads,
         }
     }
 }

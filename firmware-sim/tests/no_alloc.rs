@@ -1,7 +1,9 @@
 //! The no-alloc proof and the outputs of a normal run: 200 synthetic frames
 //! (96×48 PNGs, resized to the 64×32 network) with zero heap allocations in
 //! the per-frame loop, one finite KITTI pose per frame, one 16-bit depth PNG
-//! per frame at network resolution, and the JSON keys of DESIGN.md §7.
+//! per frame at network resolution, and the JSON keys of DESIGN.md §7 — and
+//! the same with every convolution split over a pool of 3 cores: still zero
+//! allocations, and the same bytes.
 
 mod common;
 
@@ -71,4 +73,16 @@ fn two_hundred_frames_zero_allocations_in_the_loop() {
         assert_eq!(img.dimensions(), (64, 32));
         assert!(img.pixels().all(|p| p.0[0] > 0), "random-weight depth is positive everywhere");
     }
+
+    // Three cores: no allocation per layer, byte-identical outputs.
+    let out3 = tmp.path().join("out3");
+    let j3 = common::json(&common::fw_run(&flash, &data, &out3, &["--threads", "3"]));
+    assert_eq!(j3["allocations_in_loop"], 0, "{j3}");
+    assert_eq!(j3["threads"], 3);
+    assert!(std::fs::read(out.join("poses.txt")).unwrap() == std::fs::read(out3.join("poses.txt")).unwrap(), "poses differ with 3 cores");
+    for k in 0..200usize {
+        let name = format!("depth/{k:06}.png");
+        assert!(std::fs::read(out.join(&name)).unwrap() == std::fs::read(out3.join(&name)).unwrap(), "{name} differs with 3 cores");
+    }
+    common::assert_refused(&common::fw_run(&flash, &data, &tmp.path().join("out0"), &["--threads", "0"]), "0 threads");
 }

@@ -45,6 +45,7 @@ fn device(flash: &Path, data: &Path, out: &Path) {
         fps: None,
         seed: 0,
         frames: None,
+        threads: 1,
         json: false,
     };
     fw::run(&args).expect("dpvo-fw run succeeds");
