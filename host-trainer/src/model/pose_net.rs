@@ -128,7 +128,10 @@ impl PoseNet {
             enc.push(ConvBn::new(c, w, k, s, Act::Relu, device));
             c = w;
         }
-        let head = Conv::new(c, 12, 1, 1, Some(0.0), Init::Normal(0.01), device);
+        // Head outputs of order one before the 0.01 output scales: a first run
+        // with std 0.01 here started at |t| ≈ 1e-4 network units against depth
+        // ≈ 0.65, a parallax of ≈ 0.03 px, so depth got almost no gradient.
+        let head = Conv::new(c, 12, 1, 1, Some(0.0), Init::Normal((1.0 / c as f64).sqrt()), device);
         let mut up = Vec::new();
         let mut field = None;
         if spec.residual_field {
