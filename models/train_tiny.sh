@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# How models/tiny.* were made (the data, the training run, the export).
+# Run from an empty working directory; DPVO defaults to the repository's binary.
+set -euo pipefail
+DPVO=${DPVO:-"cargo run --release -q -p dpvo-trainer --"}
+# Training and validation sequences (192x64, the tiny preset's resolution).
+$DPVO synth --scene tunnel --frames 400 --seed 101 --out data --sequence 10
+$DPVO synth --scene tunnel --frames 400 --seed 102 --out data --sequence 11
+$DPVO synth --scene urban --frames 400 --seed 201 --movers 3 --out data --sequence 20
+$DPVO synth --scene urban --frames 400 --seed 202 --movers 3 --out data --sequence 21
+$DPVO synth --scene tunnel --frames 400 --seed 103 --out data --sequence 12
+$DPVO synth --scene urban --frames 400 --seed 203 --movers 3 --out data --sequence 22
+# 40 minutes of wall time on the project's 2-core machine (826 steps there).
+$DPVO train --data data --sequences 10,11,20,21 --val-sequences 12,22 --preset tiny \
+    --out tiny-run --minutes 40 --val-every 300 --checkpoint-every 100
+$DPVO export --run tiny-run --out tiny.dpvo --onnx tiny.onnx
+# Held-out figures (seeds never seen in training, 300 frames each).
+$DPVO synth --scene tunnel --frames 300 --seed 4242 --out heldout --sequence 30
+$DPVO synth --scene urban --frames 300 --seed 4343 --movers 3 --out heldout --sequence 40
+$DPVO run --flash tiny.dpvo --data heldout --sequence 30 --lengths 7,14,21,28,35 --out run30 --json
+$DPVO run --flash tiny.dpvo --data heldout --sequence 40 --lengths 25,50,75,100 --out run40 --json
