@@ -31,6 +31,8 @@ enum Command {
     Run(run::RunArgs),
     /// Check a flash image against its run: core (reference and optimized kernels), tract and Burn, with the bounds of DESIGN.md §5.
     Check(dpvo_trainer::check::CheckArgs),
+    /// Time the core (optimized and reference kernels) against tract and this CPU's FMA peak, at a preset.
+    Bench(dpvo_trainer::bench::BenchArgs),
 }
 
 fn main() {
@@ -48,6 +50,7 @@ fn main() {
         Command::Export(args) => dpvo_trainer::export::run(&args),
         Command::Run(args) => run::run(&args),
         Command::Check(args) => dpvo_trainer::check::run(&args),
+        Command::Bench(args) => dpvo_trainer::bench::run(&args),
     };
     if let Err(e) = result {
         eprintln!("dpvo: error: {e:#}");

@@ -1,0 +1,90 @@
+//! Per-kernel benches: conv2d reference vs optimized on three representative
+//! layer shapes, max pooling and upsampling.
+//!
+//! `cargo bench -p dpvo-core --bench kernels` (add `-- conv2d` to filter).
+//! Criterion reports time per call and, for conv2d, FLOP/s (throughput in
+//! "elements" = FLOPs, a multiply-add counting 2).
+
+use std::hint::black_box;
+use std::time::Duration;
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
+use dpvo_core::flash_writer::SplitMix64;
+use dpvo_core::kernels::{self, pool_out_size, Activation, Conv2d, Pool2d, PoolKind, ResizeMode, Upsample};
+use half::f16;
+
+fn random(n: usize, scale: f32, seed: u64) -> Vec<f16> {
+    let mut r = SplitMix64(seed);
+    (0..n).map(|_| f16::from_f32(scale * ((r.next_u64() >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0))).collect()
+}
+
+/// (name, layer): the stem, an encoder 3×3 and a decoder 3×3 with a skip input.
+fn conv_shapes() -> [(&'static str, Conv2d); 3] {
+    [
+        // tiny DepthNet stem: 7×7 stride 2 on the RGB frame.
+        ("stem_7x7s2_3to16_192x64", Conv2d::same([3, 0], 16, 64, 192, 7, 2, Activation::Relu)),
+        // edge encoder stage 2: 3×3 stride 1, 64 → 64 at 52×16.
+        ("enc_3x3s1_64to64_52x16", Conv2d::same([64, 0], 64, 16, 52, 3, 1, Activation::Relu)),
+        // edge decoder: 3×3 on [upsampled ; skip] = 32 + 32 → 32 at 52×16, ELU.
+        ("dec_3x3s1_32+32to32_52x16", Conv2d::same([32, 32], 32, 16, 52, 3, 1, Activation::Elu(1.0))),
+    ]
+}
+
+fn conv2d(c: &mut Criterion) {
+    let mut g = c.benchmark_group("conv2d");
+    g.sample_size(10).warm_up_time(Duration::from_millis(500)).measurement_time(Duration::from_secs(2));
+    for (name, p) in conv_shapes() {
+        let x0 = random(p.in_len(0), 1.0, 1);
+        let x1 = random(p.in_len(1), 1.0, 2);
+        let fan_in = (p.cin_total() * p.kh as usize * p.kw as usize) as f32;
+        let w = random(p.weight_len(), (6.0 / fan_in).sqrt(), 3);
+        let b = random(p.cout as usize, 0.05, 4);
+        let mut y = vec![f16::ZERO; p.out_len()];
+        g.throughput(Throughput::Elements(2 * p.macs()));
+        g.bench_function(BenchmarkId::new("reference", name), |bch| {
+            bch.iter(|| kernels::reference::conv2d(&p, black_box(&x0), &x1, &w, &b, None, &mut y).unwrap())
+        });
+        let want = y.clone();
+        g.bench_function(BenchmarkId::new("optimized", name), |bch| {
+            bch.iter(|| kernels::conv2d_optimized(&p, black_box(&x0), &x1, &w, &b, None, &mut y).unwrap())
+        });
+        assert!(want.iter().zip(&y).all(|(a, b)| a.to_bits() == b.to_bits()), "{name}: optimized differs from the reference");
+    }
+    g.finish();
+}
+
+fn pool_upsample(c: &mut Criterion) {
+    let mut g = c.benchmark_group("pool_upsample");
+    g.sample_size(20).warm_up_time(Duration::from_millis(300)).measurement_time(Duration::from_secs(1));
+    // edge DepthNet max pool: 3×3 stride 2, pads 1, 32 channels 208×64 → 104×32.
+    let (c_, ih, iw) = (32u16, 64u16, 208u16);
+    let p = Pool2d {
+        kind: PoolKind::Max,
+        c: c_,
+        in_h: ih,
+        in_w: iw,
+        out_h: pool_out_size(ih, 3, 2, 1, 1, 1, false),
+        out_w: pool_out_size(iw, 3, 2, 1, 1, 1, false),
+        kh: 3,
+        kw: 3,
+        sh: 2,
+        sw: 2,
+        dh: 1,
+        dw: 1,
+        pads: [1, 1, 1, 1],
+    };
+    let x = random(c_ as usize * ih as usize * iw as usize, 1.0, 5);
+    let mut y = vec![f16::ZERO; p.c as usize * p.out_h as usize * p.out_w as usize];
+    g.bench_function("maxpool_3x3s2_32ch_208x64", |bch| bch.iter(|| kernels::pool2d(&p, black_box(&x), &mut y).unwrap()));
+    // edge decoder upsampling: 2× on 64 channels 52×16, nearest and bilinear.
+    for (name, mode) in [("upsample2x_nearest_64ch_52x16", ResizeMode::Nearest), ("upsample2x_bilinear_64ch_52x16", ResizeMode::BilinearHalfPixel)] {
+        let u = Upsample { mode, c: 64, in_h: 16, in_w: 52, fy: 2, fx: 2 };
+        let x = random(64 * 16 * 52, 1.0, 6);
+        let mut y = vec![f16::ZERO; 64 * u.out_h() as usize * u.out_w() as usize];
+        g.bench_function(name, |bch| bch.iter(|| kernels::upsample(&u, black_box(&x), &mut y).unwrap()));
+    }
+    g.finish();
+}
+
+criterion_group!(benches, conv2d, pool_upsample);
+criterion_main!(benches);
