@@ -71,29 +71,37 @@ fn twenty_steps_lower_the_loss() {
     assert_eq!(csv.lines().count(), 21);
 }
 
+/// Resuming from the last checkpoint gives exactly the losses of the
+/// uninterrupted run. Burn's CPU backend reduces in parallel with rayon, whose
+/// work splitting depends on timing, so bit-exact reproduction holds on one
+/// thread: the test runs both in a 1-thread pool (as `RAYON_NUM_THREADS=1`
+/// does for `dpvo train`).
 #[test]
 fn resume_reproduces_the_uninterrupted_losses() {
-    let dir = tempfile::tempdir().unwrap();
-    dataset(dir.path());
-    let a = dir.path().join("a");
-    let b = dir.path().join("b");
-    let mut straight = Trainer::open(config(dir.path()), &a, false, device()).unwrap();
-    straight.run(StopRule::Steps(6), false, false).unwrap();
-    let mut first = Trainer::open(config(dir.path()), &b, false, device()).unwrap();
-    first.run(StopRule::Steps(4), false, false).unwrap();
-    drop(first);
-    // Simulate rows written after the last checkpoint by a run that then died.
-    std::fs::OpenOptions::new().append(true).open(b.join("losses.csv")).map(|mut f| {
-        use std::io::Write;
-        writeln!(f, "4,1,2,3").unwrap();
-    }).unwrap();
-    // A fresh run refuses to overwrite it.
-    assert!(Trainer::open(config(dir.path()), &b, false, device()).is_err());
-    let mut resumed = Trainer::open(config(dir.path()), &b, true, device()).unwrap();
-    assert_eq!(resumed.step, 4);
-    resumed.run(StopRule::Steps(6), false, false).unwrap();
-    let la = std::fs::read_to_string(a.join("losses.csv")).unwrap();
-    let lb = std::fs::read_to_string(b.join("losses.csv")).unwrap();
-    assert_eq!(la, lb, "resumed losses differ");
-    assert_eq!(la.lines().count(), 7);
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    pool.install(|| {
+        let dir = tempfile::tempdir().unwrap();
+        dataset(dir.path());
+        let a = dir.path().join("a");
+        let b = dir.path().join("b");
+        let mut straight = Trainer::open(config(dir.path()), &a, false, device()).unwrap();
+        straight.run(StopRule::Steps(6), false, false).unwrap();
+        let mut first = Trainer::open(config(dir.path()), &b, false, device()).unwrap();
+        first.run(StopRule::Steps(4), false, false).unwrap();
+        drop(first);
+        // Simulate rows written after the last checkpoint by a run that then died.
+        std::fs::OpenOptions::new().append(true).open(b.join("losses.csv")).map(|mut f| {
+            use std::io::Write;
+            writeln!(f, "4,1,2,3").unwrap();
+        }).unwrap();
+        // A fresh run refuses to overwrite it.
+        assert!(Trainer::open(config(dir.path()), &b, false, device()).is_err());
+        let mut resumed = Trainer::open(config(dir.path()), &b, true, device()).unwrap();
+        assert_eq!(resumed.step, 4);
+        resumed.run(StopRule::Steps(6), false, false).unwrap();
+        let la = std::fs::read_to_string(a.join("losses.csv")).unwrap();
+        let lb = std::fs::read_to_string(b.join("losses.csv")).unwrap();
+        assert_eq!(la, lb, "resumed losses differ");
+        assert_eq!(la.lines().count(), 7);
+    });
 }
