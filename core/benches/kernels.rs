@@ -77,7 +77,9 @@ fn pool_upsample(c: &mut Criterion) {
     let mut y = vec![f16::ZERO; p.c as usize * p.out_h as usize * p.out_w as usize];
     g.bench_function("maxpool_3x3s2_32ch_208x64", |bch| bch.iter(|| kernels::pool2d(&p, black_box(&x), &mut y).unwrap()));
     // edge decoder upsampling: 2× on 64 channels 52×16, nearest and bilinear.
-    for (name, mode) in [("upsample2x_nearest_64ch_52x16", ResizeMode::Nearest), ("upsample2x_bilinear_64ch_52x16", ResizeMode::BilinearHalfPixel)] {
+    for (name, mode) in
+        [("upsample2x_nearest_64ch_52x16", ResizeMode::Nearest), ("upsample2x_bilinear_64ch_52x16", ResizeMode::BilinearHalfPixel)]
+    {
         let u = Upsample { mode, c: 64, in_h: 16, in_w: 52, fy: 2, fx: 2 };
         let x = random(64 * 16 * 52, 1.0, 6);
         let mut y = vec![f16::ZERO; 64 * u.out_h() as usize * u.out_w() as usize];

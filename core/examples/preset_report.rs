@@ -24,7 +24,12 @@ fn main() {
         let (pd, pp) = (Plan::new(&d), Plan::new(&p));
         let len = image_len(&spec).unwrap();
         let mut bytes = vec![0u8; len];
-        let k = Intrinsics { fx: spec.width as f32 * 0.58, fy: spec.width as f32 * 0.58, cx: spec.width as f32 / 2.0, cy: spec.height as f32 / 2.0 };
+        let k = Intrinsics {
+            fx: spec.width as f32 * 0.58,
+            fy: spec.width as f32 * 0.58,
+            cx: spec.width as f32 / 2.0,
+            cy: spec.height as f32 / 2.0,
+        };
         write_image(&spec, k, random_weights(1), &mut bytes).unwrap();
         let img = FlashImage::new_checked(&bytes).unwrap();
         let (w, h) = (spec.width as usize, spec.height as usize);
@@ -62,9 +67,22 @@ fn main() {
         let (opt_d, opt_p) = time(KernelSet::Optimized);
         println!(
             "| {} | {}×{} | {} / {} | {} | {} / {} | {} / {} | {:.3} + {:.3} | {} / {:.1} | {} / {:.1} |",
-            preset.name(), w, h, d.params(), p.params(), len,
-            pd.arena_bytes(), pd.lower_bound_bytes(), pp.arena_bytes(), pp.lower_bound_bytes(),
-            d.flops() as f64 / 1e9, p.flops() as f64 / 1e9, ref_d, opt_d, ref_p, opt_p,
+            preset.name(),
+            w,
+            h,
+            d.params(),
+            p.params(),
+            len,
+            pd.arena_bytes(),
+            pd.lower_bound_bytes(),
+            pp.arena_bytes(),
+            pp.lower_bound_bytes(),
+            d.flops() as f64 / 1e9,
+            p.flops() as f64 / 1e9,
+            ref_d,
+            opt_d,
+            ref_p,
+            opt_p,
         );
     }
 }

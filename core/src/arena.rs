@@ -62,9 +62,7 @@ impl Plan {
             *o = i as u8;
         }
         // Largest first; ties by index so the plan is deterministic.
-        order[..n].sort_unstable_by(|&a, &b| {
-            bufs[b as usize].elems.cmp(&bufs[a as usize].elems).then(a.cmp(&b))
-        });
+        order[..n].sort_unstable_by(|&a, &b| bufs[b as usize].elems.cmp(&bufs[a as usize].elems).then(a.cmp(&b)));
         let mut regions = [Region { start: 0, len: 0 }; MAX_BUFFERS];
         let mut placed = [0u8; MAX_BUFFERS];
         let mut total = 0usize;
@@ -122,10 +120,7 @@ impl Plan {
     /// Checks that no two buffers with overlapping lifetimes share memory.
     pub fn verify(&self, program: &Program) -> bool {
         let b = &program.buffers;
-        (0..self.count).all(|i| {
-            (i + 1..self.count)
-                .all(|j| !lives_overlap(&b[i], &b[j]) || !self.regions[i].overlaps(&self.regions[j]))
-        })
+        (0..self.count).all(|i| (i + 1..self.count).all(|j| !lives_overlap(&b[i], &b[j]) || !self.regions[i].overlaps(&self.regions[j])))
     }
 }
 

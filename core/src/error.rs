@@ -74,10 +74,9 @@ impl fmt::Display for Error {
             Error::BadMagic => f.write_str("not a dpvo flash image (bad magic)"),
             Error::UnsupportedVersion(v) => write!(f, "unsupported flash-image version {v}"),
             Error::BadHeader(field) => write!(f, "bad header field `{field}`"),
-            Error::CrcMismatch { stored, computed } => write!(
-                f,
-                "CRC mismatch: header says {stored:#010x}, image gives {computed:#010x} (corrupted image)"
-            ),
+            Error::CrcMismatch { stored, computed } => {
+                write!(f, "CRC mismatch: header says {stored:#010x}, image gives {computed:#010x} (corrupted image)")
+            }
             Error::TensorOutOfBounds(id) => write!(f, "tensor {id} lies outside the image"),
             Error::TensorMisaligned(id) => write!(f, "tensor {id} is not 64-byte aligned"),
             Error::BadDtype(id) => write!(f, "tensor {id} is not f16"),

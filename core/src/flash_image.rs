@@ -138,12 +138,7 @@ impl<'a> FlashImage<'a> {
         let mut spec_bytes = [0u8; SPEC_BYTES];
         spec_bytes.copy_from_slice(&bytes[48..48 + SPEC_BYTES]);
         let spec = NetSpec::decode(&spec_bytes)?;
-        let intrinsics = Intrinsics {
-            fx: f32_at(bytes, 32),
-            fy: f32_at(bytes, 36),
-            cx: f32_at(bytes, 40),
-            cy: f32_at(bytes, 44),
-        };
+        let intrinsics = Intrinsics { fx: f32_at(bytes, 32), fy: f32_at(bytes, 36), cx: f32_at(bytes, 40), cy: f32_at(bytes, 44) };
         let k = [intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy];
         if k.iter().any(|v| !v.is_finite()) || intrinsics.fx <= 0.0 || intrinsics.fy <= 0.0 {
             return Err(Error::BadHeader("intrinsics"));

@@ -72,8 +72,7 @@ where
         let len = 2 * t.elems();
         put_u32(out, e + 20, at as u32);
         put_u32(out, e + 24, len as u32);
-        let values: &mut [f16] =
-            bytemuck::try_cast_slice_mut(&mut out[at..at + len]).map_err(|_| Error::ImageMisaligned)?;
+        let values: &mut [f16] = bytemuck::try_cast_slice_mut(&mut out[at..at + len]).map_err(|_| Error::ImageMisaligned)?;
         let k = &mut index_in_net[(net == Net::Pose) as usize];
         fill(net, *k, t, values);
         *k += 1;

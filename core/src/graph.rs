@@ -204,12 +204,8 @@ impl Op {
     /// Floating-point operations (a multiply-add counts 2, other element ops 1).
     pub fn flops(&self) -> u64 {
         match *self {
-            Op::Conv { p, residual, .. } => {
-                2 * p.macs() + p.out_len() as u64 * (1 + residual.is_some() as u64)
-            }
-            Op::Pool { p, .. } => {
-                p.c as u64 * p.out_h as u64 * p.out_w as u64 * p.kh as u64 * p.kw as u64
-            }
+            Op::Conv { p, residual, .. } => 2 * p.macs() + p.out_len() as u64 * (1 + residual.is_some() as u64),
+            Op::Pool { p, .. } => p.c as u64 * p.out_h as u64 * p.out_w as u64 * p.kh as u64 * p.kw as u64,
             Op::Upsample { p, .. } => {
                 let per = if p.mode == ResizeMode::Nearest { 0 } else { 6 };
                 p.c as u64 * p.out_h() as u64 * p.out_w() as u64 * per
@@ -331,10 +327,7 @@ impl<'s> Builder<'s> {
     fn buffer(&mut self, elems: usize, first: u16) -> Result<BufId> {
         let id = self.p.buffers.len();
         let elems = u32::try_from(elems).map_err(|_| Error::CapacityExceeded("buffer size"))?;
-        self.p
-            .buffers
-            .push(BufferDesc { elems, first, last: first })
-            .map_err(|_| Error::CapacityExceeded("buffers"))?;
+        self.p.buffers.push(BufferDesc { elems, first, last: first }).map_err(|_| Error::CapacityExceeded("buffers"))?;
         Ok(id as BufId)
     }
 
@@ -453,11 +446,7 @@ impl<'s> Builder<'s> {
     fn basic_block(&mut self, stage: u8, block: u8, x: Feat, cout: u16, s: u8) -> Result<Feat> {
         let n = |leaf| LayerName { base: "depth.enc.layer", i: stage, j: block, leaf };
         let mid = self.conv(n("conv1"), x, None, cout, 3, s, Activation::Relu, None)?;
-        let short = if s != 1 || x.c != cout {
-            self.conv(n("down"), x, None, cout, 1, s, Activation::None, None)?
-        } else {
-            x
-        };
+        let short = if s != 1 || x.c != cout { self.conv(n("down"), x, None, cout, 1, s, Activation::None, None)? } else { x };
         self.conv(n("conv2"), mid, None, cout, 3, 1, Activation::Relu, Some(short))
     }
 

@@ -379,11 +379,8 @@ impl<'a> VoPipeline<'a> {
         let motion = if self.good >= 2 {
             let [a, b, c] = self.slots.map(|s| s as usize);
             let st = &self.store;
-            let snippet = [
-                Frame::Rgb(&st[a * fb..(a + 1) * fb]),
-                Frame::Rgb(&st[b * fb..(b + 1) * fb]),
-                Frame::Rgb(&st[c * fb..(c + 1) * fb]),
-            ];
+            let snippet =
+                [Frame::Rgb(&st[a * fb..(a + 1) * fb]), Frame::Rgb(&st[b * fb..(b + 1) * fb]), Frame::Rgb(&st[c * fb..(c + 1) * fb])];
             out.pose_ran = true;
             Some(self.pose.run(snippet, None)?)
         } else {

@@ -79,15 +79,7 @@ fn tap(src: usize, dst: usize, i: usize, k: usize) -> Option<(usize, f32)> {
 ///
 /// Errors: [`Error::BadLength`] when a size is zero or a buffer's length does
 /// not match its size.
-pub fn resize_rgb8(
-    src: &[u8],
-    src_w: usize,
-    src_h: usize,
-    dst: &mut [u8],
-    dst_w: usize,
-    dst_h: usize,
-    scratch: &mut [f32],
-) -> Result<()> {
+pub fn resize_rgb8(src: &[u8], src_w: usize, src_h: usize, dst: &mut [u8], dst_w: usize, dst_h: usize, scratch: &mut [f32]) -> Result<()> {
     if src_w == 0 || src_h == 0 || dst_w == 0 || dst_h == 0 {
         return Err(Error::BadLength("resize: zero size"));
     }
@@ -174,17 +166,8 @@ mod tests {
         let mut big = [0u8; 3 * 30 * 20];
         resize_rgb8(&src, 13, 9, &mut big, 30, 20, &mut scratch).unwrap();
         assert!(big.iter().all(|&v| v == 77));
-        assert_eq!(
-            resize_rgb8(&src[1..], 13, 9, &mut small, 5, 4, &mut scratch),
-            Err(Error::BadLength("resize: src"))
-        );
-        assert_eq!(
-            resize_rgb8(&src, 13, 9, &mut small, 5, 4, &mut scratch[..10]),
-            Err(Error::BadLength("resize: scratch"))
-        );
-        assert_eq!(
-            resize_rgb8(&src, 13, 9, &mut small, 0, 4, &mut scratch),
-            Err(Error::BadLength("resize: zero size"))
-        );
+        assert_eq!(resize_rgb8(&src[1..], 13, 9, &mut small, 5, 4, &mut scratch), Err(Error::BadLength("resize: src")));
+        assert_eq!(resize_rgb8(&src, 13, 9, &mut small, 5, 4, &mut scratch[..10]), Err(Error::BadLength("resize: scratch")));
+        assert_eq!(resize_rgb8(&src, 13, 9, &mut small, 0, 4, &mut scratch), Err(Error::BadLength("resize: zero size")));
     }
 }

@@ -33,7 +33,13 @@ fn act64(act: Activation, x: f64) -> f64 {
     match act {
         Activation::None => x,
         Activation::Relu => x.max(0.0),
-        Activation::Elu(a) => if x > 0.0 { x } else { a as f64 * (x.exp() - 1.0) },
+        Activation::Elu(a) => {
+            if x > 0.0 {
+                x
+            } else {
+                a as f64 * (x.exp() - 1.0)
+            }
+        }
         Activation::Sigmoid => 1.0 / (1.0 + (-x).exp()),
         Activation::Softplus { scale, offset } => (1.0 + x.exp()).ln() * scale as f64 + offset as f64,
     }
@@ -42,8 +48,8 @@ fn act64(act: Activation, x: f64) -> f64 {
 #[test]
 fn conv2d_matches_f64_on_random_shapes() {
     let mut rng = SplitMix64(7);
-    let acts = [Activation::None, Activation::Relu, Activation::Elu(1.0), Activation::Sigmoid,
-        Activation::Softplus { scale: 1.0, offset: 0.01 }];
+    let acts =
+        [Activation::None, Activation::Relu, Activation::Elu(1.0), Activation::Sigmoid, Activation::Softplus { scale: 1.0, offset: 0.01 }];
     for case in 0..60 {
         let pick = |rng: &mut SplitMix64, lo: u64, hi: u64| (lo + rng.next_u64() % (hi - lo + 1)) as u16;
         let cin = [pick(&mut rng, 1, 6), if case % 3 == 0 { pick(&mut rng, 1, 4) } else { 0 }];
@@ -116,7 +122,8 @@ fn pool_upsample_and_reductions_match_f64() {
         // 3×3 / 2 pad 1 pooling, max and average (count_include_pad both ways).
         for kind in [PoolKind::Max, PoolKind::Avg { count_include_pad: false }, PoolKind::Avg { count_include_pad: true }] {
             let out = |n: u16| kernels::pool_out_size(n, 3, 2, 1, 1, 1, false);
-            let p = Pool2d { kind, c, in_h: h, in_w: w, out_h: out(h), out_w: out(w), kh: 3, kw: 3, sh: 2, sw: 2, dh: 1, dw: 1, pads: [1; 4] };
+            let p =
+                Pool2d { kind, c, in_h: h, in_w: w, out_h: out(h), out_w: out(w), kh: 3, kw: 3, sh: 2, sw: 2, dh: 1, dw: 1, pads: [1; 4] };
             let mut y = vec![f16::ZERO; c as usize * p.out_h as usize * p.out_w as usize];
             kernels::pool2d(&p, &x, &mut y).unwrap();
             for ch in 0..c as usize {
@@ -127,7 +134,9 @@ fn pool_upsample_and_reductions_match_f64() {
                         for ky in 0..3isize {
                             for kx in 0..3isize {
                                 let (iy, ix) = (oy as isize * 2 + ky - 1, ox as isize * 2 + kx - 1);
-                                if iy >= -1 && iy <= h as isize && ix >= -1 && ix <= w as isize { window += 1; }
+                                if iy >= -1 && iy <= h as isize && ix >= -1 && ix <= w as isize {
+                                    window += 1;
+                                }
                                 if iy >= 0 && ix >= 0 && iy < h as isize && ix < w as isize {
                                     vals.push(x[(ch * h as usize + iy as usize) * w as usize + ix as usize].to_f64());
                                 }
@@ -135,7 +144,9 @@ fn pool_upsample_and_reductions_match_f64() {
                         }
                         let r = match kind {
                             PoolKind::Max => vals.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
-                            PoolKind::Avg { count_include_pad } => vals.iter().sum::<f64>() / if count_include_pad { window } else { vals.len() } as f64,
+                            PoolKind::Avg { count_include_pad } => {
+                                vals.iter().sum::<f64>() / if count_include_pad { window } else { vals.len() } as f64
+                            }
                         };
                         let mag: f64 = vals.iter().map(|v| v.abs()).sum();
                         let got = y[(ch * p.out_h as usize + oy) * p.out_w as usize + ox];
@@ -154,7 +165,13 @@ fn pool_upsample_and_reductions_match_f64() {
                 match mode {
                     ResizeMode::Nearest => (o / 2) as f64,
                     ResizeMode::BilinearHalfPixel => ((o as f64 + 0.5) / 2.0 - 0.5).clamp(0.0, (n - 1) as f64),
-                    ResizeMode::BilinearAlignCorners => if no > 1 { o as f64 * (n - 1) as f64 / (no - 1) as f64 } else { 0.0 },
+                    ResizeMode::BilinearAlignCorners => {
+                        if no > 1 {
+                            o as f64 * (n - 1) as f64 / (no - 1) as f64
+                        } else {
+                            0.0
+                        }
+                    }
                 }
             };
             for ch in 0..c as usize {
@@ -239,7 +256,10 @@ fn linear_attention_and_elementwise_match_f64() {
             let mut y = vec![f16::ZERO; n];
             kernels::binary(op, &a, &b, &mut y).unwrap();
             for i in 0..n {
-                let r = match op { BinaryOp::Add => a[i].to_f64() + b[i].to_f64(), BinaryOp::Mul => a[i].to_f64() * b[i].to_f64() };
+                let r = match op {
+                    BinaryOp::Add => a[i].to_f64() + b[i].to_f64(),
+                    BinaryOp::Mul => a[i].to_f64() * b[i].to_f64(),
+                };
                 assert_close(y[i], r, 1, r.abs(), "binary");
             }
         }

@@ -60,7 +60,8 @@ fn chain_of_1000_motions_matches_f64_reference() {
         reference *= step;
         path += step.fixed_view::<3, 1>(0, 3).norm();
         let row = kitti_row(&p.pose);
-        let pos_err = ((row[3] - reference[(0, 3)]).powi(2) + (row[7] - reference[(1, 3)]).powi(2) + (row[11] - reference[(2, 3)]).powi(2)).sqrt();
+        let pos_err =
+            ((row[3] - reference[(0, 3)]).powi(2) + (row[7] - reference[(1, 3)]).powi(2) + (row[11] - reference[(2, 3)]).powi(2)).sqrt();
         // Bound: 1e-6 of the distance travelled (the f32 round trip of every second motion dominates).
         assert!(pos_err <= 1e-6 * path + 1e-9, "step {k}: position error {pos_err} m after {path} m");
         assert!(orthonormality_error(&p.pose) < 1e-6, "step {k}: rotation not orthonormal");

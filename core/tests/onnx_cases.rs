@@ -62,7 +62,11 @@ fn pads_for(attrs: &Value, axis: usize, rank: usize, n: usize, k: usize, s: usiz
             let out = n.div_ceil(s);
             let total = ((out - 1) * s + (k - 1) * d + 1).saturating_sub(n);
             let small = total / 2;
-            if mode == "SAME_UPPER" { (small, total - small) } else { (total - small, small) }
+            if mode == "SAME_UPPER" {
+                (small, total - small)
+            } else {
+                (total - small, small)
+            }
         }
         _ => match ints(attrs, "pads") {
             Some(p) => (p[axis] as usize, p[axis + rank] as usize),
@@ -89,8 +93,19 @@ fn run_conv(name: &str, attrs: &Value, x: &Tensor, w: &Tensor, want: &Tensor) {
     let out_h = (h + pt + pb - kh) / s[0] as usize + 1;
     let out_w = (wd + pl + pr - kw) / s[1] as usize + 1;
     let p = Conv2d {
-        cin: [c as u16, 0], cout: cout as u16, in_h: h as u16, in_w: wd as u16, out_h: out_h as u16, out_w: out_w as u16,
-        kh: kh as u8, kw: kw as u8, sh: s[0] as u8, sw: s[1] as u8, pad_top: pt as u8, pad_left: pl as u8, act: Activation::None,
+        cin: [c as u16, 0],
+        cout: cout as u16,
+        in_h: h as u16,
+        in_w: wd as u16,
+        out_h: out_h as u16,
+        out_w: out_w as u16,
+        kh: kh as u8,
+        kw: kw as u8,
+        sh: s[0] as u8,
+        sw: s[1] as u8,
+        pad_top: pt as u8,
+        pad_left: pl as u8,
+        act: Activation::None,
     };
     let mut y = vec![f16::ZERO; p.out_len()];
     let b = vec![f16::ZERO; cout];
@@ -130,8 +145,19 @@ fn run_pool(name: &str, op: &str, attrs: &Value, x: &Tensor, want: &Tensor) {
     let out_h = pool_out_size(h as u16, kh as u8, sh as u8, dh as u8, pt as u8, pb as u8, ceil);
     let out_w = pool_out_size(w as u16, kw as u8, sw as u8, dw as u8, pl as u8, pr as u8, ceil);
     let p = Pool2d {
-        kind, c: c as u16, in_h: h as u16, in_w: w as u16, out_h, out_w, kh: kh as u8, kw: kw as u8,
-        sh: sh as u8, sw: sw as u8, dh: dh as u8, dw: dw as u8, pads: [pt as u8, pl as u8, pb as u8, pr as u8],
+        kind,
+        c: c as u16,
+        in_h: h as u16,
+        in_w: w as u16,
+        out_h,
+        out_w,
+        kh: kh as u8,
+        kw: kw as u8,
+        sh: sh as u8,
+        sw: sw as u8,
+        dh: dh as u8,
+        dw: dw as u8,
+        pads: [pt as u8, pl as u8, pb as u8, pr as u8],
     };
     let mut y = vec![f16::ZERO; c * out_h as usize * out_w as usize];
     kernels::pool2d(&p, &f16s(&x.data), &mut y).unwrap();
@@ -205,10 +231,8 @@ fn kernels_pass_the_onnx_conformance_cases_of_their_operators() {
     let dir = common::shared_data("onnx-node-cases");
     let mut ran: BTreeMap<String, usize> = BTreeMap::new();
     let mut skipped = vec![];
-    let mut entries: Vec<_> = std::fs::read_dir(&dir)
-        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
-        .map(|e| e.unwrap().path())
-        .collect();
+    let mut entries: Vec<_> =
+        std::fs::read_dir(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())).map(|e| e.unwrap().path()).collect();
     entries.sort();
     for path in entries {
         // Python writes ±inf as bare `Infinity` (not JSON); only the skipped empty-set case has it.
@@ -284,9 +308,22 @@ fn kernels_pass_the_onnx_conformance_cases_of_their_operators() {
     }
     eprintln!("ran {ran:?}\nskipped {} cases: {skipped:?}", skipped.len());
     let expect = [
-        ("Conv", 6), ("MaxPool", 14), ("AveragePool", 14), ("GlobalAveragePool", 2), ("GlobalMaxPool", 2),
-        ("Relu", 1), ("Elu", 3), ("Sigmoid", 2), ("Softplus", 2), ("Add", 2), ("Mul", 3), ("Concat", 6),
-        ("Resize", 3), ("Upsample", 1), ("ReduceMean", 8), ("ReduceMax", 8),
+        ("Conv", 6),
+        ("MaxPool", 14),
+        ("AveragePool", 14),
+        ("GlobalAveragePool", 2),
+        ("GlobalMaxPool", 2),
+        ("Relu", 1),
+        ("Elu", 3),
+        ("Sigmoid", 2),
+        ("Softplus", 2),
+        ("Add", 2),
+        ("Mul", 3),
+        ("Concat", 6),
+        ("Resize", 3),
+        ("Upsample", 1),
+        ("ReduceMean", 8),
+        ("ReduceMax", 8),
     ];
     for (op, n) in expect {
         assert_eq!(ran.get(op).copied().unwrap_or(0), n, "cases of {op} run");

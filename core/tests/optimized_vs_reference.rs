@@ -22,8 +22,8 @@ fn bits(v: &[f16]) -> Vec<u16> {
 #[test]
 fn conv2d_optimized_is_bit_identical_on_random_shapes() {
     let mut rng = SplitMix64(2024);
-    let acts = [Activation::None, Activation::Relu, Activation::Elu(1.0), Activation::Sigmoid,
-        Activation::Softplus { scale: 1.0, offset: 0.01 }];
+    let acts =
+        [Activation::None, Activation::Relu, Activation::Elu(1.0), Activation::Sigmoid, Activation::Softplus { scale: 1.0, offset: 0.01 }];
     let mut vector_cases = 0;
     for case in 0..150 {
         let r = |rng: &mut SplitMix64, lo: u64, hi: u64| lo + rng.next_u64() % (hi - lo + 1);

@@ -230,16 +230,10 @@ fn arena_sizing_and_bad_lengths() {
     let total = layout.total();
 
     let mut small = vec![0u8; 1024];
-    assert_eq!(
-        VoPipeline::new(&img, &mut small).unwrap_err(),
-        Error::ArenaTooSmall { needed: total, got: 1024 }
-    );
+    assert_eq!(VoPipeline::new(&img, &mut small).unwrap_err(), Error::ArenaTooSmall { needed: total, got: 1024 });
     // An odd start skips one byte (the `got` of the error says so) and then needs one more.
     let mut exact = vec![0u8; total + 2];
-    assert_eq!(
-        VoPipeline::new(&img, &mut exact[1..total + 1]).unwrap_err(),
-        Error::ArenaTooSmall { needed: total, got: total - 1 }
-    );
+    assert_eq!(VoPipeline::new(&img, &mut exact[1..total + 1]).unwrap_err(), Error::ArenaTooSmall { needed: total, got: total - 1 });
     let mut vo = VoPipeline::new(&img, &mut exact[1..]).unwrap();
     let mut depth = vec![0f32; 64 * 32];
     assert_eq!(vo.push_frame(Some(&[0u8; 10]), &mut depth).unwrap_err(), Error::BadLength("RGB frame"));

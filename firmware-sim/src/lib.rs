@@ -138,11 +138,15 @@ pub fn run(a: &RunArgs) -> Result<(), FwError> {
     let frames = feed::load(&seq, w, h)?;
     eprintln!("dpvo-fw: feed ready in {:.1} ms; running", frames.decode_ms);
 
-    std::fs::create_dir_all(a.out.join("depth"))
-        .map_err(|e| FwError::input(&a.out, format!("cannot create output directory: {e}")))?;
+    std::fs::create_dir_all(a.out.join("depth")).map_err(|e| FwError::input(&a.out, format!("cannot create output directory: {e}")))?;
 
-    let settings =
-        device::Settings { arena_bytes: a.arena_bytes, drop_frames: a.drop_frames, fps: a.fps, seed: a.seed, parallelism: core_pool::start(a.threads)? };
+    let settings = device::Settings {
+        arena_bytes: a.arena_bytes,
+        drop_frames: a.drop_frames,
+        fps: a.fps,
+        seed: a.seed,
+        parallelism: core_pool::start(a.threads)?,
+    };
     let out = device::run(&image, &frames, &settings)?;
     report::write_outputs(&a.out, &out, w, h)?;
 

@@ -17,7 +17,11 @@ use dpvo_firmware_sim::{alloc_guard, run, RunArgs};
 static ALLOC: alloc_guard::CountingAlloc = alloc_guard::CountingAlloc;
 
 #[derive(Debug, Parser)]
-#[command(name = "dpvo-fw", version, about = "The dpvo edge device, simulated: flash image, one static arena, frame feed, no-alloc proof, timing, faults")]
+#[command(
+    name = "dpvo-fw",
+    version,
+    about = "The dpvo edge device, simulated: flash image, one static arena, frame feed, no-alloc proof, timing, faults"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -53,4 +57,3 @@ fn main() -> ExitCode {
         }
     }
 }
-

@@ -48,8 +48,8 @@ pub fn poses_text(poses: &[FramePose]) -> String {
 
 /// A 16-bit grayscale PNG of a quantised depth map (`width · height` values).
 pub fn encode_depth_png(depth: &[u16], width: u32, height: u32) -> Result<Vec<u8>, FwError> {
-    let img: ImageBuffer<Luma<u16>, Vec<u16>> = ImageBuffer::from_raw(width, height, depth.to_vec())
-        .ok_or_else(|| FwError::Internal("depth map of the wrong size".into()))?;
+    let img: ImageBuffer<Luma<u16>, Vec<u16>> =
+        ImageBuffer::from_raw(width, height, depth.to_vec()).ok_or_else(|| FwError::Internal("depth map of the wrong size".into()))?;
     let mut out = Cursor::new(Vec::new());
     img.write_to(&mut out, ImageFormat::Png).map_err(|e| FwError::Internal(format!("PNG encoding: {e}")))?;
     Ok(out.into_inner())

@@ -111,8 +111,15 @@ fn bad_inputs_are_named_with_exit_2() {
     assert_names(&common::fw_run(&f.flash, &missing, &f.out, &[]), "missing data dir", &missing);
 
     let o = common::fw(&[
-        "run", "--flash", f.flash.to_str().unwrap(), "--data", f.data.to_str().unwrap(), "--sequence", "07",
-        "--out", f.out.to_str().unwrap(),
+        "run",
+        "--flash",
+        f.flash.to_str().unwrap(),
+        "--data",
+        f.data.to_str().unwrap(),
+        "--sequence",
+        "07",
+        "--out",
+        f.out.to_str().unwrap(),
     ]);
     assert_names(&o, "missing sequence", &f.data.join("sequences").join("07"));
 

@@ -19,15 +19,7 @@ use dpvo_trainer::data::{SceneKind, SynthConfig, Synthesizer};
 
 fn write_preview(dir: &Path, scene: SceneKind, seed: u64, frames: &[usize], movers: usize) -> anyhow::Result<()> {
     let last = frames.iter().max().context("no frames to preview")?;
-    let cfg = SynthConfig {
-        scene,
-        frames: last + 1,
-        seed,
-        width: 416,
-        height: 128,
-        movers,
-        abrupt: false,
-    };
+    let cfg = SynthConfig { scene, frames: last + 1, seed, width: 416, height: 128, movers, abrupt: false };
     let synth = Synthesizer::new(&cfg);
     let rendered: Vec<_> = frames.iter().map(|&i| synth.render(i)).collect();
     let (w, h, rgb) = strip(&rendered);

@@ -10,10 +10,7 @@ use anyhow::Context;
 /// The temporary path used while `path` is being written (same directory, so
 /// the rename is atomic on POSIX file systems).
 fn temp_path(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     path.with_file_name(format!(".{name}.{}.tmp", std::process::id()))
 }
 
@@ -45,9 +42,7 @@ where
         fs::create_dir_all(dir).with_context(|| format!("creating directory {}", dir.display()))?;
     }
     let tmp = temp_path(path);
-    match write(&tmp).and_then(|()| {
-        fs::rename(&tmp, path).with_context(|| format!("renaming into {}", path.display()))
-    }) {
+    match write(&tmp).and_then(|()| fs::rename(&tmp, path).with_context(|| format!("renaming into {}", path.display()))) {
         Ok(()) => Ok(()),
         Err(e) => {
             let _ = fs::remove_file(&tmp);

@@ -230,7 +230,13 @@ fn time_core(img: &FlashImage<'_>, set: KernelSet, par: Parallelism, frames: &[V
 }
 
 /// tract medians (depth ms, pose ms, frame ms) and the last depth map.
-fn time_tract(depth_onnx: &[u8], pose_onnx: &[u8], spec: &NetSpec, frames: &[Vec<u8>; 3], n: usize) -> anyhow::Result<(f64, f64, f64, Vec<f32>)> {
+fn time_tract(
+    depth_onnx: &[u8],
+    pose_onnx: &[u8],
+    spec: &NetSpec,
+    frames: &[Vec<u8>; 3],
+    n: usize,
+) -> anyhow::Result<(f64, f64, f64, Vec<f32>)> {
     let (w, h) = (spec.width as usize, spec.height as usize);
     let td = TractNet::load(depth_onnx, 3, h, w)?;
     let tp = TractNet::load(pose_onnx, 9, h, w)?;
@@ -324,7 +330,13 @@ pub fn run(args: &BenchArgs) -> CliResult {
     let gflop = gflop_d + gflop_p;
     eprintln!(
         "dpvo bench: {} {}x{}, {:.3} GFLOP/frame (depth {:.3} + pose {:.3}), {} thread(s), {n} timed frame(s) after one warm-up",
-        preset.name(), w, h, gflop, gflop_d, gflop_p, args.threads
+        preset.name(),
+        w,
+        h,
+        gflop,
+        gflop_d,
+        gflop_p,
+        args.threads
     );
 
     eprintln!("dpvo bench: core, optimized kernels ...");
@@ -346,7 +358,11 @@ pub fn run(args: &BenchArgs) -> CliResult {
     // NaN where either is not finite (`f64::max` would hide a NaN).
     let tract_err = opt.depth.iter().zip(&tract_depth).fold(0.0f64, |m, (&c, &t)| {
         let e = ((c - t).abs() / t.abs().max(1e-6)) as f64;
-        if e.is_nan() || m.is_nan() { f64::NAN } else { m.max(e) }
+        if e.is_nan() || m.is_nan() {
+            f64::NAN
+        } else {
+            m.max(e)
+        }
     });
     let nonfinite = |v: &[f32]| v.iter().filter(|x| !x.is_finite()).count();
     let (depth_min, depth_max) = opt.depth.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &d| (lo.min(d), hi.max(d)));
@@ -423,9 +439,15 @@ pub fn run(args: &BenchArgs) -> CliResult {
 
 fn print_human(r: &serde_json::Value, layers: &[LayerTime], peak: f64) {
     let f = |k: &str| r[k].as_f64().unwrap_or(f64::NAN);
-    println!("dpvo bench: {} {} on {} thread(s), {:.3} GFLOP/frame, FMA peak {:.1} GFLOP/s ({})",
-        r["preset"].as_str().unwrap_or(""), r["size"].as_str().unwrap_or(""), r["threads"], f("gflop_per_frame"), peak,
-        r["peak_isa"].as_str().unwrap_or(""));
+    println!(
+        "dpvo bench: {} {} on {} thread(s), {:.3} GFLOP/frame, FMA peak {:.1} GFLOP/s ({})",
+        r["preset"].as_str().unwrap_or(""),
+        r["size"].as_str().unwrap_or(""),
+        r["threads"],
+        f("gflop_per_frame"),
+        peak,
+        r["peak_isa"].as_str().unwrap_or("")
+    );
     println!();
     println!("| engine | ms/frame | depth ms | pose ms | GFLOP/s | % of peak | × core |");
     println!("|---|---:|---:|---:|---:|---:|---:|");
@@ -440,12 +462,26 @@ fn print_human(r: &serde_json::Value, layers: &[LayerTime], peak: f64) {
         println!("| {name} | {ms:.2} | {:.2} | {:.2} | {g:.1} | {:.1} | {:.2} |", f(d), f(p), 100.0 * g / peak, ms / core);
     }
     println!();
-    println!("optimized vs reference bit-exact: {}; tract vs core depth max rel. err {:.2e}", r["opt_vs_ref_bit_exact"], f("tract_vs_core_depth_rel_err_max"));
+    println!(
+        "optimized vs reference bit-exact: {}; tract vs core depth max rel. err {:.2e}",
+        r["opt_vs_ref_bit_exact"],
+        f("tract_vs_core_depth_rel_err_max")
+    );
     println!();
     println!("| net | op | kind | shape | MFLOP | ms | GFLOP/s | % of peak |");
     println!("|---|---|---|---|---:|---:|---:|---:|");
     for l in layers {
         let g = l.flop as f64 / 1e9 / (l.ms / 1e3);
-        println!("| {} | {} | {} | {} | {:.1} | {:.3} | {:.1} | {:.1} |", l.net, l.name, l.kind, l.shape, l.flop as f64 / 1e6, l.ms, g, 100.0 * g / peak);
+        println!(
+            "| {} | {} | {} | {} | {:.1} | {:.3} | {:.1} | {:.1} |",
+            l.net,
+            l.name,
+            l.kind,
+            l.shape,
+            l.flop as f64 / 1e6,
+            l.ms,
+            g,
+            100.0 * g / peak
+        );
     }
 }

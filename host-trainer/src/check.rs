@@ -56,8 +56,8 @@ use nalgebra::{Isometry3, Rotation3, Vector3};
 use serde::Serialize;
 
 use crate::cli_error::{CliError, CliResult};
-use crate::flash_file::FlashBytes;
 use crate::data::kitti::Sequence;
+use crate::flash_file::FlashBytes;
 use crate::onnx_export::{frame_chw, run_onnx_bytes, TractNet};
 use crate::train::data::frame_tensor;
 use crate::train::load_run;
@@ -481,11 +481,7 @@ impl CheckOutcome {
             "  tract (ONNX, f32) vs Burn (f32): max rel. error {:.3e} (bound {:e}), worst in {}",
             r.tract_vs_burn_rel_err_max, TRACT_BOUND, d.tract_worst
         );
-        let _ = write!(
-            t,
-            "  optimized kernels vs reference: {}",
-            if r.opt_vs_ref_bit_exact { "bit-identical" } else { "DIFFERENT" }
-        );
+        let _ = write!(t, "  optimized kernels vs reference: {}", if r.opt_vs_ref_bit_exact { "bit-identical" } else { "DIFFERENT" });
         t
     }
 }

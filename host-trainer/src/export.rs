@@ -320,9 +320,10 @@ pub fn parse_intrinsics(s: &str) -> CliResult<Intrinsics> {
 
 /// The training data's intrinsics at network resolution (continuous coordinates).
 fn data_intrinsics(config: &crate::train::TrainConfig, data: Option<&Path>, spec: &NetSpec) -> CliResult<IntrinsicsReport> {
-    let seq = config.sequences.first().ok_or_else(|| {
-        CliError::usage("the run's config.json names no training sequence; pass --intrinsics fx,fy,cx,cy")
-    })?;
+    let seq = config
+        .sequences
+        .first()
+        .ok_or_else(|| CliError::usage("the run's config.json names no training sequence; pass --intrinsics fx,fy,cx,cy"))?;
     let size = (spec.width as u32, spec.height as u32);
     let root = data.unwrap_or(&config.data);
     let s = crate::data::kitti::Sequence::open(root, seq, size).map_err(|e| {
@@ -436,9 +437,7 @@ pub fn export_run(run: &Path, out: &Path, opts: &ExportOptions) -> CliResult<Exp
     let mut total = depth_r.quantisation.clone();
     total.merge(&pose_r.quantisation);
     let all = || {
-        [("DepthNet", &depth), ("PoseNet", &pose)]
-            .into_iter()
-            .flat_map(|(n, t)| t.folded.iter().zip(&t.stats).map(move |(f, s)| (n, f, s)))
+        [("DepthNet", &depth), ("PoseNet", &pose)].into_iter().flat_map(|(n, t)| t.folded.iter().zip(&t.stats).map(move |(f, s)| (n, f, s)))
     };
     let flagged_tensors = all()
         .filter(|(_, _, s)| s.flagged())
@@ -500,13 +499,8 @@ impl ExportReport {
             let _ = writeln!(t, "    f16: {}", stats_line(&n.quantisation));
         }
         let q = &self.quantisation;
-        let _ = writeln!(
-            t,
-            "  quantisation to f16 (round to nearest even) of {} values ({} nonzero): {}",
-            q.values,
-            q.nonzero,
-            stats_line(q)
-        );
+        let _ =
+            writeln!(t, "  quantisation to f16 (round to nearest even) of {} values ({} nonzero): {}", q.values, q.nonzero, stats_line(q));
         let _ = writeln!(
             t,
             "  handling: overflow {}; underflow {}; lost precision {}",
@@ -546,10 +540,7 @@ impl ExportReport {
 
 /// `dpvo export`.
 pub fn run(args: &ExportArgs) -> CliResult {
-    let opts = ExportOptions {
-        intrinsics: args.intrinsics.as_deref().map(parse_intrinsics).transpose()?,
-        data: args.data.clone(),
-    };
+    let opts = ExportOptions { intrinsics: args.intrinsics.as_deref().map(parse_intrinsics).transpose()?, data: args.data.clone() };
     let mut report = export_run(&args.run, &args.out, &opts)?;
     if let Some(onnx) = &args.onnx {
         report.onnx = Some(crate::onnx_export::export_onnx(&args.run, onnx)?);

@@ -97,7 +97,13 @@ pub fn smoothness(disp: Tensor<4>, image: Tensor<4>) -> Tensor<1> {
 ///
 /// The normalisations (Gordon et al. 2019) keep the trivial zero motion from
 /// being a cheap minimum. Returns `(rotation, translation)`.
-pub fn cycle_consistency(r_fw: Tensor<2>, t_fw: Tensor<4>, r_bw: Tensor<2>, t_bw_sampled: Tensor<4>, mask: Tensor<4>) -> (Tensor<1>, Tensor<1>) {
+pub fn cycle_consistency(
+    r_fw: Tensor<2>,
+    t_fw: Tensor<4>,
+    r_bw: Tensor<2>,
+    t_bw_sampled: Tensor<4>,
+    mask: Tensor<4>,
+) -> (Tensor<1>, Tensor<1>) {
     let [b, _] = r_fw.dims();
     let device = r_fw.device();
     let rf = so3_exp(r_fw);

@@ -63,9 +63,8 @@ use dpvo_core::NetSpec;
 use prost::Message;
 use serde::Serialize;
 use tract_onnx::pb::{
-    attribute_proto::AttributeType, tensor_proto::DataType, tensor_shape_proto, type_proto, AttributeProto, GraphProto,
-    ModelProto, NodeProto, OperatorSetIdProto, StringStringEntryProto, TensorProto, TensorShapeProto, TypeProto,
-    ValueInfoProto,
+    attribute_proto::AttributeType, tensor_proto::DataType, tensor_shape_proto, type_proto, AttributeProto, GraphProto, ModelProto,
+    NodeProto, OperatorSetIdProto, StringStringEntryProto, TensorProto, TensorShapeProto, TypeProto, ValueInfoProto,
 };
 
 use crate::atomic_write::write_atomic;
@@ -333,11 +332,7 @@ pub fn onnx_model(spec: &NetSpec, net: Net, tensors: &[FoldedTensor]) -> Result<
                 let mean_c = g.node("ReduceMean", &name, &[&f1], keep());
                 let max_c = g.node("ReduceMax", &name, &[&f1], keep());
                 let mm = g.node("Concat", &name, &[&mean_c, &max_c], vec![attr_int("axis", 1)]);
-                let attrs = vec![
-                    attr_ints("kernel_shape", &[7, 7]),
-                    attr_ints("pads", &[3, 3, 3, 3]),
-                    attr_ints("strides", &[1, 1]),
-                ];
+                let attrs = vec![attr_ints("kernel_shape", &[7, 7]), attr_ints("pads", &[3, 3, 3, 3]), attr_ints("strides", &[1, 1])];
                 let s = g.node("Conv", &name, &[&mm, &ws, &bs], attrs);
                 let a_s = g.node("Sigmoid", &name, &[&s], vec![]);
                 let y = g.node("Mul", &name, &[&f1, &a_s], vec![]);

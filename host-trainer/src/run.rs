@@ -170,7 +170,11 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
     if !flash_path.is_file() {
         return Err(CliError::input(
             &flash_path,
-            if args.flash.is_some() { "no such flash image" } else { "the shipped model is missing; pass --flash model.dpvo (from `dpvo export`)" },
+            if args.flash.is_some() {
+                "no such flash image"
+            } else {
+                "the shipped model is missing; pass --flash model.dpvo (from `dpvo export`)"
+            },
         ));
     }
     let flash = FlashBytes::read(&flash_path)?;
@@ -183,7 +187,15 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
         Some(d) => d.clone(),
         None => {
             demo_dir = tempfile::tempdir().context("creating a temporary directory for the demo")?;
-            let cfg = SynthConfig { scene: SceneKind::Tunnel, frames: args.demo_frames.max(3), seed: args.demo_seed, width: size.0, height: size.1, movers: 0, abrupt: false };
+            let cfg = SynthConfig {
+                scene: SceneKind::Tunnel,
+                frames: args.demo_frames.max(3),
+                seed: args.demo_seed,
+                width: size.0,
+                height: size.1,
+                movers: 0,
+                abrupt: false,
+            };
             eprintln!("dpvo run: no --data: rendering a {}-frame synthetic tunnel (seed {}) as the demo", cfg.frames, cfg.seed);
             write_sequence(&cfg, demo_dir.path(), &args.sequence, !args.quiet)?;
             demo_dir.path().to_path_buf()
@@ -215,7 +227,8 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
     let mut arena = vec![0u8; layout.total() + 1];
     let mut vo = VoPipeline::new(&image, &mut arena).map_err(|e| anyhow::anyhow!("binding the arena: {e}"))?;
     if args.threads != 1 {
-        let par = Parallelism::new(args.threads, scoped_threads).map_err(|_| CliError::usage(format!("--threads {}: must be 1 to {MAX_PARTS}", args.threads)))?;
+        let par = Parallelism::new(args.threads, scoped_threads)
+            .map_err(|_| CliError::usage(format!("--threads {}: must be 1 to {MAX_PARTS}", args.threads)))?;
         vo.set_parallelism(par);
     }
     let hw = size.0 as usize * size.1 as usize;

@@ -41,12 +41,7 @@ pub struct Camera {
 impl Camera {
     /// From the reader's index-coordinate intrinsics (`cx_cont = cx + 0.5`).
     pub fn from_index_intrinsics(k: &crate::data::Intrinsics) -> Camera {
-        Camera {
-            fx: k.fx as f32,
-            fy: k.fy as f32,
-            cx: (k.cx + 0.5) as f32,
-            cy: (k.cy + 0.5) as f32,
-        }
+        Camera { fx: k.fx as f32, fy: k.fy as f32, cx: (k.cx + 0.5) as f32, cy: (k.cy + 0.5) as f32 }
     }
 
     /// The camera of the horizontally flipped image of width `w`.
@@ -68,24 +63,15 @@ impl BatchCamera {
     /// The cameras of a batch.
     pub fn new(cams: &[Camera], device: &Device) -> BatchCamera {
         let b = cams.len();
-        let t = |f: fn(&Camera) -> f32| Tensor::<1>::from_floats(cams.iter().map(f).collect::<Vec<_>>().as_slice(), device).reshape([b, 1, 1]);
-        BatchCamera {
-            fx: t(|c| c.fx),
-            fy: t(|c| c.fy),
-            cx: t(|c| c.cx),
-            cy: t(|c| c.cy),
-        }
+        let t =
+            |f: fn(&Camera) -> f32| Tensor::<1>::from_floats(cams.iter().map(f).collect::<Vec<_>>().as_slice(), device).reshape([b, 1, 1]);
+        BatchCamera { fx: t(|c| c.fx), fy: t(|c| c.fy), cx: t(|c| c.cx), cy: t(|c| c.cy) }
     }
 
     /// The same cameras repeated `n` times along the batch (`[c0.., c0.., …]`).
     pub fn repeat(&self, n: usize) -> BatchCamera {
         let r = |t: &Tensor<3>| Tensor::cat(vec![t.clone(); n], 0);
-        BatchCamera {
-            fx: r(&self.fx),
-            fy: r(&self.fy),
-            cx: r(&self.cx),
-            cy: r(&self.cy),
-        }
+        BatchCamera { fx: r(&self.fx), fy: r(&self.fy), cx: r(&self.cx), cy: r(&self.cy) }
     }
 }
 
@@ -158,11 +144,7 @@ pub fn project(depth: Tensor<4>, rotation: Tensor<3>, translation: Tensor<4>, ca
     let rays = Tensor::cat(vec![rx, ry, ones], 1); // [B,3,HW]
     let pts = rays * d; // [B,3,HW]
     let [_, _, th, tw] = translation.dims();
-    let t = if th * tw == 1 {
-        translation.reshape([b, 3, 1])
-    } else {
-        translation.reshape([b, 3, h * w])
-    };
+    let t = if th * tw == 1 { translation.reshape([b, 3, 1]) } else { translation.reshape([b, 3, h * w]) };
     let ps = rotation.matmul(pts) + t;
     let x = ps.clone().narrow(1, 0, 1);
     let y = ps.clone().narrow(1, 1, 1);
@@ -176,9 +158,7 @@ pub fn project(depth: Tensor<4>, rotation: Tensor<3>, translation: Tensor<4>, ca
 /// Samples `image` (`[B, C, H, W]`) at the normalised `grid` (`[B, H, W, 2]`),
 /// bilinear, border padding, `align_corners = false`.
 pub fn sample(image: Tensor<4>, grid: Tensor<4>) -> Tensor<4> {
-    let opts = GridSampleOptions::new(InterpolateMode::Bilinear)
-        .with_padding_mode(GridSamplePaddingMode::Border)
-        .with_align_corners(false);
+    let opts = GridSampleOptions::new(InterpolateMode::Bilinear).with_padding_mode(GridSamplePaddingMode::Border).with_align_corners(false);
     image.grid_sample_2d(grid, opts)
 }
 
@@ -191,17 +171,14 @@ pub fn inverse_warp(source: Tensor<4>, ref_depth: Tensor<4>, rotation: Tensor<3>
     let gx = xi.clone() * (2.0 / w as f32) - 1.0;
     let gy = eta.clone() * (2.0 / h as f32) - 1.0;
     let grid = Tensor::cat(vec![gx, gy], 1).reshape([b, 2, h, w]).permute([0, 2, 3, 1]);
-    let inside = xi.clone().greater_equal_elem(0.0)
+    let inside = xi
+        .clone()
+        .greater_equal_elem(0.0)
         .bool_and(xi.lower_equal_elem(w as f32))
         .bool_and(eta.clone().greater_equal_elem(0.0))
         .bool_and(eta.lower_equal_elem(h as f32))
         .bool_and(z.clone().greater_elem(MIN_DEPTH));
     let in_view = inside.float().reshape([b, 1, h, w]).detach();
     let sampled = sample(source, grid.clone());
-    Warped {
-        sampled,
-        projected_depth: z.reshape([b, 1, h, w]),
-        in_view,
-        grid,
-    }
+    Warped { sampled, projected_depth: z.reshape([b, 1, h, w]), in_view, grid }
 }

@@ -18,7 +18,20 @@ fn json_has_every_key_finite_and_positive_and_writes_the_onnx_files() {
     let onnx = dir.path().join("onnx");
     // The tiny preset's widths at a quarter of its pixels keeps the test fast
     // in the test profile (the reference kernels run too).
-    let o = dpvo(&["bench", "--preset", "tiny", "--threads", "1", "--frames", "1", "--size", "96x32", "--json", "--onnx-dir", onnx.to_str().unwrap()]);
+    let o = dpvo(&[
+        "bench",
+        "--preset",
+        "tiny",
+        "--threads",
+        "1",
+        "--frames",
+        "1",
+        "--size",
+        "96x32",
+        "--json",
+        "--onnx-dir",
+        onnx.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).expect("stdout is exactly one JSON object");
     for key in ["core_ms_per_frame", "core_ref_ms_per_frame", "tract_ms_per_frame", "gflop_per_frame", "core_gflops", "peak_gflops"] {

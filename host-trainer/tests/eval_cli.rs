@@ -12,29 +12,14 @@ fn shared_data(rel: &str) -> PathBuf {
 }
 
 fn dpvo(args: &[&dyn AsRef<std::ffi::OsStr>]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dpvo"))
-        .args(args.iter().map(|a| a.as_ref()))
-        .output()
-        .unwrap()
+    Command::new(env!("CARGO_BIN_EXE_dpvo")).args(args.iter().map(|a| a.as_ref())).output().unwrap()
 }
 
 fn json_of(out: &Output) -> serde_json::Map<String, serde_json::Value> {
-    assert!(
-        out.status.success(),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert!(out.status.success(), "stderr: {}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8(out.stdout.clone()).unwrap();
-    assert_eq!(
-        text.trim().lines().count(),
-        1,
-        "stdout must be one JSON object: {text}"
-    );
-    serde_json::from_str::<serde_json::Value>(&text)
-        .unwrap()
-        .as_object()
-        .unwrap()
-        .clone()
+    assert_eq!(text.trim().lines().count(), 1, "stdout must be one JSON object: {text}");
+    serde_json::from_str::<serde_json::Value>(&text).unwrap().as_object().unwrap().clone()
 }
 
 fn keys(m: &serde_json::Map<String, serde_json::Value>) -> Vec<&str> {
@@ -57,37 +42,11 @@ fn eval_odometry_json_reproduces_the_tool() {
     let gt = shared_data("kitti-odometry/gt_poses/09.txt");
     let est = shared_data("kitti-odometry/example_0/09.txt");
     let plots = tempfile::tempdir().unwrap();
-    let m = json_of(&dpvo(&[
-        &"eval",
-        &"odometry",
-        &gt,
-        &est,
-        &"--align",
-        &"7dof",
-        &"--plot",
-        &plots.path(),
-        &"--json",
-    ]));
-    assert_eq!(
-        keys(&m),
-        [
-            "ate_rmse_m",
-            "r_err_deg_per_100m",
-            "rpe_rot_deg",
-            "rpe_trans_m",
-            "segments",
-            "t_err_pct"
-        ]
-    );
+    let m = json_of(&dpvo(&[&"eval", &"odometry", &gt, &est, &"--align", &"7dof", &"--plot", &plots.path(), &"--json"]));
+    assert_eq!(keys(&m), ["ate_rmse_m", "r_err_deg_per_100m", "rpe_rot_deg", "rpe_trans_m", "segments", "t_err_pct"]);
     let f = |k: &str| format!("{:.3}", m[k].as_f64().unwrap());
     assert_eq!(
-        [
-            f("t_err_pct"),
-            f("r_err_deg_per_100m"),
-            f("ate_rmse_m"),
-            f("rpe_trans_m"),
-            f("rpe_rot_deg")
-        ],
+        [f("t_err_pct"), f("r_err_deg_per_100m"), f("ate_rmse_m"), f("rpe_trans_m"), f("rpe_rot_deg")],
         ["2.884", "0.249", "8.387", "0.343", "0.063"]
     );
     assert!(m["segments"].as_u64().unwrap() > 0);
@@ -100,28 +59,10 @@ fn eval_odometry_json_reproduces_the_tool() {
 fn eval_odometry_table_says_what_it_did() {
     let gt = shared_data("kitti-odometry/gt_poses/10.txt");
     let est = shared_data("kitti-odometry/example_1/10.txt");
-    let out = dpvo(&[
-        &"eval",
-        &"odometry",
-        &gt,
-        &est,
-        &"--align",
-        &"scale",
-        &"--lengths",
-        &"100,200",
-        &"--step",
-        &"5",
-    ]);
+    let out = dpvo(&[&"eval", &"odometry", &gt, &est, &"--align", &"scale", &"--lengths", &"100,200", &"--step", &"5"]);
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
-    for n in [
-        "1201 of 1201",
-        "rebased",
-        "scale-only fit, scale",
-        "ATE RMSE",
-        "RPE",
-        "all",
-    ] {
+    for n in ["1201 of 1201", "rebased", "scale-only fit, scale", "ATE RMSE", "RPE", "all"] {
         assert!(text.contains(n), "table lacks {n:?}:\n{text}");
     }
 }
@@ -140,33 +81,14 @@ fn eval_odometry_bad_input_exits_2() {
     let mut lines: Vec<String> = text.lines().map(String::from).collect();
     lines[16] = lines[16].rsplit_once(' ').unwrap().0.to_string();
     let bad = write(d.path(), "bad.txt", &lines.join("\n"));
-    fails_with(
-        &dpvo(&[&"eval", &"odometry", &gt, &bad, &"--json"]),
-        &["bad.txt: line 17: expected 12 or 13 numbers, found 11"],
-    );
+    fails_with(&dpvo(&[&"eval", &"odometry", &gt, &bad, &"--json"]), &["bad.txt: line 17: expected 12 or 13 numbers, found 11"]);
     let nan_text = format!("NaN {}", text.split_once(' ').unwrap().1);
     let nan = write(d.path(), "nan.txt", &nan_text);
-    fails_with(
-        &dpvo(&[&"eval", &"odometry", &gt, &nan]),
-        &["nan.txt: line 1", "not finite"],
-    );
-    let long = write(
-        d.path(),
-        "long.txt",
-        &format!("{text}{}\n", text.lines().last().unwrap()),
-    );
-    fails_with(
-        &dpvo(&[&"eval", &"odometry", &gt, &long]),
-        &["1202 estimated poses but only 1201"],
-    );
-    fails_with(
-        &dpvo(&[&"eval", &"odometry", &gt, &gt, &"--lengths", &"5000,9000"]),
-        &["[5000, 9000]", "too long"],
-    );
-    fails_with(
-        &dpvo(&[&"eval", &"odometry", &gt, &d.path().join("missing.txt")]),
-        &["missing.txt"],
-    );
+    fails_with(&dpvo(&[&"eval", &"odometry", &gt, &nan]), &["nan.txt: line 1", "not finite"]);
+    let long = write(d.path(), "long.txt", &format!("{text}{}\n", text.lines().last().unwrap()));
+    fails_with(&dpvo(&[&"eval", &"odometry", &gt, &long]), &["1202 estimated poses but only 1201"]);
+    fails_with(&dpvo(&[&"eval", &"odometry", &gt, &gt, &"--lengths", &"5000,9000"]), &["[5000, 9000]", "too long"]);
+    fails_with(&dpvo(&[&"eval", &"odometry", &gt, &d.path().join("missing.txt")]), &["missing.txt"]);
 }
 
 #[test]
@@ -179,28 +101,12 @@ fn eval_depth_json_and_errors() {
         write_depth_png(&p.path().join(format!("{k:06}.png")), &pred, 8, 6).unwrap();
     }
     let m = json_of(&dpvo(&[&"eval", &"depth", &g.path(), &p.path(), &"--json"]));
-    assert_eq!(
-        keys(&m),
-        ["a1", "a2", "a3", "abs_rel", "images", "rmse", "rmse_log", "sq_rel"]
-    );
+    assert_eq!(keys(&m), ["a1", "a2", "a3", "abs_rel", "images", "rmse", "rmse_log", "sq_rel"]);
     assert_eq!(m["images"].as_u64(), Some(2));
     assert!(m["abs_rel"].as_f64().unwrap() < 1e-6);
-    let m = json_of(&dpvo(&[
-        &"eval",
-        &"depth",
-        &g.path(),
-        &p.path(),
-        &"--no-median-scaling",
-        &"--json",
-    ]));
+    let m = json_of(&dpvo(&[&"eval", &"depth", &g.path(), &p.path(), &"--no-median-scaling", &"--json"]));
     assert!((m["abs_rel"].as_f64().unwrap() - 0.5).abs() < 1e-6);
     let empty = tempfile::tempdir().unwrap();
-    fails_with(
-        &dpvo(&[&"eval", &"depth", &g.path(), &empty.path(), &"--json"]),
-        &["no depth image name"],
-    );
-    fails_with(
-        &dpvo(&[&"eval", &"depth", &g.path(), &empty.path().join("nope")]),
-        &["nope", "cannot read directory"],
-    );
+    fails_with(&dpvo(&[&"eval", &"depth", &g.path(), &empty.path(), &"--json"]), &["no depth image name"]);
+    fails_with(&dpvo(&[&"eval", &"depth", &g.path(), &empty.path().join("nope")]), &["nope", "cannot read directory"]);
 }

@@ -102,7 +102,8 @@ fn exporting_twice_gives_identical_bytes() {
     export_run(&f.run, &again, &ExportOptions::default()).unwrap();
     assert!(std::fs::read(&again).unwrap() == f.image, "second export differs");
     // No temporary file is left beside the image.
-    let stray: Vec<_> = std::fs::read_dir(&f.dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().ends_with(".tmp")).collect();
+    let stray: Vec<_> =
+        std::fs::read_dir(&f.dir).unwrap().filter_map(|e| e.ok()).filter(|e| e.file_name().to_string_lossy().ends_with(".tmp")).collect();
     assert!(stray.is_empty(), "{stray:?}");
 }
 
@@ -113,7 +114,9 @@ fn image_tensors_are_the_folded_weights_rounded_to_f16() {
     let img = FlashImage::new_checked(a.bytes()).unwrap();
     let (_, nets) = load_run(&f.run, &Device::flex()).unwrap();
     let mut n = 0;
-    for (net, tensors) in [(Net::Depth, folded_tensors(&nets.depth.export_layers())), (Net::Pose, folded_tensors(&nets.pose.export_layers()))] {
+    for (net, tensors) in
+        [(Net::Depth, folded_tensors(&nets.depth.export_layers())), (Net::Pose, folded_tensors(&nets.pose.export_layers()))]
+    {
         for (i, t) in tensors.iter().enumerate() {
             let stored = img.tensor(net, i).unwrap();
             assert_eq!(stored.len(), t.data.len(), "{}", t.name);
@@ -163,7 +166,14 @@ impl Agreement {
         eprintln!(
             "{what}: core (reference kernels, f16) vs Burn (f32): depth rel err p50 {:.3e} p99 {:.3e} max {:.3e} ({} px); \
              rotation max {:.3e} deg; translation rel max {:.3e} (smallest |t| {:.3e}); translation field max |diff|/max|t| {:.3e}",
-            self.depth_p50, self.depth_p99, self.depth_max, self.depth_px, self.rot_max_deg, self.trans_rel_max, self.smallest_t, self.field_rel_max
+            self.depth_p50,
+            self.depth_p99,
+            self.depth_max,
+            self.depth_px,
+            self.rot_max_deg,
+            self.trans_rel_max,
+            self.smallest_t,
+            self.field_rel_max
         );
     }
 
@@ -261,7 +271,8 @@ fn a_given_run_agrees_within_the_bounds() {
     eprintln!("{}", r.text());
     let (config, _) = load_run(&run, &Device::flex()).unwrap();
     let spec = config.spec.to_spec().unwrap();
-    let seq = Sequence::open(data.as_deref().unwrap_or(&config.data), &config.sequences[0], (spec.width as u32, spec.height as u32)).unwrap();
+    let seq =
+        Sequence::open(data.as_deref().unwrap_or(&config.data), &config.sequences[0], (spec.width as u32, spec.height as u32)).unwrap();
     let frames: Vec<Vec<u8>> = (0..8.min(seq.len())).map(|i| seq.frame_rgb8(i).unwrap()).collect();
     let a = agreement(&std::fs::read(&out).unwrap(), &run, &frames, &[0, 3, 6], &[1, 4, 6]);
     a.print(&run.display().to_string());

@@ -80,7 +80,8 @@ fn exporting_twice_gives_identical_bytes_equal_to_the_in_memory_model() {
     let f = fixture();
     let onnx = f.dir.join("again.onnx");
     let out = f.dir.join("again.dpvo");
-    let (code, _, stderr) = dpvo(&["export", "--run", f.run.to_str().unwrap(), "--out", out.to_str().unwrap(), "--onnx", onnx.to_str().unwrap()]);
+    let (code, _, stderr) =
+        dpvo(&["export", "--run", f.run.to_str().unwrap(), "--out", out.to_str().unwrap(), "--onnx", onnx.to_str().unwrap()]);
     assert_eq!(code, 0, "{stderr}");
     let (dp, pp) = onnx_paths(&onnx);
     assert!(std::fs::read(dp).unwrap() == f.depth_onnx, "DepthNet ONNX differs between exports");

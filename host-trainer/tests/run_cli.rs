@@ -66,7 +66,18 @@ fn tum_format_has_eight_columns() {
     let dir = tempfile::tempdir().unwrap();
     let flash = small_flash(dir.path());
     let out = dir.path().join("out");
-    let o = dpvo(&["run", "--flash", flash.to_str().unwrap(), "--demo-frames", "5", "--format", "tum", "--out", out.to_str().unwrap(), "--quiet"]);
+    let o = dpvo(&[
+        "run",
+        "--flash",
+        flash.to_str().unwrap(),
+        "--demo-frames",
+        "5",
+        "--format",
+        "tum",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let poses = std::fs::read_to_string(out.join("poses.txt")).unwrap();
     assert_eq!(poses.lines().count(), 5);

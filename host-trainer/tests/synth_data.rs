@@ -32,12 +32,7 @@ fn dpvo_synth(out: &Path, args: &[&str], env: &[(&str, &str)]) {
         cmd.env(k, v);
     }
     let o = cmd.output().expect("running dpvo synth");
-    assert!(
-        o.status.success(),
-        "dpvo synth {args:?} failed ({}):\n{}",
-        o.status,
-        String::from_utf8_lossy(&o.stderr)
-    );
+    assert!(o.status.success(), "dpvo synth {args:?} failed ({}):\n{}", o.status, String::from_utf8_lossy(&o.stderr));
 }
 
 /// Every file under `root`, by path relative to `root`, with its bytes.
@@ -70,11 +65,9 @@ fn read_rgb(path: &Path) -> (usize, usize, Vec<u8>) {
 /// A 16-bit depth PNG in metres (code / 256, 0 = none).
 fn read_depth(path: &Path) -> (usize, usize, Vec<f64>) {
     match image::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())) {
-        image::DynamicImage::ImageLuma16(b) => (
-            b.width() as usize,
-            b.height() as usize,
-            b.as_raw().iter().map(|&c| c as f64 / 256.0).collect(),
-        ),
+        image::DynamicImage::ImageLuma16(b) => {
+            (b.width() as usize, b.height() as usize, b.as_raw().iter().map(|&c| c as f64 / 256.0).collect())
+        }
         other => panic!("{}: expected 16-bit gray, found {:?}", path.display(), other.color()),
     }
 }
@@ -486,11 +479,7 @@ fn reader_on_synthetic_output() {
     let tmp = tempfile::tempdir().unwrap();
     let root = tmp.path();
     let n = 12;
-    dpvo_synth(
-        root,
-        &["--scene", "urban", "--frames", "12", "--seed", "5", "--size", "192x64", "--sequence", "04"],
-        &[],
-    );
+    dpvo_synth(root, &["--scene", "urban", "--frames", "12", "--seed", "5", "--size", "192x64", "--sequence", "04"], &[]);
     let native = Sequence::open(root, "04", (192, 64)).unwrap();
     let half = Sequence::open(root, "04", (96, 32)).unwrap();
     assert_eq!((half.len(), half.native_size(), half.size()), (n, (192, 64), (96, 32)));
@@ -591,10 +580,7 @@ fn reader_on_kitti_gray_sample() {
     let seq = root.join("sequences").join("07");
     let image_dir = seq.join("image_0");
     std::fs::create_dir_all(&image_dir).unwrap();
-    let mut names: Vec<_> = std::fs::read_dir(src.join("image_l"))
-        .unwrap()
-        .map(|e| e.unwrap().file_name())
-        .collect();
+    let mut names: Vec<_> = std::fs::read_dir(src.join("image_l")).unwrap().map(|e| e.unwrap().file_name()).collect();
     names.sort();
     assert_eq!(names.len(), 51);
     for name in &names {
@@ -764,10 +750,7 @@ fn reader_error_pose_count() {
 
     std::fs::write(&poses, POSE_LINE.repeat(2)).unwrap();
     let (e, msg) = open_err(root);
-    assert!(
-        matches!(e, DataError::CountMismatch { entries: 2, frames: 3, .. }),
-        "{e:?}"
-    );
+    assert!(matches!(e, DataError::CountMismatch { entries: 2, frames: 3, .. }), "{e:?}");
     assert_names(&msg, &poses, "2 poses for 3 frames");
 
     std::fs::write(&poses, POSE_LINE.repeat(4)).unwrap();
@@ -786,4 +769,3 @@ fn reader_error_pose_count() {
     assert!(matches!(e, DataError::CountMismatch { .. }), "{e:?}");
     assert_names(&msg, &times, "2 timestamps for 3 frames");
 }
-

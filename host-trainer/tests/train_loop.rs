@@ -43,7 +43,9 @@ fn gradients_reach_both_networks() {
     let pose_enc = g(&t.nets.pose.enc[0].conv.weight.val());
     let pose_head = g(&t.nets.pose.head.weight.val());
     let field = g(&t.nets.pose.field.as_ref().unwrap().weight.val());
-    for (name, v) in [("depth stem", depth_stem), ("depth disp", depth_disp), ("pose conv1", pose_enc), ("pose head", pose_head), ("pose field", field)] {
+    for (name, v) in
+        [("depth stem", depth_stem), ("depth disp", depth_disp), ("pose conv1", pose_enc), ("pose head", pose_head), ("pose field", field)]
+    {
         assert!(v.is_finite() && v > 0.0, "{name}: gradient {v}");
     }
     let s = t.nets.pose.trans_log_scale.val().grad(&grads).expect("scale gradient").abs().sum().into_scalar::<f32>();
@@ -90,10 +92,14 @@ fn resume_reproduces_the_uninterrupted_losses() {
         first.run(StopRule::Steps(4), false, false).unwrap();
         drop(first);
         // Simulate rows written after the last checkpoint by a run that then died.
-        std::fs::OpenOptions::new().append(true).open(b.join("losses.csv")).map(|mut f| {
-            use std::io::Write;
-            writeln!(f, "4,1,2,3").unwrap();
-        }).unwrap();
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(b.join("losses.csv"))
+            .map(|mut f| {
+                use std::io::Write;
+                writeln!(f, "4,1,2,3").unwrap();
+            })
+            .unwrap();
         // A fresh run refuses to overwrite it.
         assert!(Trainer::open(config(dir.path()), &b, false, device()).is_err());
         let mut resumed = Trainer::open(config(dir.path()), &b, true, device()).unwrap();

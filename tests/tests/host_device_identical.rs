@@ -9,9 +9,9 @@
 use std::path::Path;
 
 use dpvo_firmware_sim as fw;
+use dpvo_tests::{arrange_kitti_gray, small_spec, tree, write_flash};
 use dpvo_trainer::data::synth::{write_sequence, SceneKind, SynthConfig};
 use dpvo_trainer::run::{run_sequence, PoseFormat, RunArgs};
-use dpvo_tests::{arrange_kitti_gray, small_spec, tree, write_flash};
 
 /// Runs `dpvo run`; returns the frames it reports.
 fn host(flash: &Path, data: &Path, out: &Path, threads: usize) -> u64 {

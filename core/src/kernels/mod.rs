@@ -12,21 +12,21 @@ pub mod reference;
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
 pub mod x86_64;
 
+/// The fastest convolution this build has (here: the reference).
+#[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]
+pub use reference::conv2d as conv2d_optimized;
 /// The fastest convolution this build has: AVX2/FMA/F16C on x86-64 built
 /// with those features, the reference elsewhere. Bit-identical either way.
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
 pub use x86_64::conv2d as conv2d_optimized;
-/// The fastest convolution this build has (here: the reference).
-#[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]
-pub use reference::conv2d as conv2d_optimized;
 
+/// Output channels of the fastest convolution this build has (here: the reference).
+#[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]
+pub(crate) use reference::conv2d_channels as conv2d_channels_optimized;
 /// Output channels of the fastest convolution this build has (see
 /// [`conv2d_optimized`]), for splitting a layer across cores.
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
 pub(crate) use x86_64::conv2d_channels as conv2d_channels_optimized;
-/// Output channels of the fastest convolution this build has (here: the reference).
-#[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]
-pub(crate) use reference::conv2d_channels as conv2d_channels_optimized;
 
 /// Which kernels a net runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -304,7 +304,7 @@ pub enum BinaryOp {
 }
 
 pub use reference::{
-    binary, binary_broadcast_inner, channel_attention, channel_mean_max, concat, conv2d,
-    global_avg_max_pool, linear, pool2d, scale_channels, scale_pixels, unary, upsample,
+    binary, binary_broadcast_inner, channel_attention, channel_mean_max, concat, conv2d, global_avg_max_pool, linear, pool2d,
+    scale_channels, scale_pixels, unary, upsample,
 };
 pub(crate) use reference::{check_conv, conv2d_channels};

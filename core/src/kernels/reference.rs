@@ -24,15 +24,7 @@ fn check(ok: bool, what: &'static str) -> Result<()> {
 /// channels first), `ky` ascending, `kx` ascending, skipping taps outside the
 /// input: `acc = fmaf(w, x, acc)`; then `acc = acc + residual` (one f32 add);
 /// then the activation; then rounding to f16.
-pub fn conv2d(
-    p: &Conv2d,
-    x0: &[f16],
-    x1: &[f16],
-    w: &[f16],
-    b: &[f16],
-    residual: Option<&[f16]>,
-    y: &mut [f16],
-) -> Result<()> {
+pub fn conv2d(p: &Conv2d, x0: &[f16], x1: &[f16], w: &[f16], b: &[f16], residual: Option<&[f16]>, y: &mut [f16]) -> Result<()> {
     check_conv(p, x0, x1, w, b, residual, y)?;
     conv2d_channels(p, x0, x1, w, b, residual, 0..p.cout as usize, y);
     Ok(())
@@ -63,15 +55,7 @@ pub(crate) fn conv2d_channels(
 }
 
 /// The length checks of [`conv2d`], shared with the optimized kernels.
-pub(crate) fn check_conv(
-    p: &Conv2d,
-    x0: &[f16],
-    x1: &[f16],
-    w: &[f16],
-    b: &[f16],
-    residual: Option<&[f16]>,
-    y: &[f16],
-) -> Result<()> {
+pub(crate) fn check_conv(p: &Conv2d, x0: &[f16], x1: &[f16], w: &[f16], b: &[f16], residual: Option<&[f16]>, y: &[f16]) -> Result<()> {
     check(x0.len() == p.in_len(0), "conv2d x0")?;
     check(x1.len() == p.in_len(1), "conv2d x1")?;
     check(w.len() == p.weight_len(), "conv2d weight")?;

@@ -14,8 +14,8 @@
 #![allow(unsafe_code)]
 
 use core::arch::x86_64::{
-    __m128i, __m256, _mm_cvtss_f32, _mm_fmadd_ss, _mm_set_ss, _mm256_broadcast_ss, _mm256_cvtph_ps, _mm256_fmadd_ps, _mm256_permute4x64_pd,
-    _mm256_castpd_ps, _mm256_castps_pd, _mm256_set1_ps, _mm256_shuffle_ps, _mm256_storeu_ps, _mm_loadu_si128,
+    __m128i, __m256, _mm256_broadcast_ss, _mm256_castpd_ps, _mm256_castps_pd, _mm256_cvtph_ps, _mm256_fmadd_ps, _mm256_permute4x64_pd,
+    _mm256_set1_ps, _mm256_shuffle_ps, _mm256_storeu_ps, _mm_cvtss_f32, _mm_fmadd_ss, _mm_loadu_si128, _mm_set_ss,
 };
 use core::ops::Range;
 
@@ -33,15 +33,7 @@ const PX_BLOCK: usize = 16;
 const MAX_TAPS: usize = 4608;
 
 /// 2-D convolution, same contract and bits as the reference.
-pub fn conv2d(
-    p: &Conv2d,
-    x0: &[f16],
-    x1: &[f16],
-    w: &[f16],
-    b: &[f16],
-    residual: Option<&[f16]>,
-    y: &mut [f16],
-) -> Result<()> {
+pub fn conv2d(p: &Conv2d, x0: &[f16], x1: &[f16], w: &[f16], b: &[f16], residual: Option<&[f16]>, y: &mut [f16]) -> Result<()> {
     check_conv(p, x0, x1, w, b, residual, y)?;
     conv2d_channels(p, x0, x1, w, b, residual, 0..p.cout as usize, y);
     Ok(())

@@ -7,8 +7,8 @@
 use crate::arena::Plan;
 use crate::error::{Error, Result};
 use crate::flash_image::FlashImage;
-use crate::kernels::KernelSet;
 use crate::graph::{Net, Program};
+use crate::kernels::KernelSet;
 use crate::nets::executor::Planned;
 use crate::nets::frame::{normalise_into, Frame};
 use crate::nets::parallel::Parallelism;

@@ -7,9 +7,9 @@ use half::f16;
 use crate::arena::Plan;
 use crate::error::{Error, Result};
 use crate::flash_image::FlashImage;
-use crate::kernels::KernelSet;
 use crate::graph::{Net, PoseOutputs, Program};
 use crate::kernels::sigmoid;
+use crate::kernels::KernelSet;
 use crate::nets::executor::Planned;
 use crate::nets::frame::{normalise_into, Frame};
 use crate::nets::parallel::Parallelism;
@@ -122,10 +122,7 @@ impl<'a> PoseNet<'a> {
             let s: f32 = head[ch * cells..(ch + 1) * cells].iter().map(|x| x.to_f32()).sum();
             *v = s / cells as f32;
         }
-        let motion = |o: usize| Motion {
-            rotation: [m[o], m[o + 1], m[o + 2]],
-            translation: [m[o + 3], m[o + 4], m[o + 5]],
-        };
+        let motion = |o: usize| Motion { rotation: [m[o], m[o + 1], m[o + 2]], translation: [m[o + 3], m[o + 4], m[o + 5]] };
         let out = PoseOutput { prev: motion(0), next: motion(6) };
         if let (Some(dst), Some(fb)) = (field, self.outputs.field) {
             let n = self.net.program.ops.len();

@@ -21,10 +21,7 @@ pub fn isometry_from_motion(m: &Motion) -> Isometry3<f64> {
 pub fn motion_from_isometry(iso: &Isometry3<f64>) -> Motion {
     let r = iso.rotation.scaled_axis();
     let t = iso.translation.vector;
-    Motion {
-        rotation: [r.x as f32, r.y as f32, r.z as f32],
-        translation: [t.x as f32, t.y as f32, t.z as f32],
-    }
+    Motion { rotation: [r.x as f32, r.y as f32, r.z as f32], translation: [t.x as f32, t.y as f32, t.z as f32] }
 }
 
 /// The 12 numbers of a KITTI pose line: row-major 3×4 `[R | t]`.

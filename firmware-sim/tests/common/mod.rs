@@ -52,9 +52,7 @@ pub fn write_sequence(root: &Path, seq: &str, n: usize, w: u32, h: u32, gray: bo
         };
         let path = dir.join(format!("{k:06}.png"));
         if gray {
-            let img = image::GrayImage::from_fn(w, h, |x, y| {
-                image::Luma([val(x, y, 0).saturating_add((rng.next_u64() % 8) as u8)])
-            });
+            let img = image::GrayImage::from_fn(w, h, |x, y| image::Luma([val(x, y, 0).saturating_add((rng.next_u64() % 8) as u8)]));
             img.save(&path).unwrap();
         } else {
             let img = image::RgbImage::from_fn(w, h, |x, y| {

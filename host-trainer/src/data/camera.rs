@@ -41,27 +41,13 @@ impl Intrinsics {
     /// `cx = (width − 1)/2`, `cy = (height − 1)/2` (continuous `width/2`, `height/2`).
     pub fn kitti_like(width: u32, height: u32) -> Self {
         let f = KITTI_FX_PER_WIDTH * width as f64;
-        Intrinsics {
-            fx: f,
-            fy: f,
-            cx: (width as f64 - 1.0) / 2.0,
-            cy: (height as f64 - 1.0) / 2.0,
-            width,
-            height,
-        }
+        Intrinsics { fx: f, fy: f, cx: (width as f64 - 1.0) / 2.0, cy: (height as f64 - 1.0) / 2.0, width, height }
     }
 
     /// From the first three columns of a 3×4 projection matrix (row-major, as in
     /// KITTI's `calib.txt`): `fx = P[0]`, `cx = P[2]`, `fy = P[5]`, `cy = P[6]`.
     pub fn from_projection(p: &[f64; 12], width: u32, height: u32) -> Self {
-        Intrinsics {
-            fx: p[0],
-            fy: p[5],
-            cx: p[2],
-            cy: p[6],
-            width,
-            height,
-        }
+        Intrinsics { fx: p[0], fy: p[5], cx: p[2], cy: p[6], width, height }
     }
 
     /// The same camera resampled to `width × height`: continuous coordinates scale by
@@ -69,14 +55,7 @@ impl Intrinsics {
     pub fn scaled_to(&self, width: u32, height: u32) -> Self {
         let sx = width as f64 / self.width as f64;
         let sy = height as f64 / self.height as f64;
-        Intrinsics {
-            fx: self.fx * sx,
-            fy: self.fy * sy,
-            cx: (self.cx + 0.5) * sx - 0.5,
-            cy: (self.cy + 0.5) * sy - 0.5,
-            width,
-            height,
-        }
+        Intrinsics { fx: self.fx * sx, fy: self.fy * sy, cx: (self.cx + 0.5) * sx - 0.5, cy: (self.cy + 0.5) * sy - 0.5, width, height }
     }
 
     /// Projects a camera-frame point to index coordinates; `None` behind the camera.
@@ -98,9 +77,7 @@ impl Intrinsics {
 
     /// The 12 numbers of `P = K [I | 0]` (row-major), as written after `P2:`.
     pub fn projection_row_major(&self) -> [f64; 12] {
-        [
-            self.fx, 0.0, self.cx, 0.0, 0.0, self.fy, self.cy, 0.0, 0.0, 0.0, 1.0, 0.0,
-        ]
+        [self.fx, 0.0, self.cx, 0.0, 0.0, self.fy, self.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
     }
 }
 
@@ -112,10 +89,7 @@ pub fn pose_from_row_major(v: &[f64; 12]) -> Pose {
     let c1 = (c1 - c0 * c0.dot(&c1)).normalize();
     let c2 = c0.cross(&c1);
     let r = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[c0, c1, c2]));
-    Isometry3::from_parts(
-        Translation3::new(v[3], v[7], v[11]),
-        UnitQuaternion::from_rotation_matrix(&r),
-    )
+    Isometry3::from_parts(Translation3::new(v[3], v[7], v[11]), UnitQuaternion::from_rotation_matrix(&r))
 }
 
 /// The 12 numbers `[R | t]`, row-major, of a pose.
@@ -123,20 +97,7 @@ pub fn pose_to_row_major(p: &Pose) -> [f64; 12] {
     let r = p.rotation.to_rotation_matrix();
     let m = r.matrix();
     let t = &p.translation.vector;
-    [
-        m[(0, 0)],
-        m[(0, 1)],
-        m[(0, 2)],
-        t.x,
-        m[(1, 0)],
-        m[(1, 1)],
-        m[(1, 2)],
-        t.y,
-        m[(2, 0)],
-        m[(2, 1)],
-        m[(2, 2)],
-        t.z,
-    ]
+    [m[(0, 0)], m[(0, 1)], m[(0, 2)], t.x, m[(1, 0)], m[(1, 1)], m[(1, 2)], t.y, m[(2, 0)], m[(2, 1)], m[(2, 2)], t.z]
 }
 
 /// Formats 12 numbers as one KITTI text line (`%e` with 9 digits, space-separated).
@@ -151,11 +112,7 @@ mod tests {
 
     #[test]
     fn scaling_keeps_continuous_coordinates_proportional() {
-        let k = Intrinsics::from_projection(
-            &[718.856, 0.0, 607.1928, 0.0, 0.0, 718.856, 185.2157, 0.0, 0.0, 0.0, 1.0, 0.0],
-            1241,
-            376,
-        );
+        let k = Intrinsics::from_projection(&[718.856, 0.0, 607.1928, 0.0, 0.0, 718.856, 185.2157, 0.0, 0.0, 0.0, 1.0, 0.0], 1241, 376);
         let s = k.scaled_to(192, 64);
         let p = Vector3::new(1.3, -0.4, 7.0);
         let (x, y) = k.project(&p).unwrap();

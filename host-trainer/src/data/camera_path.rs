@@ -71,12 +71,8 @@ impl Centreline {
     pub fn new(nodes: &[Vector3<f64>], radius: f64, smooth: f64) -> Centreline {
         assert!(nodes.len() >= 2, "a centreline needs two nodes");
         let n = nodes.len();
-        let seg_len: Vec<f64> = (0..n - 1)
-            .map(|i| ((nodes[i + 1].x - nodes[i].x).hypot(nodes[i + 1].z - nodes[i].z)).max(1e-6))
-            .collect();
-        let psi: Vec<f64> = (0..n - 1)
-            .map(|i| (nodes[i + 1].x - nodes[i].x).atan2(nodes[i + 1].z - nodes[i].z))
-            .collect();
+        let seg_len: Vec<f64> = (0..n - 1).map(|i| ((nodes[i + 1].x - nodes[i].x).hypot(nodes[i + 1].z - nodes[i].z)).max(1e-6)).collect();
+        let psi: Vec<f64> = (0..n - 1).map(|i| (nodes[i + 1].x - nodes[i].x).atan2(nodes[i + 1].z - nodes[i].z)).collect();
         // Tangent length and radius at each node (0 at the ends).
         let mut tan_len = vec![0.0; n];
         let mut rad = vec![0.0; n];
@@ -101,37 +97,20 @@ impl Centreline {
             let h = (psi[i].sin(), psi[i].cos());
             let p0 = (nodes[i].x + h.0 * tan_len[i], nodes[i].z + h.1 * tan_len[i]);
             let len = (seg_len[i] - tan_len[i] - tan_len[i + 1]).max(0.0);
-            pieces.push(Piece {
-                s0: s,
-                len,
-                p0,
-                psi0: psi[i],
-                kappa: 0.0,
-            });
+            pieces.push(Piece { s0: s, len, p0, psi0: psi[i], kappa: 0.0 });
             s += len;
             if i + 1 < n - 1 {
                 let arc_len = rad[i + 1] * turn[i + 1].abs();
                 let pe = (p0.0 + h.0 * len, p0.1 + h.1 * len);
                 if arc_len > 0.0 {
-                    pieces.push(Piece {
-                        s0: s,
-                        len: arc_len,
-                        p0: pe,
-                        psi0: psi[i],
-                        kappa: turn[i + 1].signum() / rad[i + 1],
-                    });
+                    pieces.push(Piece { s0: s, len: arc_len, p0: pe, psi0: psi[i], kappa: turn[i + 1].signum() / rad[i + 1] });
                 }
                 knots.push((s + arc_len / 2.0, nodes[i + 1].y));
                 s += arc_len;
             }
         }
         knots.push((s, nodes[n - 1].y));
-        Centreline {
-            pieces,
-            knots,
-            smooth: smooth.max(1e-3),
-            length: s,
-        }
+        Centreline { pieces, knots, smooth: smooth.max(1e-3), length: s }
     }
 
     /// Total arc length, metres.
@@ -142,10 +121,7 @@ impl Centreline {
     /// Piecewise-linear elevation through the knots (extrapolated at the ends).
     fn elevation_linear(&self, s: f64) -> f64 {
         let k = &self.knots;
-        let j = k
-            .partition_point(|&(ks, _)| ks <= s)
-            .saturating_sub(1)
-            .min(k.len() - 2);
+        let j = k.partition_point(|&(ks, _)| ks <= s).saturating_sub(1).min(k.len() - 2);
         let (s0, y0) = k[j];
         let (s1, y1) = k[j + 1];
         let m = if s1 - s0 > 1e-9 { (y1 - y0) / (s1 - s0) } else { 0.0 };
@@ -156,10 +132,7 @@ impl Centreline {
     /// elevation smoothed).
     pub fn at(&self, s: f64) -> Station {
         let sc = s.clamp(0.0, self.length);
-        let i = self
-            .pieces
-            .partition_point(|p| p.s0 + p.len < sc)
-            .min(self.pieces.len() - 1);
+        let i = self.pieces.partition_point(|p| p.s0 + p.len < sc).min(self.pieces.len() - 1);
         let p = &self.pieces[i];
         let u = (sc - p.s0).clamp(0.0, p.len);
         let (x, z, psi) = if p.kappa == 0.0 {
@@ -167,11 +140,7 @@ impl Centreline {
         } else {
             let psi = p.psi0 + p.kappa * u;
             let (l0, l1) = (left(p.psi0), left(psi));
-            (
-                p.p0.0 + (l0.x - l1.x) / p.kappa,
-                p.p0.1 + (l0.z - l1.z) / p.kappa,
-                psi,
-            )
+            (p.p0.0 + (l0.x - l1.x) / p.kappa, p.p0.1 + (l0.z - l1.z) / p.kappa, psi)
         };
         // Box smoothing of the linear profile over ±w: a quadratic blend at each kink.
         let w = self.smooth;
@@ -183,12 +152,7 @@ impl Centreline {
         }
         y /= n as f64;
         let slope = (self.elevation_linear(s + w) - self.elevation_linear(s - w)) / (2.0 * w);
-        Station {
-            pos: Vector3::new(x, y, z),
-            psi,
-            slope,
-            kappa: p.kappa,
-        }
+        Station { pos: Vector3::new(x, y, z), psi, slope, kappa: p.kappa }
     }
 }
 
@@ -305,12 +269,8 @@ mod tests {
     use super::*;
 
     fn square_path() -> Centreline {
-        let nodes = [
-            Vector3::new(0.0, 0.0, 0.0),
-            Vector3::new(0.0, 0.0, 50.0),
-            Vector3::new(50.0, 5.0, 50.0),
-            Vector3::new(50.0, 5.0, 100.0),
-        ];
+        let nodes =
+            [Vector3::new(0.0, 0.0, 0.0), Vector3::new(0.0, 0.0, 50.0), Vector3::new(50.0, 5.0, 50.0), Vector3::new(50.0, 5.0, 100.0)];
         Centreline::new(&nodes, 10.0, 5.0)
     }
 

@@ -26,20 +26,10 @@ pub struct Span {
 
 impl Span {
     /// The whole line.
-    pub const ALL: Span = Span {
-        t0: f64::NEG_INFINITY,
-        t1: f64::INFINITY,
-        f0: NO_FACE,
-        f1: NO_FACE,
-    };
+    pub const ALL: Span = Span { t0: f64::NEG_INFINITY, t1: f64::INFINITY, f0: NO_FACE, f1: NO_FACE };
 
     /// The empty span.
-    pub const EMPTY: Span = Span {
-        t0: f64::INFINITY,
-        t1: f64::NEG_INFINITY,
-        f0: NO_FACE,
-        f1: NO_FACE,
-    };
+    pub const EMPTY: Span = Span { t0: f64::INFINITY, t1: f64::NEG_INFINITY, f0: NO_FACE, f1: NO_FACE };
 
     /// True when the span holds no point.
     #[inline]
@@ -50,16 +40,8 @@ impl Span {
     /// Intersection with another span (faces follow the bound that wins).
     #[inline]
     pub fn and(self, o: Span) -> Span {
-        let (t0, f0) = if o.t0 > self.t0 {
-            (o.t0, o.f0)
-        } else {
-            (self.t0, self.f0)
-        };
-        let (t1, f1) = if o.t1 < self.t1 {
-            (o.t1, o.f1)
-        } else {
-            (self.t1, self.f1)
-        };
+        let (t0, f0) = if o.t0 > self.t0 { (o.t0, o.f0) } else { (self.t0, self.f0) };
+        let (t1, f1) = if o.t1 < self.t1 { (o.t1, o.f1) } else { (self.t1, self.f1) };
         Span { t0, t1, f0, f1 }
     }
 }
@@ -75,19 +57,9 @@ pub fn slab(o: f64, d: f64, lo: f64, hi: f64, face_lo: u8, face_hi: u8) -> Span 
     let ta = (lo - o) * inv;
     let tb = (hi - o) * inv;
     if d > 0.0 {
-        Span {
-            t0: ta,
-            t1: tb,
-            f0: face_lo,
-            f1: face_hi,
-        }
+        Span { t0: ta, t1: tb, f0: face_lo, f1: face_hi }
     } else {
-        Span {
-            t0: tb,
-            t1: ta,
-            f0: face_hi,
-            f1: face_lo,
-        }
+        Span { t0: tb, t1: ta, f0: face_hi, f1: face_lo }
     }
 }
 
@@ -121,12 +93,7 @@ pub fn cylinder_y(o: &Vector3<f64>, d: &Vector3<f64>, r: f64, face: u8) -> Span 
     }
     let b = o.x * d.x + o.z * d.z;
     match quadratic_span(a, b, c) {
-        Some((t0, t1)) => Span {
-            t0,
-            t1,
-            f0: face,
-            f1: face,
-        },
+        Some((t0, t1)) => Span { t0, t1, f0: face, f1: face },
         None => Span::EMPTY,
     }
 }
@@ -141,12 +108,7 @@ pub fn cylinder_z(o: &Vector3<f64>, d: &Vector3<f64>, r: f64, face: u8) -> Span 
 #[inline]
 pub fn sphere(o: &Vector3<f64>, d: &Vector3<f64>, r: f64, face: u8) -> Span {
     match quadratic_span(d.dot(d), o.dot(d), o.dot(o) - r * r) {
-        Some((t0, t1)) => Span {
-            t0,
-            t1,
-            f0: face,
-            f1: face,
-        },
+        Some((t0, t1)) => Span { t0, t1, f0: face, f1: face },
         None => Span::EMPTY,
     }
 }
@@ -168,16 +130,9 @@ impl Frame {
         let z = forward.normalize();
         let up = Vector3::y();
         let x = up.cross(&z);
-        let x = if x.norm() < 1e-9 {
-            Vector3::x()
-        } else {
-            x.normalize()
-        };
+        let x = if x.norm() < 1e-9 { Vector3::x() } else { x.normalize() };
         let y = z.cross(&x);
-        Frame {
-            centre,
-            axes: Matrix3::from_columns(&[x, y, z]),
-        }
+        Frame { centre, axes: Matrix3::from_columns(&[x, y, z]) }
     }
 
     /// World point to local coordinates.
@@ -244,13 +199,7 @@ impl Solid {
             Shape::Cylinder(r, h) => (r * r + h * h).sqrt(),
             Shape::Sphere(r) => r,
         };
-        Solid {
-            frame,
-            shape,
-            bound,
-            material,
-            tag,
-        }
+        Solid { frame, shape, bound, material, tag }
     }
 
     /// The first entry of ray `o + t·d` (world) with `t_min < t < t_max`.
@@ -272,9 +221,9 @@ impl Solid {
         let ol = self.frame.axes.tr_mul(&oc);
         let dl = self.frame.dir_to_local(d);
         let span = match self.shape {
-            Shape::Box(h) => slab(ol.x, dl.x, -h.x, h.x, 0, 1)
-                .and(slab(ol.y, dl.y, -h.y, h.y, 2, 3))
-                .and(slab(ol.z, dl.z, -h.z, h.z, 4, 5)),
+            Shape::Box(h) => {
+                slab(ol.x, dl.x, -h.x, h.x, 0, 1).and(slab(ol.y, dl.y, -h.y, h.y, 2, 3)).and(slab(ol.z, dl.z, -h.z, h.z, 4, 5))
+            }
             Shape::Cylinder(r, h) => cylinder_y(&ol, &dl, r, 6).and(slab(ol.y, dl.y, -h, h, 2, 3)),
             Shape::Sphere(r) => sphere(&ol, &dl, r, 7),
         };
@@ -292,11 +241,7 @@ impl Solid {
             6 => Vector3::new(local.x, 0.0, local.z).normalize(),
             _ => local.normalize(),
         };
-        Some(SolidHit {
-            t: span.t0,
-            normal_local,
-            local,
-        })
+        Some(SolidHit { t: span.t0, normal_local, local })
     }
 }
 

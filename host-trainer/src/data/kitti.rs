@@ -34,10 +34,7 @@ pub struct Sequence {
 }
 
 fn image_size(path: &Path) -> Result<(u32, u32), DataError> {
-    let err = |source| DataError::Image {
-        path: path.to_path_buf(),
-        source,
-    };
+    let err = |source| DataError::Image { path: path.to_path_buf(), source };
     image::ImageReader::open(path)
         .map_err(|e| err(image::ImageError::IoError(e)))?
         .with_guessed_format()
@@ -52,32 +49,19 @@ impl Sequence {
     pub fn open(root: &Path, sequence: &str, size: (u32, u32)) -> Result<Sequence, DataError> {
         let dir = root.join("sequences").join(sequence);
         if !dir.is_dir() {
-            return Err(DataError::MissingDir {
-                path: dir,
-                what: "the sequence: expected ROOT/sequences/NN",
-            });
+            return Err(DataError::MissingDir { path: dir, what: "the sequence: expected ROOT/sequences/NN" });
         }
         if size.0 == 0 || size.1 == 0 {
-            return Err(DataError::BadSize {
-                path: dir,
-                w: size.0,
-                h: size.1,
-            });
+            return Err(DataError::BadSize { path: dir, w: size.0, h: size.1 });
         }
         let (image_dir, grayscale) = if dir.join("image_2").is_dir() {
             (dir.join("image_2"), false)
         } else if dir.join("image_0").is_dir() {
             (dir.join("image_0"), true)
         } else {
-            return Err(DataError::MissingDir {
-                path: dir.join("image_2"),
-                what: "the frames: expected image_2/ or image_0/",
-            });
+            return Err(DataError::MissingDir { path: dir.join("image_2"), what: "the frames: expected image_2/ or image_0/" });
         };
-        let entries = std::fs::read_dir(&image_dir).map_err(|source| DataError::Io {
-            path: image_dir.clone(),
-            source,
-        })?;
+        let entries = std::fs::read_dir(&image_dir).map_err(|source| DataError::Io { path: image_dir.clone(), source })?;
         let mut images: Vec<PathBuf> = entries
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|p| p.extension().is_some_and(|x| x.eq_ignore_ascii_case("png")))
@@ -102,21 +86,14 @@ impl Sequence {
         }
         let calib_path = dir.join("calib.txt");
         let calib = read_calib(&calib_path)?;
-        let p = calib
-            .projection(if grayscale { "P0" } else { "P2" })
-            .ok_or(DataError::NoProjection { path: calib_path })?;
+        let p = calib.projection(if grayscale { "P0" } else { "P2" }).ok_or(DataError::NoProjection { path: calib_path })?;
         let native_k = Intrinsics::from_projection(&p, native.0, native.1);
         let frames = images.len();
         let pose_path = root.join("poses").join(format!("{sequence}.txt"));
         let poses = if pose_path.is_file() {
             let poses = read_poses(&pose_path)?;
             if poses.len() != frames {
-                return Err(DataError::CountMismatch {
-                    path: pose_path,
-                    what: "poses",
-                    entries: poses.len(),
-                    frames,
-                });
+                return Err(DataError::CountMismatch { path: pose_path, what: "poses", entries: poses.len(), frames });
             }
             Some(poses)
         } else {
@@ -126,30 +103,14 @@ impl Sequence {
         let times = if times_path.is_file() {
             let t = read_times(&times_path)?;
             if t.len() != frames {
-                return Err(DataError::CountMismatch {
-                    path: times_path,
-                    what: "timestamps",
-                    entries: t.len(),
-                    frames,
-                });
+                return Err(DataError::CountMismatch { path: times_path, what: "timestamps", entries: t.len(), frames });
             }
             Some(t)
         } else {
             None
         };
         let depth_dir = Some(dir.join("depth")).filter(|d| d.is_dir());
-        Ok(Sequence {
-            dir,
-            images,
-            native,
-            size,
-            native_k,
-            k: native_k.scaled_to(size.0, size.1),
-            poses,
-            times,
-            depth_dir,
-            grayscale,
-        })
+        Ok(Sequence { dir, images, native, size, native_k, k: native_k.scaled_to(size.0, size.1), poses, times, depth_dir, grayscale })
     }
 
     /// Number of frames.
@@ -201,11 +162,7 @@ impl Sequence {
         if i < self.len() {
             Ok(())
         } else {
-            Err(DataError::FrameIndex {
-                path: self.dir.clone(),
-                index: i,
-                len: self.len(),
-            })
+            Err(DataError::FrameIndex { path: self.dir.clone(), index: i, len: self.len() })
         }
     }
 
@@ -213,12 +170,7 @@ impl Sequence {
     pub fn frame_rgb8(&self, i: usize) -> Result<Vec<u8>, DataError> {
         self.check_index(i)?;
         let path = &self.images[i];
-        let img = image::open(path)
-            .map_err(|source| DataError::Image {
-                path: path.clone(),
-                source,
-            })?
-            .to_rgb8();
+        let img = image::open(path).map_err(|source| DataError::Image { path: path.clone(), source })?.to_rgb8();
         if img.dimensions() != self.native {
             return Err(DataError::MixedSizes {
                 path: path.clone(),

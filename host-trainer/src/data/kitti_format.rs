@@ -138,31 +138,20 @@ impl From<DataError> for CliError {
 }
 
 fn read_text(path: &Path) -> Result<String, DataError> {
-    std::fs::read_to_string(path).map_err(|source| DataError::Io {
-        path: path.to_path_buf(),
-        source,
-    })
+    std::fs::read_to_string(path).map_err(|source| DataError::Io { path: path.to_path_buf(), source })
 }
 
 fn parse_numbers(path: &Path, line_no: usize, text: &str) -> Result<Vec<f64>, DataError> {
     text.split_whitespace()
         .map(|tok| {
-            tok.parse::<f64>().map_err(|_| DataError::NotANumber {
-                path: path.to_path_buf(),
-                line: line_no,
-                token: tok.to_string(),
-            })
+            tok.parse::<f64>().map_err(|_| DataError::NotANumber { path: path.to_path_buf(), line: line_no, token: tok.to_string() })
         })
         .collect()
 }
 
 fn twelve(path: &Path, line: usize, v: Vec<f64>) -> Result<[f64; 12], DataError> {
     let count = v.len();
-    v.try_into().map_err(|_| DataError::WrongCount {
-        path: path.to_path_buf(),
-        line,
-        count,
-    })
+    v.try_into().map_err(|_| DataError::WrongCount { path: path.to_path_buf(), line, count })
 }
 
 /// A parsed `calib.txt`: labelled 3×4 matrices (`P0`…`P3`, `Tr`) and bare 12-number
@@ -180,11 +169,7 @@ impl Calib {
     /// other of P2/P0, else the first bare line.
     pub fn projection(&self, want: &str) -> Option<[f64; 12]> {
         let other = if want == "P2" { "P0" } else { "P2" };
-        self.labelled
-            .get(want)
-            .or_else(|| self.labelled.get(other))
-            .or_else(|| self.bare.first())
-            .copied()
+        self.labelled.get(want).or_else(|| self.labelled.get(other)).or_else(|| self.bare.first()).copied()
     }
 }
 
@@ -201,7 +186,8 @@ pub fn read_calib(path: &Path) -> Result<Calib, DataError> {
         match line.split_once(':') {
             Some((label, rest)) => {
                 let label = label.trim();
-                let is_matrix = label == "Tr" || (label.len() >= 2 && label.starts_with('P') && label[1..].chars().all(|c| c.is_ascii_digit()));
+                let is_matrix =
+                    label == "Tr" || (label.len() >= 2 && label.starts_with('P') && label[1..].chars().all(|c| c.is_ascii_digit()));
                 if is_matrix {
                     let v = twelve(path, i + 1, parse_numbers(path, i + 1, rest)?)?;
                     calib.labelled.insert(label.to_string(), v);
@@ -236,13 +222,7 @@ pub fn read_times(path: &Path) -> Result<Vec<f64>, DataError> {
         match v.len() {
             0 => continue,
             1 => times.push(v[0]),
-            count => {
-                return Err(DataError::WrongCount {
-                    path: path.to_path_buf(),
-                    line: i + 1,
-                    count,
-                })
-            }
+            count => return Err(DataError::WrongCount { path: path.to_path_buf(), line: i + 1, count }),
         }
     }
     Ok(times)
@@ -285,20 +265,14 @@ impl DepthMap {
 
 /// Reads a 16-bit depth PNG (metres × 256, 0 = none).
 pub fn read_depth_png(path: &Path) -> Result<DepthMap, DataError> {
-    let img = image::open(path).map_err(|source| DataError::Image {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    let img = image::open(path).map_err(|source| DataError::Image { path: path.to_path_buf(), source })?;
     match img {
-        image::DynamicImage::ImageLuma16(b) => Ok(DepthMap {
-            width: b.width(),
-            height: b.height(),
-            data: b.as_raw().iter().map(|&d| d as f32 / 256.0).collect(),
-        }),
-        other => Err(DataError::DepthFormat {
-            path: path.to_path_buf(),
-            what: format!("expected 16-bit grayscale, found {:?}", other.color()),
-        }),
+        image::DynamicImage::ImageLuma16(b) => {
+            Ok(DepthMap { width: b.width(), height: b.height(), data: b.as_raw().iter().map(|&d| d as f32 / 256.0).collect() })
+        }
+        other => {
+            Err(DataError::DepthFormat { path: path.to_path_buf(), what: format!("expected 16-bit grayscale, found {:?}", other.color()) })
+        }
     }
 }
 

@@ -52,14 +52,7 @@ pub fn gradient3(seed: u32, x: f64, y: f64, z: f64) -> f64 {
     let (ix, iy, iz) = (fx as i64, fy as i64, fz as i64);
     let (x, y, z) = (x - fx, y - fy, z - fz);
     let (u, v, w) = (fade(x), fade(y), fade(z));
-    let c = |dx: i64, dy: i64, dz: i64| {
-        grad3(
-            lattice(seed, ix + dx, iy + dy, iz + dz),
-            x - dx as f64,
-            y - dy as f64,
-            z - dz as f64,
-        )
-    };
+    let c = |dx: i64, dy: i64, dz: i64| grad3(lattice(seed, ix + dx, iy + dy, iz + dz), x - dx as f64, y - dy as f64, z - dz as f64);
     let x00 = lerp(u, c(0, 0, 0), c(1, 0, 0));
     let x10 = lerp(u, c(0, 1, 0), c(1, 1, 0));
     let x01 = lerp(u, c(0, 0, 1), c(1, 0, 1));

@@ -33,12 +33,7 @@ mod tests {
 
     #[test]
     fn strip_puts_rgb_above_depth() {
-        let f = RenderedFrame {
-            width: 2,
-            height: 1,
-            rgb: vec![1, 2, 3, 4, 5, 6],
-            depth: vec![1.0, 0.0],
-        };
+        let f = RenderedFrame { width: 2, height: 1, rgb: vec![1, 2, 3, 4, 5, 6], depth: vec![1.0, 0.0] };
         let (w, h, px) = strip(&[f.clone(), f]);
         assert_eq!((w, h, px.len()), (4, 2, 24));
         assert_eq!(&px[6..9], &[1, 2, 3]);

@@ -79,30 +79,22 @@ pub fn render<S: SceneModel>(scene: &S, frame: usize, cam: &Pose, k: &Intrinsics
     let pixel_angle = 1.0 / k.fx.max(k.fy);
     let mut rgb = vec![0u8; w * h * 3];
     let mut depth = vec![0f32; w * h];
-    rgb.par_chunks_mut(w * 3)
-        .zip(depth.par_chunks_mut(w))
-        .enumerate()
-        .for_each(|(v, (row_rgb, row_depth))| {
-            for u in 0..w {
-                let dir = rot * k.ray(u as f64, v as f64);
-                let s = scene.trace(&view, &origin, &dir, pixel_angle);
-                row_depth[u] = s.depth as f32;
-                let pix = (v * w + u) as u64;
-                for c in 0..3 {
-                    let value = linear_to_srgb(s.radiance[c] * sensor.exposure);
-                    let sigma = sensor.read_noise + sensor.shot_noise * value.sqrt();
-                    let n = normal(hash(&[sensor.seed, frame as u64, pix, c as u64]));
-                    let noisy = (value + sigma * n).clamp(0.0, 1.0);
-                    row_rgb[u * 3 + c] = (noisy * 255.0).round() as u8;
-                }
+    rgb.par_chunks_mut(w * 3).zip(depth.par_chunks_mut(w)).enumerate().for_each(|(v, (row_rgb, row_depth))| {
+        for u in 0..w {
+            let dir = rot * k.ray(u as f64, v as f64);
+            let s = scene.trace(&view, &origin, &dir, pixel_angle);
+            row_depth[u] = s.depth as f32;
+            let pix = (v * w + u) as u64;
+            for c in 0..3 {
+                let value = linear_to_srgb(s.radiance[c] * sensor.exposure);
+                let sigma = sensor.read_noise + sensor.shot_noise * value.sqrt();
+                let n = normal(hash(&[sensor.seed, frame as u64, pix, c as u64]));
+                let noisy = (value + sigma * n).clamp(0.0, 1.0);
+                row_rgb[u * 3 + c] = (noisy * 255.0).round() as u8;
             }
-        });
-    RenderedFrame {
-        width: k.width,
-        height: k.height,
-        rgb,
-        depth,
-    }
+        }
+    });
+    RenderedFrame { width: k.width, height: k.height, rgb, depth }
 }
 
 #[cfg(test)]
@@ -117,18 +109,10 @@ mod tests {
         fn view<'a>(&'a self, _: usize, _: &Pose, _: &Intrinsics) -> Self::View<'a> {}
         fn trace(&self, _: &(), o: &Vector3<f64>, d: &Vector3<f64>, _: f64) -> Sample {
             let t = (5.0 - o.z) / d.z;
-            Sample {
-                depth: t,
-                radiance: [0.2, 0.2, 0.2],
-            }
+            Sample { depth: t, radiance: [0.2, 0.2, 0.2] }
         }
         fn sensor(&self, _: usize) -> Sensor {
-            Sensor {
-                exposure: 1.0,
-                read_noise: 0.0,
-                shot_noise: 0.0,
-                seed: 0,
-            }
+            Sensor { exposure: 1.0, read_noise: 0.0, shot_noise: 0.0, seed: 0 }
         }
     }
 

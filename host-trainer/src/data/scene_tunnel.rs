@@ -97,9 +97,14 @@ impl Segment {
     /// Where the ray (local coordinates) is inside this segment.
     #[inline]
     fn span_local(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Span {
-        cylinder_z(o, d, self.radius, WALL)
-            .and(slab(o.y, d.y, -self.floor, f64::INFINITY, FLOOR, FLOOR))
-            .and(slab(o.z, d.z, -self.ext0, self.len + self.ext1, CAP0, CAP1))
+        cylinder_z(o, d, self.radius, WALL).and(slab(o.y, d.y, -self.floor, f64::INFINITY, FLOOR, FLOOR)).and(slab(
+            o.z,
+            d.z,
+            -self.ext0,
+            self.len + self.ext1,
+            CAP0,
+            CAP1,
+        ))
     }
 
     fn distance_to(&self, p: &Vector3<f64>) -> f64 {
@@ -201,11 +206,7 @@ impl TunnelScene {
                 rails = !rails;
             }
             if rng.chance(0.35) {
-                cables = if rng.chance(0.75) {
-                    Some((rng.sign(), rng.range(0.9, 1.25)))
-                } else {
-                    None
-                };
+                cables = if rng.chance(0.75) { Some((rng.sign(), rng.range(0.9, 1.25))) } else { None };
             }
             seg.finish = finish;
             seg.palette = palette;
@@ -225,9 +226,7 @@ impl TunnelScene {
             let heading = d_in.x.atan2(d_in.z) + rng.sign() * rng.range(55f64, 100.0).to_radians();
             let len = rng.range(8.0, 24.0);
             let end = nodes[i] + forward(heading) * len;
-            let clear = (0..n_seg)
-                .filter(|&j| j + 1 != i && j != i)
-                .all(|j| point_segment_distance(&end, &nodes[j], &nodes[j + 1]) > 7.0);
+            let clear = (0..n_seg).filter(|&j| j + 1 != i && j != i).all(|j| point_segment_distance(&end, &nodes[j], &nodes[j + 1]) > 7.0);
             if !clear {
                 continue;
             }
@@ -241,14 +240,7 @@ impl TunnelScene {
         let solids = place_solids(&segments[..main_count], &mut rng);
         let centreline = Centreline::new(&nodes, 7.0, 5.0);
         let lighting = lighting_schedule(frames, &mut rng);
-        TunnelScene {
-            segments,
-            solids,
-            centreline,
-            lighting,
-            seed,
-            tex_seed,
-        }
+        TunnelScene { segments, solids, centreline, lighting, seed, tex_seed }
     }
 
     /// The drift's axis (camera path centreline), map frame.
@@ -331,26 +323,15 @@ fn place_solids(segs: &[Segment], rng: &mut SplitMix64) -> Vec<Solid> {
     let mut pipe: Option<(f64, f64, f64, u32)> = None;
     for (i, seg) in segs.iter().enumerate() {
         if rng.chance(0.3) {
-            pipe = if rng.chance(0.7) {
-                Some((
-                    rng.sign(),
-                    rng.range(0.75, 1.2),
-                    rng.range(0.08, 0.28),
-                    rng.next_u64() as u32,
-                ))
-            } else {
-                None
-            };
+            pipe =
+                if rng.chance(0.7) { Some((rng.sign(), rng.range(0.75, 1.2), rng.range(0.08, 0.28), rng.next_u64() as u32)) } else { None };
         }
         let ax = seg.frame.axes;
         let (x, y, z) = (ax.column(0).into_owned(), ax.column(1).into_owned(), ax.column(2).into_owned());
         if let Some((side, phi, r, tag)) = pipe {
             let rho = seg.radius - r - 0.1;
             let c = seg.frame.centre + x * (side * rho * phi.sin()) + y * (rho * phi.cos()) + z * (seg.len / 2.0);
-            let frame = Frame {
-                centre: c,
-                axes: nalgebra::Matrix3::from_columns(&[x, z, -y]),
-            };
+            let frame = Frame { centre: c, axes: nalgebra::Matrix3::from_columns(&[x, z, -y]) };
             solids.push(Solid::new(frame, Shape::Cylinder(r, seg.len / 2.0), PIPE, tag));
         }
         // A few crates and drums along the walls, away from the camera's lane.
@@ -375,10 +356,7 @@ fn place_solids(segs: &[Segment], rng: &mut SplitMix64) -> Vec<Solid> {
                 let r = 0.29;
                 let lat = side * (half_floor - r - 0.3);
                 let c = seg.frame.centre + x * lat + y * (0.44 - seg.floor) + z * along;
-                let frame = Frame {
-                    centre: c,
-                    axes: ax,
-                };
+                let frame = Frame { centre: c, axes: ax };
                 solids.push(Solid::new(frame, Shape::Cylinder(r, 0.44), DRUM, tag));
             }
         }
@@ -406,19 +384,11 @@ fn lighting_schedule(frames: usize, rng: &mut SplitMix64) -> Vec<Lighting> {
     }
     let mut k = 30 + rng.below(60) as usize;
     while k < frames {
-        let factor = if rng.chance(0.5) {
-            rng.range(0.55, 0.75)
-        } else {
-            rng.range(1.4, 1.8)
-        };
+        let factor = if rng.chance(0.5) { rng.range(0.55, 0.75) } else { rng.range(1.4, 1.8) };
         let dur = 4 + rng.below(9) as usize;
         for (j, e) in jump.iter_mut().enumerate().skip(k) {
             let t = (j - k) as f64;
-            let w = if t < dur as f64 {
-                1.0
-            } else {
-                (-(t - dur as f64) / 3.0).exp()
-            };
+            let w = if t < dur as f64 { 1.0 } else { (-(t - dur as f64) / 3.0).exp() };
             if w < 1e-3 {
                 break;
             }
@@ -444,27 +414,15 @@ impl SceneModel for TunnelScene {
     fn view<'a>(&'a self, frame: usize, cam: &Pose, _k: &Intrinsics) -> TunnelView<'a> {
         let c = cam.translation.vector;
         let segments = self.segments.iter().filter(|s| s.distance_to(&c) < RANGE).collect();
-        let solids = self
-            .solids
-            .iter()
-            .filter(|s| (s.frame.centre - c).norm() - s.bound < RANGE)
-            .collect();
+        let solids = self.solids.iter().filter(|s| (s.frame.centre - c).norm() - s.bound < RANGE).collect();
         let lamp_dir = cam.rotation * Vector3::z();
         let light = self.lighting[frame.min(self.lighting.len() - 1)];
-        TunnelView {
-            segments,
-            solids,
-            lamp_dir,
-            light,
-        }
+        TunnelView { segments, solids, lamp_dir, light }
     }
 
     fn trace(&self, view: &TunnelView<'_>, o: &Vector3<f64>, d: &Vector3<f64>, pixel_angle: f64) -> Sample {
         let Some((t_wall, k, face)) = self.cast(&view.segments, o, d) else {
-            return Sample {
-                depth: 0.0,
-                radiance: [0.0; 3],
-            };
+            return Sample { depth: 0.0, radiance: [0.0; 3] };
         };
         let mut t = t_wall;
         let mut surface = Surface::Segment(view.segments[k], face);
@@ -487,21 +445,13 @@ impl SceneModel for TunnelScene {
         let sigma = view.light.haze;
         let att = (-2.0 * sigma * dist).exp();
         let inscatter = 0.012 * power * profile * (1.0 - (-sigma * dist.min(25.0)).exp());
-        let radiance = [
-            albedo[0] * e * att + inscatter * 0.95,
-            albedo[1] * e * att + inscatter * 0.9,
-            albedo[2] * e * att + inscatter * 0.8,
-        ];
+        let radiance =
+            [albedo[0] * e * att + inscatter * 0.95, albedo[1] * e * att + inscatter * 0.9, albedo[2] * e * att + inscatter * 0.8];
         Sample { depth: t, radiance }
     }
 
     fn sensor(&self, frame: usize) -> Sensor {
         let light = self.lighting[frame.min(self.lighting.len() - 1)];
-        Sensor {
-            exposure: light.exposure,
-            read_noise: 0.010,
-            shot_noise: 0.012,
-            seed: self.seed ^ 0x6e6f_6973_65,
-        }
+        Sensor { exposure: light.exposure, read_noise: 0.010, shot_noise: 0.012, seed: self.seed ^ 0x6e6f_6973_65 }
     }
 }

@@ -66,9 +66,14 @@ pub(crate) struct Strip {
 
 impl Strip {
     fn span_local(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> Span {
-        slab(o.x, d.x, -self.w, self.w, F_RIGHT, F_LEFT)
-            .and(slab(o.y, d.y, 0.0, f64::INFINITY, GROUND, GROUND))
-            .and(slab(o.z, d.z, -self.ext0, self.len + self.ext1, CAP0, CAP1))
+        slab(o.x, d.x, -self.w, self.w, F_RIGHT, F_LEFT).and(slab(o.y, d.y, 0.0, f64::INFINITY, GROUND, GROUND)).and(slab(
+            o.z,
+            d.z,
+            -self.ext0,
+            self.len + self.ext1,
+            CAP0,
+            CAP1,
+        ))
     }
 
     /// The building behind face `face` at local point `pl`, and its along-facade
@@ -105,10 +110,7 @@ pub(crate) struct Group {
 impl Group {
     fn new(solids: Vec<Solid>) -> Group {
         let centre = solids.iter().map(|s| s.frame.centre).sum::<Vector3<f64>>() / solids.len() as f64;
-        let radius = solids
-            .iter()
-            .map(|s| (s.frame.centre - centre).norm() + s.bound)
-            .fold(0.0, f64::max);
+        let radius = solids.iter().map(|s| (s.frame.centre - centre).norm() + s.bound).fold(0.0, f64::max);
         Group { centre, radius, solids }
     }
 
@@ -166,11 +168,7 @@ pub(crate) enum UrbanHit<'a> {
 /// The four solids of a car (body, cabin, two axles) facing `fwd` at ground point `base`.
 fn car(base: Vector3<f64>, fwd: Vector3<f64>, tag: u32) -> Vec<Solid> {
     let f = Frame::looking(base, fwd);
-    let (x, y, z) = (
-        f.axes.column(0).into_owned(),
-        f.axes.column(1).into_owned(),
-        f.axes.column(2).into_owned(),
-    );
+    let (x, y, z) = (f.axes.column(0).into_owned(), f.axes.column(1).into_owned(), f.axes.column(2).into_owned());
     let at = |lx: f64, ly: f64, lz: f64| base + x * lx + y * ly + z * lz;
     let mut v = vec![
         Solid::new(Frame { centre: at(0.0, 0.68, 0.0), axes: f.axes }, Shape::Box(Vector3::new(0.88, 0.36, 2.15)), CAR_BODY, tag),
@@ -309,15 +307,7 @@ impl UrbanScene {
         let az = rng.range(0.0, std::f64::consts::TAU);
         let el = rng.range(28f64, 55.0).to_radians();
         let sun = Vector3::new(az.sin() * el.cos(), el.sin(), az.cos() * el.cos());
-        UrbanScene {
-            strips,
-            groups,
-            movers,
-            centreline,
-            sun,
-            seed,
-            tex_seed,
-        }
+        UrbanScene { strips, groups, movers, centreline, sun, seed, tex_seed }
     }
 
     /// The route's centreline, map frame.
@@ -398,10 +388,7 @@ impl UrbanScene {
                 }
             }
             // Over a roof: the next street the ray enters, if any.
-            let next = spans
-                .iter()
-                .filter(|(s, _)| s.t0 > end + 1e-9)
-                .min_by(|a, b| a.0.t0.total_cmp(&b.0.t0));
+            let next = spans.iter().filter(|(s, _)| s.t0 > end + 1e-9).min_by(|a, b| a.0.t0.total_cmp(&b.0.t0));
             let (s, k) = next?;
             let st = strips[*k];
             let pl = st.frame.to_local(&(o + d * s.t0));
@@ -430,7 +417,17 @@ impl UrbanScene {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn make_strip(rng: &mut SplitMix64, a: Vector3<f64>, b: Vector3<f64>, w: f64, rw: f64, ext0: f64, ext1: f64, clear: [f64; 2], junction: [bool; 2]) -> Strip {
+fn make_strip(
+    rng: &mut SplitMix64,
+    a: Vector3<f64>,
+    b: Vector3<f64>,
+    w: f64,
+    rw: f64,
+    ext0: f64,
+    ext1: f64,
+    clear: [f64; 2],
+    junction: [bool; 2],
+) -> Strip {
     let len = (b - a).norm();
     let frame = Frame::looking(a, b - a);
     let mut sides: [Vec<Building>; 2] = [Vec::new(), Vec::new()];
@@ -463,7 +460,15 @@ fn make_strip(rng: &mut SplitMix64, a: Vector3<f64>, b: Vector3<f64>, w: f64, rw
 
 /// Sidewalks, parked cars, trees, lamp posts and crates along strip `st` (index `i`
 /// of `n` route strips; `openings` are side-street mouths `(side, z0, z1)`).
-fn furnish(st: &Strip, i: usize, n: usize, nodes: &[Vector3<f64>], openings: &[(usize, f64, f64)], rng: &mut SplitMix64, groups: &mut Vec<Group>) {
+fn furnish(
+    st: &Strip,
+    i: usize,
+    n: usize,
+    nodes: &[Vector3<f64>],
+    openings: &[(usize, f64, f64)],
+    rng: &mut SplitMix64,
+    groups: &mut Vec<Group>,
+) {
     let axes = st.frame.axes;
     let (x, z) = (axes.column(0).into_owned(), axes.column(2).into_owned());
     let at = |lx: f64, ly: f64, lz: f64| st.frame.centre + x * lx + Vector3::y() * ly + z * lz;
@@ -499,7 +504,12 @@ fn furnish(st: &Strip, i: usize, n: usize, nodes: &[Vector3<f64>], openings: &[(
                 continue;
             }
             let c = at(sgn * (st.rw + sw / 2.0), 0.075, (r0 + r1) / 2.0);
-            let slab = Solid::new(Frame { centre: c, axes }, Shape::Box(Vector3::new(sw / 2.0 + 0.02, 0.075, (r1 - r0) / 2.0)), SIDEWALK, rng.next_u64() as u32);
+            let slab = Solid::new(
+                Frame { centre: c, axes },
+                Shape::Box(Vector3::new(sw / 2.0 + 0.02, 0.075, (r1 - r0) / 2.0)),
+                SIDEWALK,
+                rng.next_u64() as u32,
+            );
             groups.push(Group::new(vec![slab]));
             // Parked cars along the curb, clear of the junctions.
             let (p0, p1) = (r0.max(st.clear[0] + 10.0), r1.min(st.len - st.clear[1] - 10.0));
@@ -558,11 +568,7 @@ impl SceneModel for UrbanScene {
             r * Vector3::new(0.0, -1.0, ty).normalize(),
             fwd,
         ];
-        let visible = casters
-            .iter()
-            .copied()
-            .filter(|g| planes.iter().all(|n| n.dot(&(g.centre - c)) > -g.radius))
-            .collect();
+        let visible = casters.iter().copied().filter(|g| planes.iter().all(|n| n.dot(&(g.centre - c)) > -g.radius)).collect();
         let kf = frame as f64;
         let movers = self
             .movers
@@ -578,12 +584,7 @@ impl SceneModel for UrbanScene {
                 Some(Group::new(car(base, fwd, m.tag)))
             })
             .collect();
-        UrbanView {
-            strips,
-            visible,
-            casters,
-            movers,
-        }
+        UrbanView { strips, visible, casters, movers }
     }
 
     fn trace(&self, view: &UrbanView<'_>, o: &Vector3<f64>, d: &Vector3<f64>, pixel_angle: f64) -> Sample {
@@ -605,10 +606,7 @@ impl SceneModel for UrbanScene {
             }
         }
         let Some(hit) = hit else {
-            return Sample {
-                depth: 0.0,
-                radiance: mat::sky(self.tex_seed, &dhat, &self.sun),
-            };
+            return Sample { depth: 0.0, radiance: mat::sky(self.tex_seed, &dhat, &self.sun) };
         };
         let p = o + d * t;
         let dist = t * dn;
@@ -622,11 +620,6 @@ impl SceneModel for UrbanScene {
     }
 
     fn sensor(&self, _frame: usize) -> Sensor {
-        Sensor {
-            exposure: 0.9,
-            read_noise: 0.005,
-            shot_noise: 0.006,
-            seed: self.seed ^ 0x6e6f_6973_65,
-        }
+        Sensor { exposure: 0.9, read_noise: 0.005, shot_noise: 0.006, seed: self.seed ^ 0x6e6f_6973_65 }
     }
 }

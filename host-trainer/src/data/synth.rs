@@ -105,13 +105,7 @@ impl Synthesizer {
         let inv0 = map_poses[0].inverse();
         let mut poses: Vec<Pose> = map_poses.iter().map(|p| inv0 * p).collect();
         poses[0] = Pose::identity();
-        Synthesizer {
-            cfg: cfg.clone(),
-            world,
-            intrinsics: Intrinsics::kitti_like(cfg.width, cfg.height),
-            map_poses,
-            poses,
-        }
+        Synthesizer { cfg: cfg.clone(), world, intrinsics: Intrinsics::kitti_like(cfg.width, cfg.height), map_poses, poses }
     }
 
     /// Number of frames.
@@ -207,14 +201,8 @@ pub fn write_sequence(cfg: &SynthConfig, root: &Path, sequence: &str, progress: 
             Ok(())
         })?;
     }
-    let poses: String = (0..synth.len())
-        .map(|i| format_row(&pose_to_row_major(&synth.pose(i))) + "\n")
-        .collect();
+    let poses: String = (0..synth.len()).map(|i| format_row(&pose_to_row_major(&synth.pose(i))) + "\n").collect();
     write_atomic(&root.join("poses").join(format!("{sequence}.txt")), poses.as_bytes())?;
     bar.finish_and_clear();
-    Ok(SynthSummary {
-        sequence_dir: seq_dir,
-        frames: synth.len(),
-        seconds: start.elapsed().as_secs_f64(),
-    })
+    Ok(SynthSummary { sequence_dir: seq_dir, frames: synth.len(), seconds: start.elapsed().as_secs_f64() })
 }

@@ -8,8 +8,7 @@ use crate::cli_error::{CliError, CliResult};
 
 /// Arguments of `dpvo synth`.
 #[derive(Debug, Clone, clap::Args)]
-#[command(
-    long_about = "Render a synthetic monocular sequence with exact ground-truth depth and poses, \
+#[command(long_about = "Render a synthetic monocular sequence with exact ground-truth depth and poses, \
 in KITTI odometry layout:\n  \
 DIR/sequences/NN/image_2/%06d.png   8-bit RGB frames\n  \
 DIR/sequences/NN/depth/%06d.png     16-bit depth along the optical axis, metres x 256, 0 = none (sky)\n  \
@@ -19,8 +18,7 @@ DIR/poses/NN.txt                    camera-to-world [R|t] per frame, first = ide
 Scenes: `urban` (street canyon in daylight: road markings, facades with windows, parked cars, \
 trees, sky; --movers adds independently moving cars) and `tunnel` (mine drift with turns, \
 junctions and slopes, lit only by a head lamp on the camera; haze, sensor noise, exposure \
-changes, dark stretches). The same arguments give byte-identical files."
-)]
+changes, dark stretches). The same arguments give byte-identical files.")]
 pub struct SynthArgs {
     /// Scene family.
     #[arg(long, value_enum)]
@@ -50,9 +48,7 @@ pub struct SynthArgs {
 
 /// Parses `WIDTHxHEIGHT` (8 to 4096 pixels each).
 pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
-    let (w, h) = s
-        .split_once(['x', 'X'])
-        .ok_or_else(|| format!("expected WIDTHxHEIGHT, e.g. 192x64, got {s:?}"))?;
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(|| format!("expected WIDTHxHEIGHT, e.g. 192x64, got {s:?}"))?;
     let parse = |v: &str| -> Result<u32, String> {
         let n: u32 = v.trim().parse().map_err(|_| format!("not a pixel count: {v:?} in {s:?}"))?;
         if (8..=4096).contains(&n) {
@@ -70,10 +66,7 @@ pub fn run(args: &SynthArgs) -> CliResult {
         return Err(CliError::usage("--frames must be at least 1"));
     }
     if args.sequence.is_empty() || !args.sequence.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
-        return Err(CliError::usage(format!(
-            "--sequence {:?}: expected a name like 00 (letters, digits, '_' or '-')",
-            args.sequence
-        )));
+        return Err(CliError::usage(format!("--sequence {:?}: expected a name like 00 (letters, digits, '_' or '-')", args.sequence)));
     }
     if args.movers > 0 && args.scene != SceneKind::Urban {
         return Err(CliError::usage("--movers applies to --scene urban only"));

@@ -37,11 +37,7 @@ pub fn linear_to_srgb(c: f64) -> f64 {
 /// `a + t (b − a)` per channel.
 #[inline]
 pub fn mix(a: Rgb, b: Rgb, t: f64) -> Rgb {
-    [
-        a[0] + t * (b[0] - a[0]),
-        a[1] + t * (b[1] - a[1]),
-        a[2] + t * (b[2] - a[2]),
-    ]
+    [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), a[2] + t * (b[2] - a[2])]
 }
 
 /// `a · k`.
@@ -66,11 +62,7 @@ pub fn add(a: Rgb, b: Rgb) -> Rgb {
 /// brightness variation from a noise value `n` in about `[-1, 1]`.
 #[inline]
 pub fn vary(a: Rgb, n: f64, amount: f64) -> Rgb {
-    [
-        (a[0] * (1.0 + amount * n)).max(0.0),
-        (a[1] * (1.0 + amount * 0.9 * n)).max(0.0),
-        (a[2] * (1.0 + amount * 0.8 * n)).max(0.0),
-    ]
+    [(a[0] * (1.0 + amount * n)).max(0.0), (a[1] * (1.0 + amount * 0.9 * n)).max(0.0), (a[2] * (1.0 + amount * 0.8 * n)).max(0.0)]
 }
 
 /// Fraction of the window `[x − fp/2, x + fp/2]` inside `[lo, hi]`.

@@ -166,7 +166,8 @@ fn wall(seg: &Segment, sd: u32, p: &Vector3<f64>, pl: &Vector3<f64>, n: Vector3<
     }
     let eps = fp.max(0.015);
     let n = bump(n, p, eps, |x| {
-        relief * fbm3(sd + 9, [x.x, x.y, x.z], 0.8, 5, 0.55, fp) + 0.25 * relief * gradient3(sd + 10, x.x * 7.0, x.y * 7.0, x.z * 7.0) * octave_weight(0.14, fp)
+        relief * fbm3(sd + 9, [x.x, x.y, x.z], 0.8, 5, 0.55, fp)
+            + 0.25 * relief * gradient3(sd + 10, x.x * 7.0, x.y * 7.0, x.z * 7.0) * octave_weight(0.14, fp)
     });
     (col, n)
 }

@@ -110,7 +110,14 @@ pub(crate) fn sky(sd: u32, d: &Vector3<f64>, sun: &Vector3<f64>) -> Rgb {
 }
 
 /// Albedo (linear light) and normal (world, unit, facing the camera) at a hit.
-pub(crate) fn shade(scene: &UrbanScene, strips: &[&Strip], hit: &UrbanHit<'_>, p: &Vector3<f64>, dhat: &Vector3<f64>, fp0: f64) -> (Rgb, Vector3<f64>) {
+pub(crate) fn shade(
+    scene: &UrbanScene,
+    strips: &[&Strip],
+    hit: &UrbanHit<'_>,
+    p: &Vector3<f64>,
+    dhat: &Vector3<f64>,
+    fp0: f64,
+) -> (Rgb, Vector3<f64>) {
     let sd = scene.tex_seed;
     let (albedo, n) = match hit {
         UrbanHit::Facade(st, face) => {
@@ -312,7 +319,8 @@ fn road(strips: &[&Strip], sd: u32, p: &Vector3<f64>, fp: f64) -> Rgb {
     for (end, zc, dir) in [(0, z_lo, 1.0), (1, z_hi, -1.0)] {
         if st.junction[end] {
             let zz = (z - zc) * dir;
-            let zebra = pulse_coverage(x + 50.25, 1.0, 0.5, fp) * box_coverage(zz, 1.5, 4.5, fp) * box_coverage(x.abs(), 0.0, st.rw - 0.5, fp);
+            let zebra =
+                pulse_coverage(x + 50.25, 1.0, 0.5, fp) * box_coverage(zz, 1.5, 4.5, fp) * box_coverage(x.abs(), 0.0, st.rw - 0.5, fp);
             let stop = box_coverage(zz, 5.2, 5.6, fp) * box_coverage(x * dir, -st.rw + 0.3, 0.0, fp);
             m = (m + zebra + stop).min(1.0);
         }

@@ -24,11 +24,7 @@ pub struct Similarity {
 impl Similarity {
     /// The identity transform.
     pub fn identity() -> Self {
-        Similarity {
-            rotation: Matrix3::identity(),
-            translation: Vector3::zeros(),
-            scale: 1.0,
-        }
+        Similarity { rotation: Matrix3::identity(), translation: Vector3::zeros(), scale: 1.0 }
     }
 
     /// Maps a point: `s R x + t`.
@@ -67,11 +63,7 @@ pub enum AlignError {
 
 /// Umeyama alignment of `source` onto `target` (index-wise correspondences),
 /// with scale when `with_scale`, else `s = 1` (rigid, 6 DoF).
-pub fn umeyama(
-    source: &[Vector3<f64>],
-    target: &[Vector3<f64>],
-    with_scale: bool,
-) -> Result<Similarity, AlignError> {
+pub fn umeyama(source: &[Vector3<f64>], target: &[Vector3<f64>], with_scale: bool) -> Result<Similarity, AlignError> {
     if source.len() != target.len() {
         return Err(AlignError::LengthMismatch(source.len(), target.len()));
     }
@@ -82,11 +74,7 @@ pub fn umeyama(
     let nf = n as f64;
     let mean_x = source.iter().sum::<Vector3<f64>>() / nf;
     let mean_y = target.iter().sum::<Vector3<f64>>() / nf;
-    let sigma_x = source
-        .iter()
-        .map(|x| (x - mean_x).norm_squared())
-        .sum::<f64>()
-        / nf;
+    let sigma_x = source.iter().map(|x| (x - mean_x).norm_squared()).sum::<f64>() / nf;
     let mut cov = Matrix3::zeros();
     for (x, y) in source.iter().zip(target) {
         cov += (y - mean_y) * (x - mean_x).transpose();
@@ -111,11 +99,7 @@ pub fn umeyama(
         1.0
     };
     let translation = mean_y - rotation * mean_x * scale;
-    Ok(Similarity {
-        rotation,
-        translation,
-        scale,
-    })
+    Ok(Similarity { rotation, translation, scale })
 }
 
 /// The tool's scale-only fit: `s = Σ x_i·y_i / Σ x_i·x_i` over uncentred points
@@ -150,20 +134,13 @@ mod tests {
     fn recovers_a_similarity() {
         let x = cloud();
         let r = *Rotation3::from_euler_angles(0.3, -1.1, 2.5).matrix();
-        let truth = Similarity {
-            rotation: r,
-            translation: Vector3::new(4.0, -2.0, 7.5),
-            scale: 2.5,
-        };
+        let truth = Similarity { rotation: r, translation: Vector3::new(4.0, -2.0, 7.5), scale: 2.5 };
         let y: Vec<_> = x.iter().map(|p| truth.apply(p)).collect();
         let s = umeyama(&x, &y, true).unwrap();
         assert!((s.rotation - r).abs().max() < 1e-10);
         assert!((s.translation - truth.translation).norm() < 1e-9);
         assert!((s.scale - 2.5).abs() < 1e-12);
-        let rigid = Similarity {
-            scale: 1.0,
-            ..truth
-        };
+        let rigid = Similarity { scale: 1.0, ..truth };
         let y: Vec<_> = x.iter().map(|p| rigid.apply(p)).collect();
         let s = umeyama(&x, &y, false).unwrap();
         assert_eq!(s.scale, 1.0);
@@ -183,15 +160,9 @@ mod tests {
     fn degenerate_inputs_are_errors() {
         let p = vec![Vector3::new(1.0, 2.0, 3.0); 5];
         assert_eq!(umeyama(&p, &p, true), Err(AlignError::Degenerate));
-        assert!(matches!(
-            umeyama(&p[..1], &p[..1], false),
-            Err(AlignError::TooFewPoints { .. })
-        ));
+        assert!(matches!(umeyama(&p[..1], &p[..1], false), Err(AlignError::TooFewPoints { .. })));
         assert!(umeyama(&p, &p[..2], false).is_err());
-        assert_eq!(
-            scale_only(&[Vector3::zeros()], &[Vector3::x()]),
-            Err(AlignError::Degenerate)
-        );
+        assert_eq!(scale_only(&[Vector3::zeros()], &[Vector3::x()]), Err(AlignError::Degenerate));
         let x = cloud();
         let y: Vec<_> = x.iter().map(|p| p * 0.25).collect();
         assert!((scale_only(&x, &y).unwrap() - 0.25).abs() < 1e-15);

@@ -42,11 +42,7 @@ pub struct OdometryArgs {
     #[arg(long, value_enum, default_value_t = AlignMode::SevenDof)]
     pub align: AlignMode,
     /// Segment lengths in metres, comma-separated.
-    #[arg(
-        long,
-        value_delimiter = ',',
-        default_value = "100,200,300,400,500,600,700,800"
-    )]
+    #[arg(long, value_delimiter = ',', default_value = "100,200,300,400,500,600,700,800")]
     pub lengths: Vec<f64>,
     /// Start a segment every STEP ground-truth frames.
     #[arg(long, default_value_t = 10)]
@@ -125,11 +121,7 @@ fn run_odometry(a: &OdometryArgs) -> CliResult {
     if a.format == PoseFormat::Tum {
         est = associate_by_timestamp(&gt, &est, TUM_MAX_DT_S).map_err(|e| cli_error(e, &pair))?;
     }
-    let opts = OdometryOptions {
-        align: a.align,
-        lengths_m: a.lengths.clone(),
-        step_frames: a.step,
-    };
+    let opts = OdometryOptions { align: a.align, lengths_m: a.lengths.clone(), step_frames: a.step };
     let r = evaluate_odometry(&gt, &est, &opts).map_err(|e| cli_error(e, &pair))?;
     if let Some(dir) = &a.plot {
         plot::plot_trajectory_report(&dir.join("trajectory.png"), &r)?;
@@ -142,11 +134,7 @@ fn run_odometry(a: &OdometryArgs) -> CliResult {
     } else {
         print!("{}", odometry_table(a, &r));
         if let Some(dir) = &a.plot {
-            println!(
-                "plots        {}, {}",
-                dir.join("trajectory.png").display(),
-                dir.join("segment_errors.png").display()
-            );
+            println!("plots        {}, {}", dir.join("trajectory.png").display(), dir.join("segment_errors.png").display());
         }
         if !short.is_empty() {
             eprintln!("dpvo eval odometry: note{short}");
@@ -161,40 +149,29 @@ fn lengths_note(r: &OdometryReport) -> String {
         return String::new();
     }
     let l: Vec<String> = none.iter().map(|l| format!("{l}")).collect();
-    format!(
-        "; no segment of {} m fits (too long), those lengths are left out of the means",
-        l.join(", ")
-    )
+    format!("; no segment of {} m fits (too long), those lengths are left out of the means", l.join(", "))
 }
 
 /// Rotation angle of an alignment, degrees.
 fn angle_deg(r: &OdometryReport) -> f64 {
     let m = &r.alignment.rotation;
-    (0.5 * (m.trace() - 1.0))
-        .clamp(-1.0, 1.0)
-        .acos()
-        .to_degrees()
+    (0.5 * (m.trace() - 1.0)).clamp(-1.0, 1.0).acos().to_degrees()
 }
 
 fn what_was_done(r: &OdometryReport) -> String {
     let align = match r.align {
         AlignMode::None => "no alignment".to_string(),
         AlignMode::Scale => format!("scale-only fit, scale {:.6}", r.alignment.scale),
-        AlignMode::Scale7Dof => format!(
-            "7-DoF Umeyama fit, only its scale {:.6} applied",
-            r.alignment.scale
-        ),
+        AlignMode::Scale7Dof => format!("7-DoF Umeyama fit, only its scale {:.6} applied", r.alignment.scale),
         AlignMode::SevenDof => format!(
             "7-DoF Umeyama alignment: scale {:.6}, rotation {:.3}°, translation {:.3} m",
             r.alignment.scale,
             angle_deg(r),
             r.alignment.translation.norm()
         ),
-        AlignMode::SixDof => format!(
-            "6-DoF Umeyama alignment: rotation {:.3}°, translation {:.3} m",
-            angle_deg(r),
-            r.alignment.translation.norm()
-        ),
+        AlignMode::SixDof => {
+            format!("6-DoF Umeyama alignment: rotation {:.3}°, translation {:.3} m", angle_deg(r), r.alignment.translation.norm())
+        }
     };
     format!(
         "{} of {} ground-truth poses matched (frames {}..={}), both rebased on frame {}; {align}; {} segments",
@@ -218,59 +195,24 @@ fn odometry_table(a: &OdometryArgs, r: &OdometryReport) -> String {
         r.frame_range.1
     );
     let _ = writeln!(s, "rebased      both on frame {}", r.frame_range.0);
-    let _ = writeln!(
-        s,
-        "alignment    --align {}: {}",
-        r.align.name(),
-        what_was_done(r).split("; ").nth(1).unwrap_or("")
-    );
-    let _ = writeln!(
-        s,
-        "segments     {} (starting every {} frames)\n",
-        r.segments, a.step
-    );
-    let _ = writeln!(
-        s,
-        "{:>12} {:>9} {:>10} {:>15}",
-        "length (m)", "segments", "t_err (%)", "r_err (°/100m)"
-    );
+    let _ = writeln!(s, "alignment    --align {}: {}", r.align.name(), what_was_done(r).split("; ").nth(1).unwrap_or(""));
+    let _ = writeln!(s, "segments     {} (starting every {} frames)\n", r.segments, a.step);
+    let _ = writeln!(s, "{:>12} {:>9} {:>10} {:>15}", "length (m)", "segments", "t_err (%)", "r_err (°/100m)");
     for l in &r.per_length {
-        let _ = writeln!(
-            s,
-            "{:>12} {:>9} {:>10} {:>15}",
-            format!("{}", l.length_m),
-            l.segments,
-            opt(l.t_err_pct),
-            opt(l.r_err_deg_per_100m)
-        );
+        let _ =
+            writeln!(s, "{:>12} {:>9} {:>10} {:>15}", format!("{}", l.length_m), l.segments, opt(l.t_err_pct), opt(l.r_err_deg_per_100m));
     }
-    let _ = writeln!(
-        s,
-        "{:>12} {:>9} {:>10.3} {:>15.3}\n",
-        "all", r.segments, r.t_err_pct, r.r_err_deg_per_100m
-    );
+    let _ = writeln!(s, "{:>12} {:>9} {:>10.3} {:>15.3}\n", "all", r.segments, r.t_err_pct, r.r_err_deg_per_100m);
     let _ = writeln!(s, "ATE RMSE     {:.3} m", r.ate_rmse_m);
-    let _ = writeln!(
-        s,
-        "RPE          {:.3} m, {:.3}° ({} consecutive frame pairs)",
-        r.rpe_trans_m, r.rpe_rot_deg, r.rpe_pairs
-    );
+    let _ = writeln!(s, "RPE          {:.3} m, {:.3}° ({} consecutive frame pairs)", r.rpe_trans_m, r.rpe_rot_deg, r.rpe_pairs);
     s
 }
 
 fn run_depth(a: &DepthArgs) -> CliResult {
     if !(a.min.is_finite() && a.max.is_finite() && a.min >= 0.0 && a.min < a.max) {
-        return Err(CliError::usage(format!(
-            "--min {} --max {}: need 0 <= min < max",
-            a.min, a.max
-        )));
+        return Err(CliError::usage(format!("--min {} --max {}: need 0 <= min < max", a.min, a.max)));
     }
-    let opts = DepthOptions {
-        min_m: a.min,
-        max_m: a.max,
-        median_scaling: !a.no_median_scaling,
-        garg_crop: a.garg_crop,
-    };
+    let opts = DepthOptions { min_m: a.min, max_m: a.max, median_scaling: !a.no_median_scaling, garg_crop: a.garg_crop };
     let ctx = format!("{} against {}", a.pred_dir.display(), a.gt_dir.display());
     let r = evaluate_depth_dirs(&a.gt_dir, &a.pred_dir, &opts).map_err(|e| cli_error(e, &ctx))?;
     let done = depth_done(&opts, &r);
@@ -280,14 +222,8 @@ fn run_depth(a: &DepthArgs) -> CliResult {
     } else {
         let m = &r.mean;
         println!("{done}\n");
-        println!(
-            "{:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}",
-            "abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"
-        );
-        println!(
-            "{:>8.4} {:>8.4} {:>8.3} {:>8.4} {:>8.4} {:>8.4} {:>8.4}",
-            m.abs_rel, m.sq_rel, m.rmse, m.rmse_log, m.a1, m.a2, m.a3
-        );
+        println!("{:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}", "abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3");
+        println!("{:>8.4} {:>8.4} {:>8.3} {:>8.4} {:>8.4} {:>8.4} {:>8.4}", m.abs_rel, m.sq_rel, m.rmse, m.rmse_log, m.a1, m.a2, m.a3);
     }
     Ok(())
 }
@@ -307,16 +243,10 @@ fn depth_done(o: &DepthOptions, r: &DepthReport) -> String {
         if o.garg_crop { "on" } else { "off" }
     );
     if !r.skipped.is_empty() {
-        s += &format!(
-            "; {} images without valid ground truth skipped",
-            r.skipped.len()
-        );
+        s += &format!("; {} images without valid ground truth skipped", r.skipped.len());
     }
     if r.unmatched_predictions > 0 {
-        s += &format!(
-            "; {} predictions without ground truth ignored",
-            r.unmatched_predictions
-        );
+        s += &format!("; {} predictions without ground truth ignored", r.unmatched_predictions);
     }
     s
 }

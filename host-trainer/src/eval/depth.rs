@@ -51,12 +51,7 @@ pub struct DepthOptions {
 
 impl Default for DepthOptions {
     fn default() -> Self {
-        DepthOptions {
-            min_m: 1e-3,
-            max_m: 80.0,
-            median_scaling: true,
-            garg_crop: false,
-        }
+        DepthOptions { min_m: 1e-3, max_m: 80.0, median_scaling: true, garg_crop: false }
     }
 }
 
@@ -108,12 +103,7 @@ impl DepthMetrics {
 /// The Garg crop rectangle `(row0, row1, col0, col1)`, half-open.
 pub fn garg_crop(w: usize, h: usize) -> (usize, usize, usize, usize) {
     let (wf, hf) = (w as f64, h as f64);
-    (
-        (0.40810811 * hf) as usize,
-        (0.99189189 * hf) as usize,
-        (0.03594771 * wf) as usize,
-        (0.96405229 * wf) as usize,
-    )
+    ((0.40810811 * hf) as usize, (0.99189189 * hf) as usize, (0.03594771 * wf) as usize, (0.96405229 * wf) as usize)
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -134,20 +124,10 @@ fn median(v: &mut [f64]) -> f64 {
 ///
 /// # Panics
 /// When `gt` or `pred` does not hold `w × h` values.
-pub fn depth_metrics(
-    gt: &[f32],
-    pred: &[f32],
-    w: usize,
-    h: usize,
-    opts: &DepthOptions,
-) -> Option<DepthMetrics> {
+pub fn depth_metrics(gt: &[f32], pred: &[f32], w: usize, h: usize, opts: &DepthOptions) -> Option<DepthMetrics> {
     assert_eq!(gt.len(), w * h, "ground truth is not {w}×{h}");
     assert_eq!(pred.len(), w * h, "prediction is not {w}×{h}");
-    let (r0, r1, c0, c1) = if opts.garg_crop {
-        garg_crop(w, h)
-    } else {
-        (0, h, 0, w)
-    };
+    let (r0, r1, c0, c1) = if opts.garg_crop { garg_crop(w, h) } else { (0, h, 0, w) };
     let (mut g, mut p) = (Vec::new(), Vec::new());
     for y in r0..r1.min(h) {
         for x in c0..c1.min(w) {
@@ -235,25 +215,11 @@ pub fn read_depth_png(path: &Path) -> Result<DepthImage, EvalError> {
         .decode()
         .map_err(|e| EvalError::file(path, format!("not a readable PNG: {e}")))?;
     let DynamicImage::ImageLuma16(buf) = img else {
-        return Err(EvalError::file(
-            path,
-            format!(
-                "expected a 16-bit grayscale PNG (metres × 256), found {:?}",
-                img.color()
-            ),
-        ));
+        return Err(EvalError::file(path, format!("expected a 16-bit grayscale PNG (metres × 256), found {:?}", img.color())));
     };
     let (w, h) = buf.dimensions();
-    let data = buf
-        .into_raw()
-        .into_iter()
-        .map(|v| f32::from(v) / 256.0)
-        .collect();
-    Ok(DepthImage {
-        width: w as usize,
-        height: h as usize,
-        data,
-    })
+    let data = buf.into_raw().into_iter().map(|v| f32::from(v) / 256.0).collect();
+    Ok(DepthImage { width: w as usize, height: h as usize, data })
 }
 
 /// Encodes depths (metres) as a KITTI depth PNG: the core's
@@ -261,11 +227,7 @@ pub fn read_depth_png(path: &Path) -> Result<DepthImage, EvalError> {
 /// clamped to `1..=65535` where `d > 0` is finite, else 0 (no value) — then
 /// [`encode_u16_png`].
 pub fn encode_depth_png(depth: &[f32], w: usize, h: usize) -> anyhow::Result<Vec<u8>> {
-    anyhow::ensure!(
-        depth.len() == w * h,
-        "{} depth values for a {w}×{h} image",
-        depth.len()
-    );
+    anyhow::ensure!(depth.len() == w * h, "{} depth values for a {w}×{h} image", depth.len());
     let raw: Vec<u16> = depth.iter().map(|&d| dpvo_core::pipeline::depth_to_u16(d)).collect();
     encode_u16_png(&raw, w as u32, h as u32)
 }
@@ -274,8 +236,8 @@ pub fn encode_depth_png(depth: &[f32], w: usize, h: usize) -> anyhow::Result<Vec
 /// as a 16-bit grayscale PNG with the `image` crate's default PNG encoder —
 /// the same bytes `dpvo-fw` writes for the same codes.
 pub fn encode_u16_png(raw: &[u16], w: u32, h: u32) -> anyhow::Result<Vec<u8>> {
-    let buf: ImageBuffer<Luma<u16>, Vec<u16>> = ImageBuffer::from_raw(w, h, raw.to_vec())
-        .ok_or_else(|| anyhow::anyhow!("{} depth codes for a {w}×{h} image", raw.len()))?;
+    let buf: ImageBuffer<Luma<u16>, Vec<u16>> =
+        ImageBuffer::from_raw(w, h, raw.to_vec()).ok_or_else(|| anyhow::anyhow!("{} depth codes for a {w}×{h} image", raw.len()))?;
     let mut bytes = Vec::new();
     buf.write_with_encoder(PngEncoder::new(&mut bytes))?;
     Ok(bytes)
@@ -313,8 +275,7 @@ impl DepthReport {
 }
 
 fn png_names(dir: &Path) -> Result<BTreeSet<String>, EvalError> {
-    let rd = std::fs::read_dir(dir)
-        .map_err(|e| EvalError::file(dir, format!("cannot read directory: {e}")))?;
+    let rd = std::fs::read_dir(dir).map_err(|e| EvalError::file(dir, format!("cannot read directory: {e}")))?;
     let mut out = BTreeSet::new();
     for e in rd {
         let e = e.map_err(|e| EvalError::file(dir, format!("cannot read directory: {e}")))?;
@@ -330,11 +291,7 @@ fn png_names(dir: &Path) -> Result<BTreeSet<String>, EvalError> {
 /// name (e.g. `000042.png`) in `pred_dir`. A prediction of another size is
 /// resized bilinearly to the ground truth's. Errors: unreadable directories or
 /// files, ground truth without prediction (names listed), no common name.
-pub fn evaluate_depth_dirs(
-    gt_dir: &Path,
-    pred_dir: &Path,
-    opts: &DepthOptions,
-) -> Result<DepthReport, EvalError> {
+pub fn evaluate_depth_dirs(gt_dir: &Path, pred_dir: &Path, opts: &DepthOptions) -> Result<DepthReport, EvalError> {
     let gt_names = png_names(gt_dir)?;
     let pred_names = png_names(pred_dir)?;
     if gt_names.is_empty() {
@@ -370,54 +327,26 @@ pub fn evaluate_depth_dirs(
             let gt = read_depth_png(&gt_dir.join(name))?;
             let pred = read_depth_png(&pred_dir.join(name))?;
             let resized = (pred.width, pred.height) != (gt.width, gt.height);
-            let p = if resized {
-                resize_bilinear(&pred.data, pred.width, pred.height, gt.width, gt.height)
-            } else {
-                pred.data
-            };
+            let p = if resized { resize_bilinear(&pred.data, pred.width, pred.height, gt.width, gt.height) } else { pred.data };
             let m = depth_metrics(&gt.data, &p, gt.width, gt.height, opts);
             Ok(((*name).clone(), m, resized))
         })
         .collect::<Result<_, EvalError>>()?;
     let resized = results.iter().filter(|r| r.2).count();
-    let skipped: Vec<String> = results
-        .iter()
-        .filter(|r| r.1.is_none())
-        .map(|r| r.0.clone())
-        .collect();
-    let per_image: Vec<(String, DepthMetrics)> = results
-        .into_iter()
-        .filter_map(|(n, m, _)| m.map(|m| (n, m)))
-        .collect();
+    let skipped: Vec<String> = results.iter().filter(|r| r.1.is_none()).map(|r| r.0.clone()).collect();
+    let per_image: Vec<(String, DepthMetrics)> = results.into_iter().filter_map(|(n, m, _)| m.map(|m| (n, m))).collect();
     let all: Vec<DepthMetrics> = per_image.iter().map(|p| p.1).collect();
     let Some(mean) = DepthMetrics::mean(&all) else {
-        return Err(EvalError::file(
-            gt_dir,
-            format!(
-                "no ground-truth pixel lies in ({}, {}) m in any image",
-                opts.min_m, opts.max_m
-            ),
-        ));
+        return Err(EvalError::file(gt_dir, format!("no ground-truth pixel lies in ({}, {}) m in any image", opts.min_m, opts.max_m)));
     };
-    Ok(DepthReport {
-        mean,
-        per_image,
-        skipped,
-        resized,
-        unmatched_predictions: pred_names.len() - matched.len(),
-    })
+    Ok(DepthReport { mean, per_image, skipped, resized, unmatched_predictions: pred_names.len() - matched.len() })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    const NO_SCALING: DepthOptions = DepthOptions {
-        min_m: 1e-3,
-        max_m: 80.0,
-        median_scaling: false,
-        garg_crop: false,
-    };
+    const NO_SCALING: DepthOptions = DepthOptions { min_m: 1e-3, max_m: 80.0, median_scaling: false, garg_crop: false };
 
     fn close(a: f64, b: f64) -> bool {
         (a - b).abs() < 1e-12
@@ -471,10 +400,7 @@ mod tests {
         assert!((m.abs_rel - want).abs() < 1e-6, "{} {want}", m.abs_rel);
         assert!(depth_metrics(&[0.0; 4], &pred, 2, 2, &NO_SCALING).is_none());
         assert_eq!(garg_crop(1242, 375), (153, 371, 44, 1197));
-        let crop = DepthOptions {
-            garg_crop: true,
-            ..NO_SCALING
-        };
+        let crop = DepthOptions { garg_crop: true, ..NO_SCALING };
         let gt = vec![5.0f32; 100 * 100];
         let m = depth_metrics(&gt, &gt, 100, 100, &crop).unwrap();
         assert_eq!(m.valid_pixels, (99 - 40) * (96 - 3));
@@ -482,14 +408,8 @@ mod tests {
 
     #[test]
     fn bilinear_resize_matches_opencv() {
-        assert_eq!(
-            resize_bilinear(&[0.0, 4.0], 2, 1, 4, 1),
-            vec![0.0, 1.0, 3.0, 4.0]
-        );
-        assert_eq!(
-            resize_bilinear(&[1.0, 3.0, 5.0, 7.0], 2, 2, 1, 1),
-            vec![4.0]
-        );
+        assert_eq!(resize_bilinear(&[0.0, 4.0], 2, 1, 4, 1), vec![0.0, 1.0, 3.0, 4.0]);
+        assert_eq!(resize_bilinear(&[1.0, 3.0, 5.0, 7.0], 2, 2, 1, 1), vec![4.0]);
         let same: Vec<f32> = (0..12).map(|v| v as f32).collect();
         assert_eq!(resize_bilinear(&same, 4, 3, 4, 3), same);
     }
@@ -501,20 +421,11 @@ mod tests {
         write_depth_png(&p, &[0.0, 1.5, 255.99, f32::NAN, 300.0, 1e-4], 3, 2).unwrap();
         let d = read_depth_png(&p).unwrap();
         assert_eq!((d.width, d.height), (3, 2));
-        assert_eq!(
-            d.data,
-            vec![0.0, 1.5, 65533.0 / 256.0, 0.0, 65535.0 / 256.0, 1.0 / 256.0]
-        );
+        assert_eq!(d.data, vec![0.0, 1.5, 65533.0 / 256.0, 0.0, 65535.0 / 256.0, 1.0 / 256.0]);
         let rgb = dir.path().join("rgb.png");
         image::RgbImage::new(2, 2).save(&rgb).unwrap();
-        assert!(read_depth_png(&rgb)
-            .unwrap_err()
-            .to_string()
-            .contains("16-bit grayscale"));
-        assert!(read_depth_png(&dir.path().join("none.png"))
-            .unwrap_err()
-            .to_string()
-            .contains("none.png"));
+        assert!(read_depth_png(&rgb).unwrap_err().to_string().contains("16-bit grayscale"));
+        assert!(read_depth_png(&dir.path().join("none.png")).unwrap_err().to_string().contains("none.png"));
     }
 
     #[test]
@@ -530,34 +441,17 @@ mod tests {
             write_depth_png(&p.path().join(format!("{k:06}.png")), &pr, 8, 8).unwrap();
         }
         let opts = DepthOptions::default();
-        let e = evaluate_depth_dirs(g.path(), p.path(), &opts)
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("no prediction for 1 of the 3") && e.contains("000002.png"),
-            "{e}"
-        );
+        let e = evaluate_depth_dirs(g.path(), p.path(), &opts).unwrap_err().to_string();
+        assert!(e.contains("no prediction for 1 of the 3") && e.contains("000002.png"), "{e}");
         write_depth_png(&p.path().join("000002.png"), &[5.0; 16], 4, 4).unwrap();
         write_depth_png(&p.path().join("000009.png"), &[5.0; 16], 4, 4).unwrap();
         let r = evaluate_depth_dirs(g.path(), p.path(), &opts).unwrap();
-        assert_eq!(
-            (r.per_image.len(), r.resized, r.unmatched_predictions),
-            (3, 1, 1)
-        );
+        assert_eq!((r.per_image.len(), r.resized, r.unmatched_predictions), (3, 1, 1));
         assert!(r.per_image[0].1.abs_rel < 1e-6 && r.per_image[2].1.abs_rel > 0.1);
-        let keys: Vec<String> = r
-            .summary_json()
-            .as_object()
-            .unwrap()
-            .keys()
-            .cloned()
-            .collect();
+        let keys: Vec<String> = r.summary_json().as_object().unwrap().keys().cloned().collect();
         assert_eq!(keys.len(), 8);
         let empty = tempfile::tempdir().unwrap();
         write_depth_png(&empty.path().join("x.png"), &[1.0], 1, 1).unwrap();
-        assert!(evaluate_depth_dirs(g.path(), empty.path(), &opts)
-            .unwrap_err()
-            .to_string()
-            .contains("no depth image name"));
+        assert!(evaluate_depth_dirs(g.path(), empty.path(), &opts).unwrap_err().to_string().contains("no depth image name"));
     }
 }

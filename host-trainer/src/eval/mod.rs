@@ -47,9 +47,6 @@ pub enum EvalError {
 impl EvalError {
     /// An error about `path`.
     pub fn file(path: &Path, msg: impl std::fmt::Display) -> Self {
-        EvalError::File {
-            path: path.to_path_buf(),
-            msg: msg.to_string(),
-        }
+        EvalError::File { path: path.to_path_buf(), msg: msg.to_string() }
     }
 }

@@ -77,11 +77,7 @@ pub struct OdometryOptions {
 
 impl Default for OdometryOptions {
     fn default() -> Self {
-        OdometryOptions {
-            align: AlignMode::SevenDof,
-            lengths_m: (1..=8).map(|i| 100.0 * i as f64).collect(),
-            step_frames: 10,
-        }
+        OdometryOptions { align: AlignMode::SevenDof, lengths_m: (1..=8).map(|i| 100.0 * i as f64).collect(), step_frames: 10 }
     }
 }
 
@@ -167,11 +163,7 @@ impl OdometryReport {
 
     /// Segment lengths that no segment fitted.
     pub fn lengths_without_segments(&self) -> Vec<f64> {
-        self.per_length
-            .iter()
-            .filter(|l| l.segments == 0)
-            .map(|l| l.length_m)
-            .collect()
+        self.per_length.iter().filter(|l| l.segments == 0).map(|l| l.length_m).collect()
     }
 }
 
@@ -193,11 +185,7 @@ pub fn trajectory_distances(poses: &[Pose]) -> Vec<f64> {
     for (i, p) in poses.iter().enumerate() {
         if i > 0 {
             let q = &poses[i - 1];
-            let (dx, dy, dz) = (
-                q[(0, 3)] - p[(0, 3)],
-                q[(1, 3)] - p[(1, 3)],
-                q[(2, 3)] - p[(2, 3)],
-            );
+            let (dx, dy, dz) = (q[(0, 3)] - p[(0, 3)], q[(1, 3)] - p[(1, 3)], q[(2, 3)] - p[(2, 3)]);
             acc += (dx * dx + dy * dy + dz * dz).sqrt();
         }
         dist.push(acc);
@@ -206,8 +194,7 @@ pub fn trajectory_distances(poses: &[Pose]) -> Vec<f64> {
 }
 
 fn inv(p: &Pose) -> Result<Pose, EvalError> {
-    p.try_inverse()
-        .ok_or_else(|| EvalError::Invalid("a pose matrix is not invertible".into()))
+    p.try_inverse().ok_or_else(|| EvalError::Invalid("a pose matrix is not invertible".into()))
 }
 
 fn centre(p: &Pose) -> Vector3<f64> {
@@ -216,20 +203,12 @@ fn centre(p: &Pose) -> Vector3<f64> {
 
 /// Steps 1–2 of the module docs: returns the rebased ground truth (all frames),
 /// the rebased and aligned estimate, and the applied transform.
-pub fn rebase_and_align(
-    gt: &Trajectory,
-    est: &Trajectory,
-    mode: AlignMode,
-) -> Result<(Trajectory, Trajectory, Similarity), EvalError> {
+pub fn rebase_and_align(gt: &Trajectory, est: &Trajectory, mode: AlignMode) -> Result<(Trajectory, Trajectory, Similarity), EvalError> {
     if est.is_empty() {
         return Err(EvalError::Invalid("the estimate has no poses".into()));
     }
     if est.len() > gt.len() {
-        return Err(EvalError::Invalid(format!(
-            "{} estimated poses but only {} ground-truth poses",
-            est.len(),
-            gt.len()
-        )));
+        return Err(EvalError::Invalid(format!("{} estimated poses but only {} ground-truth poses", est.len(), gt.len())));
     }
     let mut gt_at_est = Vec::with_capacity(est.len());
     for &f in est.frames() {
@@ -252,11 +231,7 @@ pub fn rebase_and_align(
     est_r.poses_mut().iter_mut().for_each(|p| *p = est0 * *p);
 
     let x: Vec<Vector3<f64>> = est_r.poses().iter().map(centre).collect();
-    let y: Vec<Vector3<f64>> = est
-        .frames()
-        .iter()
-        .map(|&f| centre(gt_r.get(f).unwrap()))
-        .collect();
+    let y: Vec<Vector3<f64>> = est.frames().iter().map(|&f| centre(gt_r.get(f).unwrap())).collect();
     let fail = |e| EvalError::Invalid(format!("{} alignment: {e}", mode.name()));
     let mut sim = Similarity::identity();
     let (scale, apply_rigid) = match mode {
@@ -284,12 +259,7 @@ pub fn rebase_and_align(
 }
 
 /// Step 3: the errors of every segment. `gt` and `est` are rebased and aligned.
-pub fn segment_errors(
-    gt: &Trajectory,
-    est: &Trajectory,
-    lengths_m: &[f64],
-    step_frames: usize,
-) -> Result<Vec<SegmentError>, EvalError> {
+pub fn segment_errors(gt: &Trajectory, est: &Trajectory, lengths_m: &[f64], step_frames: usize) -> Result<Vec<SegmentError>, EvalError> {
     let dist = trajectory_distances(gt.poses());
     let mut out = Vec::new();
     for p in (0..gt.len()).step_by(step_frames.max(1)) {
@@ -326,12 +296,8 @@ pub fn segment_errors(
 
 /// Step 4: ATE RMSE (m) over the frames of `est`; `gt` must have them all.
 pub fn ate_rmse(gt: &Trajectory, est: &Trajectory) -> f64 {
-    let sum: f64 = est
-        .frames()
-        .iter()
-        .zip(est.poses())
-        .map(|(&f, p)| (centre(gt.get(f).expect("frame checked")) - centre(p)).norm_squared())
-        .sum();
+    let sum: f64 =
+        est.frames().iter().zip(est.poses()).map(|(&f, p)| (centre(gt.get(f).expect("frame checked")) - centre(p)).norm_squared()).sum();
     (sum / est.len() as f64).sqrt()
 }
 
@@ -343,10 +309,7 @@ pub fn rpe(gt: &Trajectory, est: &Trajectory) -> Result<(f64, f64, usize), EvalE
         if fr[k + 1] != fr[k] + 1 {
             continue;
         }
-        let (g1, g2) = (
-            gt.get(fr[k]).expect("frame checked"),
-            gt.get(fr[k + 1]).unwrap(),
-        );
+        let (g1, g2) = (gt.get(fr[k]).expect("frame checked"), gt.get(fr[k + 1]).unwrap());
         let gt_rel = inv(g1)? * g2;
         let est_rel = inv(&ps[k])? * ps[k + 1];
         let e = inv(&gt_rel)? * est_rel;
@@ -355,19 +318,11 @@ pub fn rpe(gt: &Trajectory, est: &Trajectory) -> Result<(f64, f64, usize), EvalE
         n += 1;
     }
     let nf = n as f64;
-    Ok(if n == 0 {
-        (f64::NAN, f64::NAN, 0)
-    } else {
-        (t / nf, r / nf, n)
-    })
+    Ok(if n == 0 { (f64::NAN, f64::NAN, 0) } else { (t / nf, r / nf, n) })
 }
 
 fn list(lengths: &[f64]) -> String {
-    lengths
-        .iter()
-        .map(|l| format!("{l}"))
-        .collect::<Vec<_>>()
-        .join(", ")
+    lengths.iter().map(|l| format!("{l}")).collect::<Vec<_>>().join(", ")
 }
 
 /// Evaluates `est` against `gt` as the kitti-odom-eval tool does (module docs).
@@ -375,31 +330,19 @@ fn list(lengths: &[f64]) -> String {
 /// Errors: more estimated poses than ground truth, an estimated frame without
 /// ground truth, bad options, a degenerate alignment, or no segment of any
 /// requested length fitting (the message lists the lengths and the path length).
-pub fn evaluate_odometry(
-    gt: &Trajectory,
-    est: &Trajectory,
-    opts: &OdometryOptions,
-) -> Result<OdometryReport, EvalError> {
+pub fn evaluate_odometry(gt: &Trajectory, est: &Trajectory, opts: &OdometryOptions) -> Result<OdometryReport, EvalError> {
     if opts.lengths_m.is_empty() || opts.lengths_m.iter().any(|l| !(l.is_finite() && *l > 0.0)) {
-        return Err(EvalError::Invalid(format!(
-            "segment lengths must be positive metres, got [{}]",
-            list(&opts.lengths_m)
-        )));
+        return Err(EvalError::Invalid(format!("segment lengths must be positive metres, got [{}]", list(&opts.lengths_m))));
     }
     if opts.step_frames == 0 {
-        return Err(EvalError::Invalid(
-            "the segment step must be at least 1 frame".into(),
-        ));
+        return Err(EvalError::Invalid("the segment step must be at least 1 frame".into()));
     }
     let (gt_r, est_a, alignment) = rebase_and_align(gt, est, opts.align)?;
     let segs = segment_errors(&gt_r, &est_a, &opts.lengths_m, opts.step_frames)?;
     let frame_range = (est.frames()[0], est.frames()[est.len() - 1]);
     if segs.is_empty() {
         let dist = trajectory_distances(gt_r.poses());
-        let (a, b) = (
-            gt_r.index_of(frame_range.0).unwrap(),
-            gt_r.index_of(frame_range.1).unwrap(),
-        );
+        let (a, b) = (gt_r.index_of(frame_range.0).unwrap(), gt_r.index_of(frame_range.1).unwrap());
         return Err(EvalError::Invalid(format!(
             "no segment fits: lengths [{}] m are all too long for the ground-truth path over \
              estimated frames {}..={} ({:.1} m, segments start every {} frames)",
@@ -430,11 +373,7 @@ pub fn evaluate_odometry(
     let r_err = segs.iter().map(|s| s.r_err).sum::<f64>() / n;
     let ate = ate_rmse(&gt_r, &est_a);
     let (rpe_t, rpe_r, rpe_pairs) = rpe(&gt_r, &est_a)?;
-    let gt_at_est: Vec<Pose> = est
-        .frames()
-        .iter()
-        .map(|&f| *gt_r.get(f).unwrap())
-        .collect();
+    let gt_at_est: Vec<Pose> = est.frames().iter().map(|&f| *gt_r.get(f).unwrap()).collect();
     Ok(OdometryReport {
         t_err_pct: t_err * 100.0,
         r_err_deg_per_100m: r_err.to_degrees() * 100.0,

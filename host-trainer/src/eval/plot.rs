@@ -29,11 +29,9 @@ const ROT_COLOUR: RGBColor = RGBColor(31, 119, 180);
 
 /// Encodes packed RGB8 pixels as PNG and writes them atomically to `path`.
 fn write_rgb_png(path: &Path, rgb: Vec<u8>, w: u32, h: u32) -> anyhow::Result<()> {
-    let img: ImageBuffer<Rgb<u8>, Vec<u8>> =
-        ImageBuffer::from_raw(w, h, rgb).ok_or_else(|| anyhow!("pixel buffer is not {w}×{h}"))?;
+    let img: ImageBuffer<Rgb<u8>, Vec<u8>> = ImageBuffer::from_raw(w, h, rgb).ok_or_else(|| anyhow!("pixel buffer is not {w}×{h}"))?;
     let mut bytes = Vec::new();
-    img.write_with_encoder(PngEncoder::new(&mut bytes))
-        .context("encoding PNG")?;
+    img.write_with_encoder(PngEncoder::new(&mut bytes)).context("encoding PNG")?;
     write_atomic(path, &bytes)
 }
 
@@ -55,18 +53,12 @@ where
             Err(e) => last_err = Some(e.to_string()),
         }
     }
-    Err(anyhow!(
-        "drawing {}: {}",
-        path.display(),
-        last_err.unwrap_or_default()
-    ))
+    Err(anyhow!("drawing {}: {}", path.display(), last_err.unwrap_or_default()))
 }
 
 /// `[lo, hi]` of `v`, widened by `pad` of its span (or ±1 when flat or empty).
 fn span(v: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
-    let (lo, hi) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
-        (a.min(x), b.max(x))
-    });
+    let (lo, hi) = v.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x), b.max(x)));
     if !(lo.is_finite() && hi.is_finite()) {
         return (-1.0, 1.0);
     }
@@ -79,12 +71,7 @@ fn span(v: impl Iterator<Item = f64>, pad: f64) -> (f64, f64) {
 
 /// Top view (x right, z up; metres) of `gt` and `est` camera centres, both in
 /// the same world frame, with equal scale on both axes. `gt` may be empty.
-pub fn plot_trajectory(
-    path: &Path,
-    gt_xz: &[(f64, f64)],
-    est_xz: &[(f64, f64)],
-    title: &str,
-) -> anyhow::Result<()> {
+pub fn plot_trajectory(path: &Path, gt_xz: &[(f64, f64)], est_xz: &[(f64, f64)], title: &str) -> anyhow::Result<()> {
     let (w, h) = (900u32, 900u32);
     let all = || gt_xz.iter().chain(est_xz);
     let (mut x0, mut x1) = span(all().map(|p| p.0), 0.05);
@@ -100,42 +87,23 @@ pub fn plot_trajectory(
         let mut b = ChartBuilder::on(root);
         b.margin(20);
         if text {
-            b.caption(title, ("sans-serif", 24))
-                .x_label_area_size(45)
-                .y_label_area_size(70);
+            b.caption(title, ("sans-serif", 24)).x_label_area_size(45).y_label_area_size(70);
         }
         let mut chart = b.build_cartesian_2d(x0..x1, z0..z1)?;
         if text {
-            chart
-                .configure_mesh()
-                .x_desc("x (m)")
-                .y_desc("z (m)")
-                .label_style(("sans-serif", 16))
-                .draw()?;
+            chart.configure_mesh().x_desc("x (m)").y_desc("z (m)").label_style(("sans-serif", 16)).draw()?;
         } else {
-            chart
-                .plotting_area()
-                .draw(&Rectangle::new([(x0, z0), (x1, z1)], BLACK.stroke_width(1)))?;
+            chart.plotting_area().draw(&Rectangle::new([(x0, z0), (x1, z1)], BLACK.stroke_width(1)))?;
         }
         if !gt_xz.is_empty() {
-            let s = chart.draw_series(LineSeries::new(
-                gt_xz.iter().copied(),
-                GT_COLOUR.stroke_width(2),
-            ))?;
+            let s = chart.draw_series(LineSeries::new(gt_xz.iter().copied(), GT_COLOUR.stroke_width(2)))?;
             if text {
-                s.label("ground truth").legend(|(x, y)| {
-                    PathElement::new([(x, y), (x + 24, y)], GT_COLOUR.stroke_width(2))
-                });
+                s.label("ground truth").legend(|(x, y)| PathElement::new([(x, y), (x + 24, y)], GT_COLOUR.stroke_width(2)));
             }
         }
-        let s = chart.draw_series(LineSeries::new(
-            est_xz.iter().copied(),
-            EST_COLOUR.stroke_width(2),
-        ))?;
+        let s = chart.draw_series(LineSeries::new(est_xz.iter().copied(), EST_COLOUR.stroke_width(2)))?;
         if text {
-            s.label("estimate").legend(|(x, y)| {
-                PathElement::new([(x, y), (x + 24, y)], EST_COLOUR.stroke_width(2))
-            });
+            s.label("estimate").legend(|(x, y)| PathElement::new([(x, y), (x + 24, y)], EST_COLOUR.stroke_width(2)));
         }
         let start = gt_xz.first().or(est_xz.first()).copied();
         chart.draw_series(start.map(|p| Circle::new(p, 6, BLACK.filled())))?;
@@ -155,12 +123,7 @@ pub fn plot_trajectory(
 /// `plot_trajectory` for an odometry report: the rebased ground truth and the
 /// aligned estimate at the estimated frames, titled with the headline figures.
 pub fn plot_trajectory_report(path: &Path, r: &OdometryReport) -> anyhow::Result<()> {
-    let xz = |t: &super::Trajectory| {
-        t.poses()
-            .iter()
-            .map(|p| (p[(0, 3)], p[(2, 3)]))
-            .collect::<Vec<_>>()
-    };
+    let xz = |t: &super::Trajectory| t.poses().iter().map(|p| (p[(0, 3)], p[(2, 3)])).collect::<Vec<_>>();
     let title = format!(
         "align {}: t_err {:.3} %, r_err {:.3} °/100m, ATE {:.3} m",
         r.align.name(),
@@ -174,50 +137,29 @@ pub fn plot_trajectory_report(path: &Path, r: &OdometryReport) -> anyhow::Result
 /// Two panels against segment length (m): translation error (%) and rotation
 /// error (°/100 m). Lengths without segments are left out.
 pub fn plot_segment_errors(path: &Path, per_length: &[LengthErrors]) -> anyhow::Result<()> {
-    let t: Vec<(f64, f64)> = per_length
-        .iter()
-        .filter_map(|l| Some((l.length_m, l.t_err_pct?)))
-        .collect();
-    let r: Vec<(f64, f64)> = per_length
-        .iter()
-        .filter_map(|l| Some((l.length_m, l.r_err_deg_per_100m?)))
-        .collect();
+    let t: Vec<(f64, f64)> = per_length.iter().filter_map(|l| Some((l.length_m, l.t_err_pct?))).collect();
+    let r: Vec<(f64, f64)> = per_length.iter().filter_map(|l| Some((l.length_m, l.r_err_deg_per_100m?))).collect();
     let (lx0, lx1) = span(per_length.iter().map(|l| l.length_m), 0.08);
     render(path, (1200, 500), |root, text| {
         root.fill(&WHITE)?;
         let panels = root.split_evenly((1, 2));
-        let series = [
-            (&t, "Translation error (%)", EST_COLOUR),
-            (&r, "Rotation error (deg/100m)", ROT_COLOUR),
-        ];
+        let series = [(&t, "Translation error (%)", EST_COLOUR), (&r, "Rotation error (deg/100m)", ROT_COLOUR)];
         for (area, (pts, name, colour)) in panels.iter().zip(series) {
             let ymax = pts.iter().map(|p| p.1).fold(0.0, f64::max);
             let ymax = if ymax > 0.0 { ymax * 1.15 } else { 1.0 };
             let mut b = ChartBuilder::on(area);
             b.margin(20);
             if text {
-                b.caption(name, ("sans-serif", 20))
-                    .x_label_area_size(45)
-                    .y_label_area_size(60);
+                b.caption(name, ("sans-serif", 20)).x_label_area_size(45).y_label_area_size(60);
             }
             let mut chart = b.build_cartesian_2d(lx0..lx1, 0.0..ymax)?;
             if text {
-                chart
-                    .configure_mesh()
-                    .x_desc("Path length (m)")
-                    .y_desc(name)
-                    .label_style(("sans-serif", 15))
-                    .draw()?;
+                chart.configure_mesh().x_desc("Path length (m)").y_desc(name).label_style(("sans-serif", 15)).draw()?;
             } else {
-                chart.plotting_area().draw(&Rectangle::new(
-                    [(lx0, 0.0), (lx1, ymax)],
-                    BLACK.stroke_width(1),
-                ))?;
+                chart.plotting_area().draw(&Rectangle::new([(lx0, 0.0), (lx1, ymax)], BLACK.stroke_width(1)))?;
             }
             chart.draw_series(LineSeries::new(pts.iter().copied(), colour.stroke_width(2)))?;
-            chart.draw_series(pts.iter().map(|&p| {
-                EmptyElement::at(p) + Rectangle::new([(-5, -5), (5, 5)], colour.filled())
-            }))?;
+            chart.draw_series(pts.iter().map(|&p| EmptyElement::at(p) + Rectangle::new([(-5, -5), (5, 5)], colour.filled())))?;
         }
         Ok(())
     })
@@ -251,11 +193,7 @@ fn magma(t: f32) -> [u8; 3] {
 pub fn depth_preview_rgb(depth: &[f32], w: usize, h: usize) -> Vec<u8> {
     assert_eq!(depth.len(), w * h, "depth is not {w}×{h}");
     let valid = |d: f32| d.is_finite() && d > 0.0;
-    let mut inv: Vec<f32> = depth
-        .iter()
-        .filter(|&&d| valid(d))
-        .map(|&d| 1.0 / d)
-        .collect();
+    let mut inv: Vec<f32> = depth.iter().filter(|&&d| valid(d)).map(|&d| 1.0 / d).collect();
     let (lo, hi) = if inv.is_empty() {
         (0.0, 1.0)
     } else {
@@ -267,11 +205,7 @@ pub fn depth_preview_rgb(depth: &[f32], w: usize, h: usize) -> Vec<u8> {
     let range = if hi > lo { hi - lo } else { 1.0 };
     let mut out = Vec::with_capacity(w * h * 3);
     for &d in depth {
-        out.extend_from_slice(&if valid(d) {
-            magma((1.0 / d - lo) / range)
-        } else {
-            [0, 0, 0]
-        });
+        out.extend_from_slice(&if valid(d) { magma((1.0 / d - lo) / range) } else { [0, 0, 0] });
     }
     out
 }
@@ -279,11 +213,7 @@ pub fn depth_preview_rgb(depth: &[f32], w: usize, h: usize) -> Vec<u8> {
 /// Writes the colour-mapped preview of a depth map (metres, row-major `w × h`,
 /// 0 = no value) as an RGB PNG, atomically. See [`depth_preview_rgb`].
 pub fn write_depth_preview(path: &Path, depth: &[f32], w: usize, h: usize) -> anyhow::Result<()> {
-    anyhow::ensure!(
-        depth.len() == w * h,
-        "{} depth values for a {w}×{h} image",
-        depth.len()
-    );
+    anyhow::ensure!(depth.len() == w * h, "{} depth values for a {w}×{h} image", depth.len());
     write_rgb_png(path, depth_preview_rgb(depth, w, h), w as u32, h as u32)
 }
 
@@ -298,9 +228,7 @@ mod tests {
     #[test]
     fn trajectory_and_error_plots_are_written() {
         let dir = tempfile::tempdir().unwrap();
-        let gt: Vec<(f64, f64)> = (0..200)
-            .map(|i| ((i as f64 * 0.05).sin() * 50.0, i as f64))
-            .collect();
+        let gt: Vec<(f64, f64)> = (0..200).map(|i| ((i as f64 * 0.05).sin() * 50.0, i as f64)).collect();
         let est: Vec<(f64, f64)> = gt.iter().map(|&(x, z)| (x * 1.1, z * 0.95)).collect();
         let p = dir.path().join("t.png");
         plot_trajectory(&p, &gt, &est, "test").unwrap();
@@ -313,17 +241,9 @@ mod tests {
             r_err_deg_per_100m: t.map(|v| v / 10.0),
         };
         let e = dir.path().join("e.png");
-        plot_segment_errors(
-            &e,
-            &[l(100.0, Some(2.0)), l(200.0, Some(1.5)), l(300.0, None)],
-        )
-        .unwrap();
+        plot_segment_errors(&e, &[l(100.0, Some(2.0)), l(200.0, Some(1.5)), l(300.0, None)]).unwrap();
         assert_eq!(png_size(&e), (1200, 500));
-        assert_eq!(
-            std::fs::read_dir(dir.path()).unwrap().count(),
-            2,
-            "temporary file left"
-        );
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2, "temporary file left");
     }
 
     #[test]
@@ -335,9 +255,7 @@ mod tests {
             if text {
                 return Err("pretend the font is missing".into());
             }
-            let mut chart = ChartBuilder::on(root)
-                .margin(5)
-                .build_cartesian_2d(0.0..1.0, 0.0..1.0)?;
+            let mut chart = ChartBuilder::on(root).margin(5).build_cartesian_2d(0.0..1.0, 0.0..1.0)?;
             chart.draw_series(LineSeries::new([(0.0, 0.0), (1.0, 1.0)], &RED))?;
             Ok(())
         })

@@ -39,43 +39,25 @@ pub struct Trajectory {
 impl Trajectory {
     /// Poses of frames `0..poses.len()`.
     pub fn from_poses(poses: Vec<Pose>) -> Self {
-        Trajectory {
-            frames: (0..poses.len()).collect(),
-            poses,
-            timestamps: None,
-        }
+        Trajectory { frames: (0..poses.len()).collect(), poses, timestamps: None }
     }
 
     /// Poses of the given frames, sorted by frame here. Fails on a repeated
     /// frame, a length mismatch or a non-finite entry.
     pub fn new(frames: Vec<usize>, poses: Vec<Pose>) -> Result<Self, EvalError> {
         if frames.len() != poses.len() {
-            return Err(EvalError::Invalid(format!(
-                "{} frame indices for {} poses",
-                frames.len(),
-                poses.len()
-            )));
+            return Err(EvalError::Invalid(format!("{} frame indices for {} poses", frames.len(), poses.len())));
         }
         if let Some(f) = poses.iter().position(|p| p.iter().any(|v| !v.is_finite())) {
-            return Err(EvalError::Invalid(format!(
-                "pose of frame {} is not finite",
-                frames[f]
-            )));
+            return Err(EvalError::Invalid(format!("pose of frame {} is not finite", frames[f])));
         }
         let mut pairs: Vec<(usize, Pose)> = frames.into_iter().zip(poses).collect();
         pairs.sort_by_key(|p| p.0);
         if let Some(w) = pairs.windows(2).find(|w| w[0].0 == w[1].0) {
-            return Err(EvalError::Invalid(format!(
-                "frame {} appears twice",
-                w[0].0
-            )));
+            return Err(EvalError::Invalid(format!("frame {} appears twice", w[0].0)));
         }
         let (frames, poses) = pairs.into_iter().unzip();
-        Ok(Trajectory {
-            frames,
-            poses,
-            timestamps: None,
-        })
+        Ok(Trajectory { frames, poses, timestamps: None })
     }
 
     /// Number of poses.
@@ -120,10 +102,7 @@ impl Trajectory {
 
     /// Camera centres in world coordinates (metres), in frame order.
     pub fn positions(&self) -> Vec<Vector3<f64>> {
-        self.poses
-            .iter()
-            .map(|p| p.fixed_view::<3, 1>(0, 3).into_owned())
-            .collect()
+        self.poses.iter().map(|p| p.fixed_view::<3, 1>(0, 3).into_owned()).collect()
     }
 
     /// True when the frames are exactly `0..len()`.
@@ -156,19 +135,10 @@ fn numeric_lines(text: &str) -> Result<Vec<(usize, Vec<f64>)>, ParseError> {
             continue;
         }
         let mut nums = Vec::with_capacity(13);
-        for tok in line
-            .split(|c: char| c.is_whitespace() || c == ',')
-            .filter(|t| !t.is_empty())
-        {
-            let v: f64 = tok.parse().map_err(|_| ParseError {
-                line: i + 1,
-                msg: format!("'{tok}' is not a number"),
-            })?;
+        for tok in line.split(|c: char| c.is_whitespace() || c == ',').filter(|t| !t.is_empty()) {
+            let v: f64 = tok.parse().map_err(|_| ParseError { line: i + 1, msg: format!("'{tok}' is not a number") })?;
             if !v.is_finite() {
-                return Err(ParseError {
-                    line: i + 1,
-                    msg: format!("'{tok}' is not finite"),
-                });
+                return Err(ParseError { line: i + 1, msg: format!("'{tok}' is not finite") });
             }
             nums.push(v);
         }
@@ -201,15 +171,8 @@ pub fn parse_kitti(text: &str) -> Result<Trajectory, ParseError> {
             12 => false,
             13 => true,
             n => {
-                let hint = if n == 8 {
-                    " (a TUM line? use --format tum)"
-                } else {
-                    ""
-                };
-                return Err(ParseError {
-                    line,
-                    msg: format!("expected 12 or 13 numbers, found {n}{hint}"),
-                });
+                let hint = if n == 8 { " (a TUM line? use --format tum)" } else { "" };
+                return Err(ParseError { line, msg: format!("expected 12 or 13 numbers, found {n}{hint}") });
             }
         };
         match with_index {
@@ -229,20 +192,14 @@ pub fn parse_kitti(text: &str) -> Result<Trajectory, ParseError> {
         let frame = if idx {
             let f = nums[0];
             if f < 0.0 || f.fract() != 0.0 || f > 1e15 {
-                return Err(ParseError {
-                    line,
-                    msg: format!("frame index {f} is not a non-negative integer"),
-                });
+                return Err(ParseError { line, msg: format!("frame index {f} is not a non-negative integer") });
             }
             f as usize
         } else {
             k
         };
         if let Some(prev) = first_line_of.insert(frame, line) {
-            return Err(ParseError {
-                line,
-                msg: format!("frame {frame} appears twice (first on line {prev})"),
-            });
+            return Err(ParseError { line, msg: format!("frame {frame} appears twice (first on line {prev})") });
         }
         frames.push(frame);
         poses.push(pose_from_12(&nums[usize::from(idx)..]));
@@ -259,34 +216,21 @@ pub fn parse_tum(text: &str) -> Result<Trajectory, ParseError> {
     for (line, v) in &lines {
         let line = *line;
         if v.len() != 8 {
-            return Err(ParseError {
-                line,
-                msg: format!(
-                    "expected 8 numbers (t tx ty tz qx qy qz qw), found {}",
-                    v.len()
-                ),
-            });
+            return Err(ParseError { line, msg: format!("expected 8 numbers (t tx ty tz qx qy qz qw), found {}", v.len()) });
         }
         if let Some(&last) = stamps.last() {
             if v[0] <= last {
-                return Err(ParseError {
-                    line,
-                    msg: format!("timestamp {} does not increase (previous {last})", v[0]),
-                });
+                return Err(ParseError { line, msg: format!("timestamp {} does not increase (previous {last})", v[0]) });
             }
         }
         let q = Quaternion::new(v[7], v[4], v[5], v[6]);
         if q.norm() < 1e-9 {
-            return Err(ParseError {
-                line,
-                msg: "quaternion has zero length".into(),
-            });
+            return Err(ParseError { line, msg: "quaternion has zero length".into() });
         }
         let r = UnitQuaternion::from_quaternion(q).to_rotation_matrix();
         let mut p = Pose::identity();
         p.fixed_view_mut::<3, 3>(0, 0).copy_from(r.matrix());
-        p.fixed_view_mut::<3, 1>(0, 3)
-            .copy_from(&Vector3::new(v[1], v[2], v[3]));
+        p.fixed_view_mut::<3, 1>(0, 3).copy_from(&Vector3::new(v[1], v[2], v[3]));
         poses.push(p);
         stamps.push(v[0]);
     }
@@ -312,15 +256,9 @@ pub fn read_tum(path: &Path) -> Result<Trajectory, EvalError> {
 
 /// Gives every pose of `est` the frame index of the `gt` pose nearest in time,
 /// which must be within `max_dt_s` seconds; both must carry timestamps.
-pub fn associate_by_timestamp(
-    gt: &Trajectory,
-    est: &Trajectory,
-    max_dt_s: f64,
-) -> Result<Trajectory, EvalError> {
+pub fn associate_by_timestamp(gt: &Trajectory, est: &Trajectory, max_dt_s: f64) -> Result<Trajectory, EvalError> {
     let (Some(tg), Some(te)) = (gt.timestamps(), est.timestamps()) else {
-        return Err(EvalError::Invalid(
-            "timestamp association needs two TUM trajectories".into(),
-        ));
+        return Err(EvalError::Invalid("timestamp association needs two TUM trajectories".into()));
     };
     let mut frames = Vec::with_capacity(te.len());
     for (k, &t) in te.iter().enumerate() {
@@ -374,29 +312,17 @@ pub fn to_kitti_string(traj: &Trajectory, with_index: bool) -> String {
 /// Writes a KITTI pose file atomically: 12 numbers a line when the frames are
 /// `0..n`, else 13 with the frame index first.
 pub fn write_kitti(path: &Path, traj: &Trajectory) -> anyhow::Result<()> {
-    write_atomic(
-        path,
-        to_kitti_string(traj, !traj.is_dense_from_zero()).as_bytes(),
-    )
+    write_atomic(path, to_kitti_string(traj, !traj.is_dense_from_zero()).as_bytes())
 }
 
 /// TUM text, one line per pose with the given timestamps (seconds).
 pub fn to_tum_string(traj: &Trajectory, timestamps: &[f64]) -> anyhow::Result<String> {
-    anyhow::ensure!(
-        timestamps.len() == traj.len(),
-        "{} timestamps for {} poses",
-        timestamps.len(),
-        traj.len()
-    );
+    anyhow::ensure!(timestamps.len() == traj.len(), "{} timestamps for {} poses", timestamps.len(), traj.len());
     let mut s = String::with_capacity(traj.len() * 120);
     for (t, p) in timestamps.iter().zip(traj.poses()) {
         let m: Matrix3<f64> = p.fixed_view::<3, 3>(0, 0).into_owned();
         let q = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&m));
-        let q = if q.w < 0.0 {
-            -q.into_inner()
-        } else {
-            q.into_inner()
-        };
+        let q = if q.w < 0.0 { -q.into_inner() } else { q.into_inner() };
         let _ = write!(s, "{t:.6}");
         for v in [p[(0, 3)], p[(1, 3)], p[(2, 3)], q.i, q.j, q.k, q.w] {
             s.push(' ');
@@ -470,9 +396,7 @@ mod tests {
         let est = parse_tum("0.101 5 0 0 0 0 0 1\n0.199 6 0 0 0 0 0 1\n").unwrap();
         let a = associate_by_timestamp(&gt, &est, 0.02).unwrap();
         assert_eq!(a.frames(), &[1, 2]);
-        assert!(
-            associate_by_timestamp(&gt, &parse_tum("0.5 0 0 0 0 0 0 1").unwrap(), 0.02).is_err()
-        );
+        assert!(associate_by_timestamp(&gt, &parse_tum("0.5 0 0 0 0 0 0 1").unwrap(), 0.02).is_err());
         assert!(parse_tum("0.1 0 0 0 0 0 0 1\n0.1 0 0 0 0 0 0 1\n").is_err());
     }
 }

@@ -11,7 +11,7 @@ use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
 use dpvo_core::NetSpec;
 
-use super::{layer_name, normalise, upsample2x, Act, Conv, ConvBn, DeModule, ExportLayer, ExportKind, Init};
+use super::{layer_name, normalise, upsample2x, Act, Conv, ConvBn, DeModule, ExportKind, ExportLayer, Init};
 
 /// A ResNet basic block: conv1 (3×3/s) → conv2 (3×3) + shortcut → ReLU; the
 /// shortcut is a 1×1/s conv (`down`) when the shape changes.
@@ -101,14 +101,7 @@ impl DepthNet {
             up.push(UpBlock { conv0, conv1, de });
             c = dec[i];
         }
-        DepthNet {
-            stem,
-            blocks,
-            enc_de,
-            up,
-            disp: Conv::new(c, 1, 3, 1, Some(0.0), Init::Normal(0.01), device),
-            spec: *spec,
-        }
+        DepthNet { stem, blocks, enc_de, up, disp: Conv::new(c, 1, 3, 1, Some(0.0), Init::Normal(0.01), device), spec: *spec }
     }
 
     /// Depth `[B, 1, H, W]` (network units) of normalised input `[B, 3, H, W]`.

@@ -91,12 +91,7 @@ impl Conv {
         };
         let weight = Tensor::<4>::random([cout, cin, k, k], Distribution::Normal(0.0, std), device);
         let bias = bias.map(|b| Param::from_tensor(Tensor::<1>::full([cout], b, device)));
-        Conv {
-            weight: Param::from_tensor(weight),
-            bias,
-            k,
-            stride,
-        }
+        Conv { weight: Param::from_tensor(weight), bias, k, stride }
     }
 
     /// `[B, cin, H, W] → [B, cout, ceil(H/s), ceil(W/s)]`.
@@ -122,11 +117,7 @@ pub struct ConvBn {
 impl ConvBn {
     /// A conv-BN-activation layer.
     pub fn new(cin: usize, cout: usize, k: usize, stride: usize, act: Act, device: &Device) -> ConvBn {
-        ConvBn {
-            conv: Conv::new(cin, cout, k, stride, None, Init::Kaiming, device),
-            bn: BatchNormConfig::new(cout).init(device),
-            act,
-        }
+        ConvBn { conv: Conv::new(cin, cout, k, stride, None, Init::Kaiming, device), bn: BatchNormConfig::new(cout).init(device), act }
     }
 
     /// Conv and batch norm, without the activation (residual blocks add first).
@@ -236,10 +227,7 @@ impl DeModule {
 pub fn upsample2x(x: Tensor<4>, mode: UpsampleMode) -> Tensor<4> {
     let [b, c, h, w] = x.dims();
     match mode {
-        UpsampleMode::Nearest => x
-            .reshape([b, c, h, 1, w, 1])
-            .expand([b, c, h, 2, w, 2])
-            .reshape([b, c, 2 * h, 2 * w]),
+        UpsampleMode::Nearest => x.reshape([b, c, h, 1, w, 1]).expand([b, c, h, 2, w, 2]).reshape([b, c, 2 * h, 2 * w]),
         UpsampleMode::Bilinear => {
             let mut opts = InterpolateOptions::new(InterpolateMode::Bilinear);
             opts.align_corners = false;
@@ -251,13 +239,7 @@ pub fn upsample2x(x: Tensor<4>, mode: UpsampleMode) -> Tensor<4> {
 
 /// The name the core prints for a layer (`LayerName` Display).
 pub fn layer_name(base: &'static str, i: Option<u8>, j: Option<u8>, leaf: &'static str) -> String {
-    LayerName {
-        base,
-        i: i.unwrap_or(u8::MAX),
-        j: j.unwrap_or(u8::MAX),
-        leaf,
-    }
-    .to_string()
+    LayerName { base, i: i.unwrap_or(u8::MAX), j: j.unwrap_or(u8::MAX), leaf }.to_string()
 }
 
 /// Batch-norm parameters of a layer (running statistics, as export folds them).
@@ -278,13 +260,7 @@ pub struct BnParams {
 impl BnParams {
     /// The parameters of `bn`.
     pub fn of(bn: &BatchNorm) -> BnParams {
-        BnParams {
-            gamma: bn.gamma.val(),
-            beta: bn.beta.val(),
-            mean: bn.running_mean.value(),
-            var: bn.running_var.value(),
-            eps: bn.epsilon,
-        }
+        BnParams { gamma: bn.gamma.val(), beta: bn.beta.val(), mean: bn.running_mean.value(), var: bn.running_var.value(), eps: bn.epsilon }
     }
 }
 
@@ -361,12 +337,7 @@ impl ExportLayer {
             ExportKind::Conv => vec![o, i, kh, kw],
             ExportKind::Linear => vec![o, i],
         };
-        FoldedLayer {
-            name: self.name.clone(),
-            weight_dims,
-            weight: w,
-            bias: b,
-        }
+        FoldedLayer { name: self.name.clone(), weight_dims, weight: w, bias: b }
     }
 }
 
@@ -388,16 +359,8 @@ pub fn folded_tensors(layers: &[ExportLayer]) -> Vec<FoldedTensor> {
     for l in layers {
         let f = l.fold();
         let cout = f.bias.len();
-        out.push(FoldedTensor {
-            name: format!("{}.weight", f.name),
-            dims: f.weight_dims,
-            data: f.weight,
-        });
-        out.push(FoldedTensor {
-            name: format!("{}.bias", f.name),
-            dims: vec![cout],
-            data: f.bias,
-        });
+        out.push(FoldedTensor { name: format!("{}.weight", f.name), dims: f.weight_dims, data: f.weight });
+        out.push(FoldedTensor { name: format!("{}.bias", f.name), dims: vec![cout], data: f.bias });
     }
     out
 }

@@ -209,12 +209,7 @@ impl PoseNet {
             delta = Some(f.clone().narrow(1, 0, 6));
             mask_logits = Some(f.narrow(1, 6, 2));
         }
-        PoseOutput {
-            rotation,
-            translation,
-            delta,
-            mask_logits,
-        }
+        PoseOutput { rotation, translation, delta, mask_logits }
     }
 
     /// Runs on three image batches in `[0, 1]` (`[B, 3, H, W]` each), stacked
@@ -227,12 +222,7 @@ impl PoseNet {
     /// Every layer in `Program::build(spec, Net::Pose)` order, with the core's
     /// names; the learned scales are the head's and field's `out_scale`.
     pub fn export_layers(&self) -> Vec<ExportLayer> {
-        let mut out: Vec<ExportLayer> = self
-            .enc
-            .iter()
-            .zip(ENC.iter())
-            .map(|(l, &(name, _, _))| l.export(name.to_string()))
-            .collect();
+        let mut out: Vec<ExportLayer> = self.enc.iter().zip(ENC.iter()).map(|(l, &(name, _, _))| l.export(name.to_string())).collect();
         let plain = |conv: &Conv, name: &'static str, scale: Tensor<1>| ExportLayer {
             name: layer_name(name, None, None, ""),
             kind: ExportKind::Conv,

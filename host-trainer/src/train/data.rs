@@ -87,21 +87,19 @@ pub struct SnippetSet {
 
 impl SnippetSet {
     /// The snippets of `sequences` with frame distance `stride`.
-    pub fn new(sequences: Vec<LoadedSequence>, stride: usize, size: (usize, usize), seed: u64, flip_prob: f64, brightness: f64) -> SnippetSet {
+    pub fn new(
+        sequences: Vec<LoadedSequence>,
+        stride: usize,
+        size: (usize, usize),
+        seed: u64,
+        flip_prob: f64,
+        brightness: f64,
+    ) -> SnippetSet {
         let mut snippets = Vec::new();
         for (k, s) in sequences.iter().enumerate() {
             snippets.extend(s.seq.snippets(stride).into_iter().map(|t| (k, t)));
         }
-        SnippetSet {
-            sequences,
-            snippets,
-            width: size.0,
-            height: size.1,
-            seed,
-            flip_prob,
-            brightness,
-            cached_epoch: None,
-        }
+        SnippetSet { sequences, snippets, width: size.0, height: size.1, seed, flip_prob, brightness, cached_epoch: None }
     }
 
     /// Number of snippets.

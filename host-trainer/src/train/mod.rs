@@ -198,7 +198,8 @@ impl Trainer {
         let ckpt = run.join("checkpoint.bin");
         let config = if resume {
             let p = run.join("config.json");
-            let text = fs::read_to_string(&p).map_err(|e| CliError::input(&p, format!("cannot read the run's config ({e}); is this a run directory?")))?;
+            let text = fs::read_to_string(&p)
+                .map_err(|e| CliError::input(&p, format!("cannot read the run's config ({e}); is this a run directory?")))?;
             serde_json::from_str::<TrainConfig>(&text).map_err(|e| CliError::input(&p, e))?
         } else {
             if ckpt.exists() {
@@ -231,15 +232,8 @@ impl Trainer {
             ));
         }
         device.seed(config.seed);
-        let mut nets = Nets {
-            depth: DepthNet::new(&spec, &device),
-            pose: PoseNet::new(&spec, &device),
-        };
-        let mut optim = AdamConfig::new()
-            .with_beta_1(config.beta1)
-            .with_beta_2(config.beta2)
-            .with_epsilon(config.adam_eps)
-            .init();
+        let mut nets = Nets { depth: DepthNet::new(&spec, &device), pose: PoseNet::new(&spec, &device) };
+        let mut optim = AdamConfig::new().with_beta_1(config.beta1).with_beta_2(config.beta2).with_epsilon(config.adam_eps).init();
         let mut step = 0;
         fs::create_dir_all(run).map_err(|e| CliError::input(run, format!("cannot create the run directory: {e}")))?;
         if resume {
@@ -317,10 +311,7 @@ impl Trainer {
         }
         let model = self.nets.clone().into_record().into_bytes().map_err(internal)?;
         let opt = self.optim.into_bytes().map_err(internal)?;
-        let state = CkptState {
-            step: self.step,
-            seed: self.config.seed,
-        };
+        let state = CkptState { step: self.step, seed: self.config.seed };
         let json = serde_json::to_vec(&state).map_err(internal)?;
         let mut out = Vec::with_capacity(64 + json.len() + model.len() + opt.len());
         out.extend_from_slice(CKPT_MAGIC);
@@ -340,7 +331,8 @@ impl Trainer {
         }
         let eval = self.nets.valid();
         let device = self.device.clone().without_autodiff();
-        let ms: Vec<ValMetrics> = self.val.iter().map(|(n, s)| validate_sequence(&eval, s, n, self.config.val_depth_frames, &device)).collect();
+        let ms: Vec<ValMetrics> =
+            self.val.iter().map(|(n, s)| validate_sequence(&eval, s, n, self.config.val_depth_frames, &device)).collect();
         let path = self.run.join("val.csv");
         let new = !path.exists();
         let mut f = fs::OpenOptions::new().create(true).append(true).open(&path).with_context(|| format!("opening {}", path.display()))?;
@@ -369,11 +361,7 @@ impl Trainer {
         }
         let start_step = self.step;
         let started = Instant::now();
-        let bar = if progress {
-            ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr())
-        } else {
-            ProgressBar::hidden()
-        };
+        let bar = if progress { ProgressBar::with_draw_target(None, ProgressDrawTarget::stderr()) } else { ProgressBar::hidden() };
         match stop {
             StopRule::Steps(n) => {
                 bar.set_length(n.saturating_sub(start_step));
@@ -484,10 +472,7 @@ impl Trainer {
                         .filter(|c| c.len() > k + 2 && c[1] == seq)
                         .map(|c| (c[0].parse().unwrap_or(f64::NAN), c[k + 2].parse().unwrap_or(f64::NAN)))
                         .collect();
-                    curves.push(plot::Curve {
-                        name: format!("{n} ({seq})"),
-                        points,
-                    });
+                    curves.push(plot::Curve { name: format!("{n} ({seq})"), points });
                 }
             }
             if !curves.is_empty() {
@@ -552,17 +537,15 @@ pub fn load_run(run: &Path, device: &Device) -> CliResult<(TrainConfig, Nets)> {
     let bytes = fs::read(&ckpt).map_err(|e| CliError::input(&ckpt, format!("cannot read: {e}")))?;
     let (_, model, _) = parse_checkpoint(&bytes).map_err(|e| CliError::input(&ckpt, e))?;
     let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(model)).map_err(|e| CliError::input(&ckpt, e))?;
-    let nets = Nets {
-        depth: DepthNet::new(&spec, device),
-        pose: PoseNet::new(&spec, device),
-    };
+    let nets = Nets { depth: DepthNet::new(&spec, device), pose: PoseNet::new(&spec, device) };
     let nets = nets.try_load_record(record).map_err(|e| CliError::input(&ckpt, e))?;
     Ok((config, nets))
 }
 
 /// `dpvo train`.
 pub fn run(args: &TrainArgs) -> CliResult {
-    let preset = Preset::from_name(&args.preset).ok_or_else(|| CliError::usage(format!("--preset {:?}: expected paper, edge or tiny", args.preset)))?;
+    let preset = Preset::from_name(&args.preset)
+        .ok_or_else(|| CliError::usage(format!("--preset {:?}: expected paper, edge or tiny", args.preset)))?;
     let spec = NetSpec::preset(preset);
     if !args.data.is_dir() {
         return Err(CliError::input(&args.data, "no such dataset directory"));

@@ -100,7 +100,16 @@ struct Direction {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn direction(ref_img: &Tensor<4>, ref_depth: &Tensor<4>, src_img: &Tensor<4>, src_depth: &Tensor<4>, rot: Tensor<3>, trans: Tensor<4>, cam: &BatchCamera, cfg: &LossConfig) -> Direction {
+fn direction(
+    ref_img: &Tensor<4>,
+    ref_depth: &Tensor<4>,
+    src_img: &Tensor<4>,
+    src_depth: &Tensor<4>,
+    rot: Tensor<3>,
+    trans: Tensor<4>,
+    cam: &BatchCamera,
+    cfg: &LossConfig,
+) -> Direction {
     let src = Tensor::cat(vec![src_img.clone(), src_depth.clone()], 1);
     let w = inverse_warp(src, ref_depth.clone(), rot, trans, cam);
     let img = w.sampled.clone().narrow(1, 0, 3);
@@ -114,13 +123,7 @@ fn direction(ref_img: &Tensor<4>, ref_depth: &Tensor<4>, src_img: &Tensor<4>, sr
     if cfg.weight_photo_by_geometry {
         pe = pe * (-diff.clone() + 1.0);
     }
-    Direction {
-        photo: masked_mean(pe, mask.clone()),
-        geo: masked_mean(diff, w.in_view),
-        kept: mask.clone().mean(),
-        grid: w.grid,
-        mask,
-    }
+    Direction { photo: masked_mean(pe, mask.clone()), geo: masked_mean(diff, w.in_view), kept: mask.clone().mean(), grid: w.grid, mask }
 }
 
 /// All loss terms of `batch` under `cfg`.
@@ -152,10 +155,8 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
         (direction(i_t, &d_t, i_p, &d_p, so3_exp(r_tp.clone()), t_tp.clone(), cam, cfg), r_tp, t_tp, r_pt.clone(), t_pt.clone()),
         (direction(i_t, &d_t, i_n, &d_n, so3_exp(r_tn.clone()), t_tn.clone(), cam, cfg), r_tn, t_tn, r_nt.clone(), t_nt.clone()),
     ];
-    let back = [
-        direction(i_p, &d_p, i_t, &d_t, so3_exp(r_pt), t_pt, cam, cfg),
-        direction(i_n, &d_n, i_t, &d_t, so3_exp(r_nt), t_nt, cam, cfg),
-    ];
+    let back =
+        [direction(i_p, &d_p, i_t, &d_t, so3_exp(r_pt), t_pt, cam, cfg), direction(i_n, &d_n, i_t, &d_t, so3_exp(r_nt), t_nt, cam, cfg)];
     let mut photo = back[0].photo.clone() + back[1].photo.clone();
     let mut geo = back[0].geo.clone() + back[1].geo.clone();
     let mut kept = back[0].kept.clone() + back[1].kept.clone();

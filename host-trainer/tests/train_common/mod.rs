@@ -21,14 +21,6 @@ pub fn small_spec() -> NetSpec {
 
 /// Writes a synthetic sequence of `frames` 64×32 frames as `root/sequences/name`.
 pub fn synth(root: &Path, name: &str, scene: SceneKind, frames: usize, seed: u64) {
-    let cfg = SynthConfig {
-        scene,
-        frames,
-        seed,
-        width: 64,
-        height: 32,
-        movers: 0,
-        abrupt: false,
-    };
+    let cfg = SynthConfig { scene, frames, seed, width: 64, height: 32, movers: 0, abrupt: false };
     write_sequence(&cfg, root, name, false).expect("synthetic sequence");
 }

@@ -18,64 +18,30 @@ fn kitti(rel: &str) -> Trajectory {
 }
 
 fn opts(align: AlignMode) -> OdometryOptions {
-    OdometryOptions {
-        align,
-        ..OdometryOptions::default()
-    }
+    OdometryOptions { align, ..OdometryOptions::default() }
 }
 
 /// `(file, t_err %, r_err °/100m, ATE m, RPE m, RPE °)` printed by the tool for `--align 7dof`.
 const GOLDEN: [(&str, &str, [&str; 5]); 4] = [
-    (
-        "example_0/09.txt",
-        "gt_poses/09.txt",
-        ["2.884", "0.249", "8.387", "0.343", "0.063"],
-    ),
-    (
-        "example_0/10.txt",
-        "gt_poses/10.txt",
-        ["3.298", "0.305", "6.630", "0.047", "0.066"],
-    ),
-    (
-        "example_1/09.txt",
-        "gt_poses/09.txt",
-        ["2.528", "0.288", "10.729", "0.054", "0.037"],
-    ),
-    (
-        "example_1/10.txt",
-        "gt_poses/10.txt",
-        ["2.221", "0.369", "3.356", "0.047", "0.043"],
-    ),
+    ("example_0/09.txt", "gt_poses/09.txt", ["2.884", "0.249", "8.387", "0.343", "0.063"]),
+    ("example_0/10.txt", "gt_poses/10.txt", ["3.298", "0.305", "6.630", "0.047", "0.066"]),
+    ("example_1/09.txt", "gt_poses/09.txt", ["2.528", "0.288", "10.729", "0.054", "0.037"]),
+    ("example_1/10.txt", "gt_poses/10.txt", ["2.221", "0.369", "3.356", "0.047", "0.043"]),
 ];
 
 #[test]
 fn golden_kitti_odom_eval_7dof() {
     for (est, gt, want) in GOLDEN {
         let r = evaluate_odometry(&kitti(gt), &kitti(est), &opts(AlignMode::SevenDof)).unwrap();
-        let got = [
-            r.t_err_pct,
-            r.r_err_deg_per_100m,
-            r.ate_rmse_m,
-            r.rpe_trans_m,
-            r.rpe_rot_deg,
-        ]
-        .map(|v| format!("{v:.3}"));
+        let got = [r.t_err_pct, r.r_err_deg_per_100m, r.ate_rmse_m, r.rpe_trans_m, r.rpe_rot_deg].map(|v| format!("{v:.3}"));
         assert_eq!(got, want, "{est}: {r:?}");
-        assert_eq!(
-            r.segments,
-            r.per_length.iter().map(|l| l.segments).sum::<usize>()
-        );
+        assert_eq!(r.segments, r.per_length.iter().map(|l| l.segments).sum::<usize>());
     }
 }
 
 #[test]
 fn golden_estimate_covers_the_listed_frames() {
-    let r = evaluate_odometry(
-        &kitti("gt_poses/09.txt"),
-        &kitti("example_0/09.txt"),
-        &opts(AlignMode::SevenDof),
-    )
-    .unwrap();
+    let r = evaluate_odometry(&kitti("gt_poses/09.txt"), &kitti("example_0/09.txt"), &opts(AlignMode::SevenDof)).unwrap();
     assert_eq!(r.frame_range, (2, 1590));
     assert_eq!(r.poses_matched, 1589);
     assert_eq!(r.rpe_pairs, 1588);
@@ -89,8 +55,7 @@ fn drive(n: usize) -> Trajectory {
         .map(|i| {
             let f = i as f64;
             yaw += 0.02 * (0.05 * f).sin();
-            let r =
-                Rotation3::from_euler_angles(0.01 * (0.3 * f).sin(), yaw, 0.005 * (0.2 * f).cos());
+            let r = Rotation3::from_euler_angles(0.01 * (0.3 * f).sin(), yaw, 0.005 * (0.2 * f).cos());
             c += r * Vector3::new(0.0, 0.01 * (0.1 * f).sin(), 1.0);
             let mut p = Pose::identity();
             p.fixed_view_mut::<3, 3>(0, 0).copy_from(r.matrix());
@@ -102,11 +67,7 @@ fn drive(n: usize) -> Trajectory {
 }
 
 fn short_opts(align: AlignMode) -> OdometryOptions {
-    OdometryOptions {
-        align,
-        lengths_m: vec![10.0, 20.0, 40.0],
-        step_frames: 5,
-    }
+    OdometryOptions { align, lengths_m: vec![10.0, 20.0, 40.0], step_frames: 5 }
 }
 
 /// All five figures zero: within `tol` for t_err, ATE and RPE translation, and
@@ -136,13 +97,7 @@ fn scaled(t: &Trajectory, s: f64) -> Trajectory {
 #[test]
 fn estimate_equal_to_ground_truth_scores_zero_in_every_mode() {
     let gt = kitti("gt_poses/09.txt");
-    for mode in [
-        AlignMode::None,
-        AlignMode::Scale,
-        AlignMode::Scale7Dof,
-        AlignMode::SevenDof,
-        AlignMode::SixDof,
-    ] {
+    for mode in [AlignMode::None, AlignMode::Scale, AlignMode::Scale7Dof, AlignMode::SevenDof, AlignMode::SixDof] {
         let r = evaluate_odometry(&gt, &gt, &opts(mode)).unwrap();
         assert_zero(&r, 1e-6);
         assert!(r.segments > 500, "{}", r.segments);
@@ -166,10 +121,8 @@ fn scaled_copy_scores_zero_under_7dof_and_scale() {
 fn rigidly_moved_copy_scores_zero_under_6dof_and_7dof() {
     let gt = kitti("gt_poses/09.txt");
     let mut m = Pose::identity();
-    m.fixed_view_mut::<3, 3>(0, 0)
-        .copy_from(Rotation3::from_euler_angles(0.4, -2.0, 1.0).matrix());
-    m.fixed_view_mut::<3, 1>(0, 3)
-        .copy_from(&Vector3::new(120.0, -4.0, 33.0));
+    m.fixed_view_mut::<3, 3>(0, 0).copy_from(Rotation3::from_euler_angles(0.4, -2.0, 1.0).matrix());
+    m.fixed_view_mut::<3, 1>(0, 3).copy_from(&Vector3::new(120.0, -4.0, 33.0));
     let est = map_poses(&gt, |p| m * p);
     for mode in [AlignMode::SixDof, AlignMode::SevenDof] {
         let r = evaluate_odometry(&gt, &est, &opts(mode)).unwrap();
@@ -199,10 +152,7 @@ fn late_start_and_early_stop_are_evaluated_on_the_overlap() {
     let r = evaluate_odometry(&gt, &scaled(&est, 0.5), &short_opts(AlignMode::SevenDof)).unwrap();
     assert_zero(&r, 1e-6);
     assert_eq!(r.frame_range, (40, 249));
-    assert!(r
-        .segment_errors
-        .iter()
-        .all(|s| s.first_frame >= 40 && s.last_frame <= 249));
+    assert!(r.segment_errors.iter().all(|s| s.first_frame >= 40 && s.last_frame <= 249));
 }
 
 #[test]
@@ -210,29 +160,14 @@ fn bad_inputs_are_reported() {
     let gt = drive(100);
     let too_many = drive(101);
     let e = evaluate_odometry(&gt, &too_many, &short_opts(AlignMode::SevenDof)).unwrap_err();
-    assert!(
-        e.to_string().contains("101 estimated poses but only 100"),
-        "{e}"
-    );
+    assert!(e.to_string().contains("101 estimated poses but only 100"), "{e}");
     let stray = Trajectory::new(vec![0, 500], vec![Pose::identity(); 2]).unwrap();
     let e = evaluate_odometry(&gt, &stray, &short_opts(AlignMode::SevenDof)).unwrap_err();
-    assert!(
-        e.to_string().contains("frame 500 has no ground truth"),
-        "{e}"
-    );
-    let o = OdometryOptions {
-        lengths_m: vec![150.0, 400.0],
-        ..short_opts(AlignMode::SevenDof)
-    };
+    assert!(e.to_string().contains("frame 500 has no ground truth"), "{e}");
+    let o = OdometryOptions { lengths_m: vec![150.0, 400.0], ..short_opts(AlignMode::SevenDof) };
     let e = evaluate_odometry(&gt, &gt, &o).unwrap_err().to_string();
-    assert!(
-        e.contains("[150, 400]") && e.contains("too long") && e.contains("99.0 m"),
-        "{e}"
-    );
-    let o = OdometryOptions {
-        step_frames: 0,
-        ..short_opts(AlignMode::None)
-    };
+    assert!(e.contains("[150, 400]") && e.contains("too long") && e.contains("99.0 m"), "{e}");
+    let o = OdometryOptions { step_frames: 0, ..short_opts(AlignMode::None) };
     assert!(evaluate_odometry(&gt, &gt, &o).is_err());
     let one = Trajectory::new(vec![3], vec![Pose::identity()]).unwrap();
     assert!(evaluate_odometry(&gt, &one, &short_opts(AlignMode::SevenDof)).is_err());
