@@ -86,20 +86,15 @@ fn run_op(op: &Op, plan: &Plan, w: &[&[f16]], arena: &mut [f16], set: KernelSet,
                 None => None,
             };
             let wi = weight as usize;
-            if par.parts() > 1 {
-                let (wt, b) = (w[wi], w[wi + 1]);
-                kernels::check_conv(&p, x0, x1, wt, b, r, y)?;
-                let plane = p.out_h as usize * p.out_w as usize;
-                par.run_channels(p.cout as usize, plane, y, &|part: &mut ConvPart<'_>| match set {
-                    KernelSet::Reference => kernels::conv2d_channels(&p, x0, x1, wt, b, r, part.channels.clone(), part.out),
-                    KernelSet::Optimized => kernels::conv2d_channels_optimized(&p, x0, x1, wt, b, r, part.channels.clone(), part.out),
-                });
-                return Ok(());
-            }
-            match set {
-                KernelSet::Reference => kernels::conv2d(&p, x0, x1, w[wi], w[wi + 1], r, y),
-                KernelSet::Optimized => kernels::conv2d_optimized(&p, x0, x1, w[wi], w[wi + 1], r, y),
-            }
+            let (wt, b) = (w[wi], w[wi + 1]);
+            kernels::check_conv(&p, x0, x1, wt, b, r, y)?;
+            // One mechanism for every split, serial included (one part).
+            let plane = p.out_h as usize * p.out_w as usize;
+            par.run_channels(p.cout as usize, plane, y, &|part: &mut ConvPart<'_>| match set {
+                KernelSet::Reference => kernels::conv2d_channels(&p, x0, x1, wt, b, r, part.channels.clone(), part.out),
+                KernelSet::Optimized => kernels::conv2d_channels_optimized(&p, x0, x1, wt, b, r, part.channels.clone(), part.out),
+            });
+            Ok(())
         }
         Op::Pool { p, src, out } => {
             let (s, y) = split(arena, plan.region(out))?;
