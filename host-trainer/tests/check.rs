@@ -9,13 +9,11 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
-use burn::tensor::Device;
 use dpvo_core::flash_writer::{image_len, write_image};
 use dpvo_core::Intrinsics;
 use dpvo_trainer::check::{check, CheckOptions};
 use dpvo_trainer::data::SceneKind;
 use dpvo_trainer::export::{export_run, ExportOptions};
-use dpvo_trainer::train::{StopRule, TrainConfig, Trainer};
 
 const FRAMES: usize = 6;
 
@@ -27,17 +25,6 @@ struct Fixture {
     dir: PathBuf,
 }
 
-fn train(root: &Path, run: &Path, seed: u64, lr: f64) {
-    let mut c = TrainConfig::new(&train_common::small_spec(), root.to_path_buf(), vec!["00".into()]);
-    c.batch = 2;
-    c.lr = lr;
-    c.checkpoint_every = 0;
-    c.val_every = 0;
-    c.seed = seed;
-    let mut t = Trainer::open(c, run, false, Device::flex().autodiff()).expect("open run");
-    t.run(StopRule::Steps(2), false, false).expect("train 2 steps");
-}
-
 fn fixture() -> &'static Fixture {
     static F: OnceLock<Fixture> = OnceLock::new();
     F.get_or_init(|| {
@@ -46,10 +33,10 @@ fn fixture() -> &'static Fixture {
         let root = dir.join("data");
         train_common::synth(&root, "00", SceneKind::Urban, FRAMES, 5);
         let (run, other) = (dir.join("run"), dir.join("other-run"));
-        train(&root, &run, 1, 2e-3);
+        train_common::train_two_steps(&root, &run, 1, 2e-3);
         // Other weights: another seed, and a large learning rate so that two
         // steps move the depth head well away from its near-constant start.
-        train(&root, &other, 2, 5e-2);
+        train_common::train_two_steps(&root, &other, 2, 5e-2);
         let (image, other_image) = (dir.join("model.dpvo"), dir.join("other.dpvo"));
         export_run(&run, &image, &ExportOptions::default()).expect("export");
         export_run(&other, &other_image, &ExportOptions::default()).expect("export other");

@@ -19,7 +19,7 @@ use dpvo_trainer::data::SceneKind;
 use dpvo_trainer::export::{export_run, parse_intrinsics, quantise, to_f16, ExportOptions};
 use dpvo_trainer::model::folded_tensors;
 use dpvo_trainer::train::data::frame_tensor;
-use dpvo_trainer::train::{load_run, StopRule, TrainConfig, Trainer};
+use dpvo_trainer::train::load_run;
 use nalgebra::{Rotation3, Vector3};
 
 const W: usize = 64;
@@ -41,14 +41,8 @@ fn fixture() -> &'static Fixture {
         let _ = std::fs::remove_dir_all(&dir);
         let root = dir.join("data");
         train_common::synth(&root, "00", SceneKind::Urban, FRAMES, 5);
-        let mut c = TrainConfig::new(&train_common::small_spec(), root.clone(), vec!["00".into()]);
-        c.batch = 2;
-        c.lr = 2e-3;
-        c.checkpoint_every = 0;
-        c.val_every = 0;
         let run = dir.join("run");
-        let mut t = Trainer::open(c, &run, false, Device::flex().autodiff()).expect("open run");
-        t.run(StopRule::Steps(2), false, false).expect("train 2 steps");
+        train_common::train_two_steps(&root, &run, 1, 2e-3);
         let out = dir.join("model.dpvo");
         let report = export_run(&run, &out, &ExportOptions::default()).expect("export");
         eprintln!("{}", report.text());

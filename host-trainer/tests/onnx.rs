@@ -18,7 +18,7 @@ use dpvo_trainer::data::SceneKind;
 use dpvo_trainer::model::{folded_tensors, DepthNet, PoseNet};
 use dpvo_trainer::onnx_export::{frame_chw, names, onnx_bytes, onnx_model, onnx_paths, TractNet, OPSET};
 use dpvo_trainer::train::data::frame_tensor;
-use dpvo_trainer::train::{load_run, StopRule, TrainConfig, Trainer};
+use dpvo_trainer::train::load_run;
 use prost::Message;
 use tract_onnx::pb::ModelProto;
 
@@ -46,14 +46,8 @@ fn fixture() -> &'static Fixture {
         let _ = std::fs::remove_dir_all(&dir);
         let root = dir.join("data");
         train_common::synth(&root, "00", SceneKind::Urban, FRAMES, 5);
-        let mut c = TrainConfig::new(&train_common::small_spec(), root.clone(), vec!["00".into()]);
-        c.batch = 2;
-        c.lr = 2e-3;
-        c.checkpoint_every = 0;
-        c.val_every = 0;
         let run = dir.join("run");
-        let mut t = Trainer::open(c, &run, false, Device::flex().autodiff()).expect("open run");
-        t.run(StopRule::Steps(2), false, false).expect("train 2 steps");
+        train_common::train_two_steps(&root, &run, 1, 2e-3);
         let out = dir.join("model.dpvo");
         let onnx = dir.join("model.onnx");
         let (code, stdout, stderr) =

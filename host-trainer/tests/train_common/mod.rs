@@ -24,3 +24,19 @@ pub fn synth(root: &Path, name: &str, scene: SceneKind, frames: usize, seed: u64
     let cfg = SynthConfig { scene, frames, seed, width: 64, height: 32, movers: 0, abrupt: false };
     write_sequence(&cfg, root, name, false).expect("synthetic sequence");
 }
+
+/// Trains [`small_spec`] for 2 steps (batch 2) on sequence `00` under `root`
+/// into run directory `run`: the trained-run fixture of the export, ONNX and
+/// check tests.
+pub fn train_two_steps(root: &Path, run: &Path, seed: u64, lr: f64) {
+    use burn::tensor::Device;
+    use dpvo_trainer::train::{StopRule, TrainConfig, Trainer};
+    let mut c = TrainConfig::new(&small_spec(), root.to_path_buf(), vec!["00".into()]);
+    c.batch = 2;
+    c.lr = lr;
+    c.checkpoint_every = 0;
+    c.val_every = 0;
+    c.seed = seed;
+    let mut t = Trainer::open(c, run, false, Device::flex().autodiff()).expect("open run");
+    t.run(StopRule::Steps(2), false, false).expect("train 2 steps");
+}
