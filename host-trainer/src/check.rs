@@ -33,7 +33,11 @@
 //!   than per element keeps near-zero elements from dominating);
 //! - whether (c) and (d) gave bit-identical depth maps, motions and fields.
 //!
-//! Per-layer figures are not computed (the end-to-end ones bound them).
+//! # Figures (per layer)
+//! Every op's output of the core (reference kernels) against the same op in
+//! tract, on the same frames and snippets ([`crate::layer_check`]): the
+//! normalised max and p99 error, printed as a table on stderr; the layer with
+//! the largest error is named.
 //!
 //! # Bounds and exit codes
 //! Depth p99 ≤ 0.5 %, max ≤ 2 %; rotation ≤ 0.01°; translation ≤ 0.5 %;
@@ -48,6 +52,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use burn::tensor::{Device, Tensor};
+use dpvo_core::graph::Net;
 use dpvo_core::kernels::KernelSet;
 use dpvo_core::pose::se3::isometry_from_motion;
 use dpvo_core::{DepthNet, FlashImage, Frame, Motion, PoseNet, PoseOutput};
@@ -58,6 +63,8 @@ use serde::Serialize;
 use crate::cli_error::{CliError, CliResult};
 use crate::data::kitti::Sequence;
 use crate::flash_file::FlashBytes;
+use crate::layer_check::{LayerError, LayerProbe};
+use crate::model::folded_tensors;
 use crate::onnx_export::{frame_chw, run_onnx_bytes, TractNet};
 use crate::train::data::frame_tensor;
 use crate::train::load_run;
@@ -131,6 +138,8 @@ pub struct CheckDetails {
     /// ULP distance histogram of depth (core f16 vs Burn rounded to f16):
     /// `(label, count)`.
     pub depth_ulp_histogram: Vec<(String, usize)>,
+    /// Per-layer errors of the core against tract, DepthNet then PoseNet ops.
+    pub layers: Vec<LayerError>,
     /// Smallest ‖t_burn‖ (the translation error's denominator).
     pub smallest_translation: f64,
     /// Translation field `t(x, y)`: max |core − burn| / max |burn|, when the spec has it.
@@ -310,6 +319,9 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
     let mut pose_arena = vec![0u8; PoseNet::arena_bytes(&img) + 16];
     let mut pn = PoseNet::new(&img, &mut pose_arena).map_err(|e| CliError::input(&opts.flash, format!("PoseNet: {e}")))?;
     let with_field = pn.has_field();
+    let probe_err = |e: anyhow::Error| internal(format!("per-layer check: {e:#}"));
+    let mut depth_probe = LayerProbe::new(&spec, Net::Depth, &folded_tensors(&nets.depth.export_layers())).map_err(probe_err)?;
+    let mut pose_probe = LayerProbe::new(&spec, Net::Pose, &folded_tensors(&nets.pose.export_layers())).map_err(probe_err)?;
 
     let mut bit_exact = true;
     let mut tract_worst = (0f64, String::from("-"));
@@ -332,6 +344,7 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
         let mut core_opt = vec![0f32; hw];
         dn.set_kernels(KernelSet::Reference);
         dn.run(Frame::Rgb(px), &mut core_ref).map_err(|e| internal(format!("core DepthNet: {e}")))?;
+        depth_probe.add_depth(&mut dn, px).map_err(probe_err)?;
         dn.set_kernels(KernelSet::Optimized);
         dn.run(Frame::Rgb(px), &mut core_opt).map_err(|e| internal(format!("core DepthNet: {e}")))?;
         bit_exact &= bits_eq(&core_ref, &core_opt);
@@ -370,6 +383,7 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
         let mut field_ref = vec![0f32; 6 * hw];
         let mut field_opt = vec![0f32; 6 * hw];
         pn.set_kernels(KernelSet::Reference);
+        pose_probe.add_pose(&mut pn, [&frames[c - 1], &frames[c], &frames[c + 1]]).map_err(probe_err)?;
         let core = pn.run(snippet, with_field.then_some(&mut field_ref[..])).map_err(|e| internal(format!("core PoseNet: {e}")))?;
         pn.set_kernels(KernelSet::Optimized);
         let opt = pn.run(snippet, with_field.then_some(&mut field_opt[..])).map_err(|e| internal(format!("core PoseNet: {e}")))?;
@@ -420,6 +434,7 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
         depth_pixels,
         snippets: n - 2,
         depth_ulp_histogram: ULP_BUCKETS.iter().zip(ulps).map(|(&(_, l), c)| (l.to_string(), c)).collect(),
+        layers: depth_probe.errors().into_iter().chain(pose_probe.errors()).collect(),
         smallest_translation: t_min,
         field_rel_err_max: with_field.then_some(field_max),
         tract_worst: tract_worst.1,
@@ -481,7 +496,19 @@ impl CheckOutcome {
             "  tract (ONNX, f32) vs Burn (f32): max rel. error {:.3e} (bound {:e}), worst in {}",
             r.tract_vs_burn_rel_err_max, TRACT_BOUND, d.tract_worst
         );
-        let _ = write!(t, "  optimized kernels vs reference: {}", if r.opt_vs_ref_bit_exact { "bit-identical" } else { "DIFFERENT" });
+        let _ = writeln!(t, "  optimized kernels vs reference: {}", if r.opt_vs_ref_bit_exact { "bit-identical" } else { "DIFFERENT" });
+        let _ = writeln!(t, "  per layer, core (reference, f16) vs tract (f32), error / max |f32| of the layer:");
+        let _ = writeln!(t, "    {:<5} {:>3}  {:<28} {:>10} {:>10} {:>10}", "net", "op", "layer", "max", "p99", "max |f32|");
+        for l in &d.layers {
+            let _ = writeln!(
+                t,
+                "    {:<5} {:>3}  {:<28} {:>10.3e} {:>10.3e} {:>10.3e}",
+                l.net, l.op, l.layer, l.norm_err_max, l.norm_err_p99, l.max_abs
+            );
+        }
+        if let Some(w) = d.layers.iter().max_by(|a, b| a.norm_err_max.total_cmp(&b.norm_err_max)) {
+            let _ = write!(t, "  largest per-layer error: {} {} ({:.3e})", w.net, w.layer, w.norm_err_max);
+        }
         t
     }
 }

@@ -9,6 +9,7 @@ pub mod data;
 pub mod eval;
 pub mod export;
 pub mod flash_file;
+pub mod layer_check;
 pub mod loss;
 pub mod model;
 pub mod onnx_export;

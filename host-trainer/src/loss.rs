@@ -20,9 +20,19 @@ pub const SSIM_C1: f32 = 0.01 * 0.01;
 pub const SSIM_C2: f32 = 0.03 * 0.03;
 
 fn box3(x: Tensor<4>) -> Tensor<4> {
-    // 3×3 mean over the window's pixels inside the image.
-    let opts = AvgPoolOptions::new([3, 3]).with_stride([1, 1]).with_padding([1, 1]).with_count_include_pad(false);
-    avg_pool2d(x, opts)
+    box_blur(x, 3)
+}
+
+/// `k×k` mean (`k` odd) over the window's pixels inside the image; same shape.
+/// Computed as a `1×k` then a `k×1` mean: a window clipped to the image is
+/// still a rectangle, so the two passes give the 2-D mean at `2k` instead of
+/// `k²` operations per pixel.
+pub fn box_blur(x: Tensor<4>, k: usize) -> Tensor<4> {
+    let pass = |x: Tensor<4>, kh: usize, kw: usize| {
+        let opts = AvgPoolOptions::new([kh, kw]).with_stride([1, 1]).with_padding([kh / 2, kw / 2]).with_count_include_pad(false);
+        avg_pool2d(x, opts)
+    };
+    pass(pass(x, 1, k), k, 1)
 }
 
 /// Per-pixel SSIM over 3×3 windows (`[B, C, H, W]`; 1 where `x = y`).

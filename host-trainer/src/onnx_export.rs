@@ -219,6 +219,31 @@ fn conv_out(n: u16, k: u8, s: u8, pad: u8) -> u16 {
 /// The ONNX model of `net` for `spec` with the folded f32 `tensors` (in
 /// [`Program`] order, as [`folded_tensors`] lists them).
 pub fn onnx_model(spec: &NetSpec, net: Net, tensors: &[FoldedTensor]) -> Result<ModelProto, String> {
+    build_model(spec, net, tensors, false).map(|(m, _)| m)
+}
+
+/// One op's output exposed as an extra graph output by [`onnx_model_probed`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Probe {
+    /// Index of the op in the core's [`Program`].
+    pub op: usize,
+    /// The op's layer name (`maxpool`, `upsample` for those ops).
+    pub layer: String,
+    /// The core buffer the op writes (read it after op `op` runs).
+    pub buf: BufId,
+    /// Its shape `[C, H, W]`.
+    pub dims: [usize; 3],
+    /// Index of the graph output that holds it.
+    pub output: usize,
+}
+
+/// [`onnx_model`] with every op's output as an extra graph output, after the
+/// regular ones and in op order (for per-layer comparisons with the core).
+pub fn onnx_model_probed(spec: &NetSpec, net: Net, tensors: &[FoldedTensor]) -> Result<(ModelProto, Vec<Probe>), String> {
+    build_model(spec, net, tensors, true)
+}
+
+fn build_model(spec: &NetSpec, net: Net, tensors: &[FoldedTensor], probe: bool) -> Result<(ModelProto, Vec<Probe>), String> {
     let program = Program::build(spec, net).map_err(|e| format!("building the core program: {e:?}"))?;
     check_against_program(tensors, &program)?;
     let (h, w) = (spec.height as usize, spec.width as usize);
@@ -241,6 +266,7 @@ pub fn onnx_model(spec: &NetSpec, net: Net, tensors: &[FoldedTensor]) -> Result<
 
     let pose = program.pose;
     let mut motion = None;
+    let mut probes: Vec<(Probe, String)> = Vec::new();
     for (k, op) in program.ops.iter().enumerate() {
         match *op {
             Op::Conv { p, src, residual, out, weight, name } => {
@@ -339,6 +365,13 @@ pub fn onnx_model(spec: &NetSpec, net: Net, tensors: &[FoldedTensor]) -> Result<
                 g.bufs.insert(feat, y);
             }
         }
+        let (buf, layer, dims) = match *op {
+            Op::Conv { p, out, name, .. } => (out, name.to_string(), [p.cout, p.out_h, p.out_w]),
+            Op::Pool { p, out, .. } => (out, "maxpool".to_string(), [p.c, p.out_h, p.out_w]),
+            Op::Upsample { p, out, .. } => (out, "upsample".to_string(), [p.c, p.out_h(), p.out_w()]),
+            Op::De { c, h, w, feat, name, .. } => (feat, name.to_string(), [c, h, w]),
+        };
+        probes.push((Probe { op: k, layer, buf, dims: dims.map(usize::from), output: 0 }, g.buf(buf)?));
         if let Some(po) = pose {
             if k + 1 == po.head_ops as usize {
                 let head = g.buf(po.head)?;
@@ -383,6 +416,23 @@ pub fn onnx_model(spec: &NetSpec, net: Net, tensors: &[FoldedTensor]) -> Result<
                 }
             }
         }
+        for (_, v) in &mut probes {
+            if v == value {
+                *v = out_name.to_string();
+            }
+        }
+    }
+    let mut graph_outputs: Vec<ValueInfoProto> = outputs.iter().map(|(_, n, d, doc)| value_info(n, d, doc)).collect();
+    if probe {
+        for (p, v) in &mut probes {
+            p.output = match graph_outputs.iter().position(|o| &o.name == v) {
+                Some(i) => i,
+                None => {
+                    graph_outputs.push(value_info(v, &p.dims, &p.layer));
+                    graph_outputs.len() - 1
+                }
+            };
+        }
     }
     let (input_doc, graph_name) = match net {
         Net::Depth => ("RGB image, f32 in [0, 1] (u8 / 255), NCHW", "dpvo_depth_net"),
@@ -393,11 +443,11 @@ pub fn onnx_model(spec: &NetSpec, net: Net, tensors: &[FoldedTensor]) -> Result<
         node: g.nodes,
         initializer: g.init,
         input: vec![value_info(input_name, &[cin, h, w], input_doc)],
-        output: outputs.iter().map(|(_, n, d, doc)| value_info(n, d, doc)).collect(),
+        output: graph_outputs,
         ..Default::default()
     };
     let meta = |k: &str, v: String| StringStringEntryProto { key: k.into(), value: v };
-    Ok(ModelProto {
+    let model = ModelProto {
         ir_version: IR_VERSION,
         opset_import: vec![OperatorSetIdProto { domain: String::new(), version: OPSET }],
         producer_name: "dpvo".into(),
@@ -413,7 +463,8 @@ pub fn onnx_model(spec: &NetSpec, net: Net, tensors: &[FoldedTensor]) -> Result<
             meta("dpvo.depth_offset", spec.depth_offset.to_string()),
         ],
         ..Default::default()
-    })
+    };
+    Ok((model, if probe { probes.into_iter().map(|(p, _)| p).collect() } else { Vec::new() }))
 }
 
 /// The protobuf bytes of `model` (deterministic).

@@ -1,7 +1,7 @@
 //! Each loss on hand-built inputs.
 
 use burn::tensor::{Device, Distribution, Tensor};
-use dpvo_trainer::loss::{cycle_consistency, depth_diff, occlusion_mask, photometric_error, residual_prior, smoothness, ssim};
+use dpvo_trainer::loss::{box_blur, cycle_consistency, depth_diff, occlusion_mask, photometric_error, residual_prior, smoothness, ssim};
 use dpvo_trainer::warp::{inverse_warp, so3_exp, BatchCamera, Camera};
 
 fn scalar(t: Tensor<1>) -> f32 {
@@ -93,4 +93,32 @@ fn smoothness_and_residual_prior_vanish_on_constant_maps() {
     assert!(scalar(smoothness(disp, img)) > 0.05);
     let (sp, sm) = residual_prior(Tensor::zeros([1, 3, 8, 8], &device));
     assert_eq!((scalar(sp), scalar(sm)), (0.0, 0.0));
+}
+
+#[test]
+fn box_blur_is_the_mean_over_the_window_clipped_to_the_image() {
+    let device = Device::flex();
+    let (h, w, k) = (7usize, 9usize, 5usize);
+    let x = Tensor::<4>::random([1, 1, h, w], Distribution::Default, &device);
+    let v: Vec<f32> = x.clone().into_data().try_into_vec_as::<f32>().unwrap();
+    let got: Vec<f32> = box_blur(x, k).into_data().try_into_vec_as::<f32>().unwrap();
+    assert_eq!(got.len(), h * w, "same shape");
+    let r = (k / 2) as isize;
+    for y in 0..h as isize {
+        for xx in 0..w as isize {
+            let (mut sum, mut n) = (0f64, 0);
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    let (yy, xq) = (y + dy, xx + dx);
+                    if (0..h as isize).contains(&yy) && (0..w as isize).contains(&xq) {
+                        sum += v[yy as usize * w + xq as usize] as f64;
+                        n += 1;
+                    }
+                }
+            }
+            let want = sum / n as f64;
+            let g = got[y as usize * w + xx as usize] as f64;
+            assert!((g - want).abs() < 1e-5, "({y}, {xx}): {g} vs {want}");
+        }
+    }
 }

@@ -11,7 +11,7 @@ use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
 use dpvo_core::NetSpec;
 
-use super::{layer_name, normalise, upsample2x, Act, Conv, ConvBn, DeModule, ExportKind, ExportLayer, Init};
+use super::{layer_name, normalise, upsample2x, Act, Conv, ConvBn, DeModule, ExportKind, ExportLayer, Init, ModelInit};
 
 /// A ResNet basic block: conv1 (3×3/s) → conv2 (3×3) + shortcut → ReLU; the
 /// shortcut is a 1×1/s conv (`down`) when the shape changes.
@@ -75,8 +75,14 @@ pub struct DepthNet {
 }
 
 impl DepthNet {
-    /// Builds DepthNet for `spec` (its widths, DE setting, upsampling, depth head).
+    /// Builds DepthNet for `spec` (its widths, DE setting, upsampling, depth
+    /// head) with the default [`ModelInit`].
     pub fn new(spec: &NetSpec, device: &Device) -> DepthNet {
+        DepthNet::with_init(spec, &ModelInit::default(), device)
+    }
+
+    /// Builds DepthNet for `spec`, its head started as `init` says.
+    pub fn with_init(spec: &NetSpec, init: &ModelInit, device: &Device) -> DepthNet {
         let enc: Vec<usize> = spec.enc_widths.iter().map(|&c| c as usize).collect();
         let dec: Vec<usize> = spec.dec_widths.iter().map(|&c| c as usize).collect();
         let stem = ConvBn::new(3, enc[0], 7, 2, Act::Relu, device);
@@ -101,7 +107,7 @@ impl DepthNet {
             up.push(UpBlock { conv0, conv1, de });
             c = dec[i];
         }
-        DepthNet { stem, blocks, enc_de, up, disp: Conv::new(c, 1, 3, 1, Some(0.0), Init::Normal(0.01), device), spec: *spec }
+        DepthNet { stem, blocks, enc_de, up, disp: Conv::new(c, 1, 3, 1, Some(init.depth_bias), Init::Normal(0.01), device), spec: *spec }
     }
 
     /// Depth `[B, 1, H, W]` (network units) of normalised input `[B, 3, H, W]`.

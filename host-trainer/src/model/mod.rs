@@ -57,6 +57,32 @@ impl Act {
     }
 }
 
+/// How the heads start (`RUN/config.json` key `init`). The rest of the
+/// network is He-initialised.
+///
+/// Why these defaults: self-supervised depth learns from the parallax that the
+/// predicted motion induces, `≈ f·|t|/z` pixels. SC-SfMLearner starts at
+/// `|t|/z ≈ 0.05` (Xavier-initialised pose head × 0.01, depth ≈ 0.2). A head at
+/// std 0.01 × scale 0.01 and depth 0.7 starts at `|t|/z ≈ 1e-4`, a parallax of
+/// 0.03 px at `tiny`: depth gets no gradient, and smoothness flattens it.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default)]
+pub struct ModelInit {
+    /// Std of `pose.head`'s weights; 0 means `√(1/c)` (c its input channels).
+    pub pose_head_std: f64,
+    /// Initial value of the learned r0 / t0 / δt output scales.
+    pub motion_scale: f32,
+    /// Initial bias of `depth.dec.disp`: the initial depth is
+    /// `softplus(bias)·depth_scale + depth_offset`.
+    pub depth_bias: f32,
+}
+
+impl Default for ModelInit {
+    fn default() -> Self {
+        ModelInit { pose_head_std: 0.0, motion_scale: 0.01, depth_bias: -1.5 }
+    }
+}
+
 /// Weight initialisation of a conv.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Init {

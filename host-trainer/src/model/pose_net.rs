@@ -9,8 +9,8 @@
 //!   `[0..3]` r0 prev, `[3..6]` t0 prev, `[6..9]` r0 next, `[9..12]` t0 next.
 //!   Rotations are so(3) vectors; each motion is `T_{target→source}`
 //!   (`X_s = R·X_t + t`). r0 and t0 are multiplied by learned scales
-//!   `exp(rot_log_scale)` and `exp(trans_log_scale)` (start: 0.01, as
-//!   SfMLearner's fixed 0.01), which export folds into the head's weights.
+//!   `exp(rot_log_scale)` and `exp(trans_log_scale)` (start: `ModelInit::motion_scale`,
+//!   0.01 as SfMLearner's fixed 0.01), which export folds into the head's weights.
 //! - Residual decoder `pose.dec.up{4..0}.{0,1}` (ELU, skips from the encoder)
 //!   and `pose.dec.field`: 8 channels at full resolution, δt prev (3), δt next
 //!   (3), mask logits prev, next. δt is multiplied by `exp(field_log_scale)`
@@ -25,7 +25,7 @@ use burn::tensor::activation::sigmoid;
 use burn::tensor::{Device, Tensor};
 use dpvo_core::NetSpec;
 
-use super::{layer_name, normalise, upsample2x, Act, Conv, ConvBn, ExportKind, ExportLayer, Init};
+use super::{layer_name, normalise, upsample2x, Act, Conv, ConvBn, ExportKind, ExportLayer, Init, ModelInit};
 
 /// One residual-decoder level (`pose.dec.up{i}.0`, `.1`).
 #[derive(Module, Debug)]
@@ -114,12 +114,14 @@ const ENC: [(&str, usize, usize); 8] = [
     ("pose.enc.conv5_1", 3, 1),
 ];
 
-/// Initial learned output scale of r0, t0 and δt.
-pub const INITIAL_SCALE: f32 = 0.01;
-
 impl PoseNet {
-    /// Builds PoseNet for `spec`.
+    /// Builds PoseNet for `spec` with the default [`ModelInit`].
     pub fn new(spec: &NetSpec, device: &Device) -> PoseNet {
+        PoseNet::with_init(spec, &ModelInit::default(), device)
+    }
+
+    /// Builds PoseNet for `spec`, its heads started as `init` says.
+    pub fn with_init(spec: &NetSpec, init: &ModelInit, device: &Device) -> PoseNet {
         let q: Vec<usize> = spec.pose_widths.iter().map(|&c| c as usize).collect();
         let widths = [q[0], q[1], q[2], q[2], q[3], q[3], q[4], q[4]];
         let mut enc = Vec::new();
@@ -128,12 +130,8 @@ impl PoseNet {
             enc.push(ConvBn::new(c, w, k, s, Act::Relu, device));
             c = w;
         }
-        // std 0.01 starts at |t| ≈ 1e-4 network units against depth ≈ 0.65 (a
-        // parallax of ≈ 0.03 px, little gradient for depth). std √(1/c), which
-        // trained models/tiny.dpvo, breaks `dpvo check`'s f16 translation bound
-        // on a 2-step run (6.6e-3 > 5e-3) until the output scales are applied in
-        // f32 after the mean instead of folded into these weights.
-        let head = Conv::new(c, 12, 1, 1, Some(0.0), Init::Normal(0.01), device);
+        let std = if init.pose_head_std > 0.0 { init.pose_head_std } else { (1.0 / c as f64).sqrt() };
+        let head = Conv::new(c, 12, 1, 1, Some(0.0), Init::Normal(std), device);
         let mut up = Vec::new();
         let mut field = None;
         if spec.residual_field {
@@ -153,11 +151,11 @@ impl PoseNet {
         PoseNet {
             enc,
             head,
-            rot_log_scale: ln(INITIAL_SCALE),
-            trans_log_scale: ln(INITIAL_SCALE),
+            rot_log_scale: ln(init.motion_scale),
+            trans_log_scale: ln(init.motion_scale),
             up,
             field,
-            field_log_scale: ln(INITIAL_SCALE),
+            field_log_scale: ln(init.motion_scale),
             spec: *spec,
         }
     }

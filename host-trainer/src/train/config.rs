@@ -6,12 +6,17 @@ use dpvo_core::spec::{Preset, RotationParam, UpsampleMode};
 use dpvo_core::NetSpec;
 use serde::{Deserialize, Serialize};
 
+use crate::model::ModelInit;
+
 /// Loss weights and parameters.
 ///
 /// Defaults and where they come from:
-/// - `photometric` 1.0, `smoothness` 0.1, `geometry` 0.5, `ssim_alpha` 0.85:
-///   SC-SfMLearner (Bian et al. 2019), whose geometry-consistency and
-///   occlusion-aware photometric terms the paper builds on;
+/// - `photometric` 1.0, `geometry` 0.5, `ssim_alpha` 0.85: SC-SfMLearner
+///   (Bian et al. 2019), whose geometry-consistency and occlusion-aware
+///   photometric terms the paper builds on;
+/// - `smoothness` 0.01: SC-SfMLearner uses 0.1, monodepth2 1e-3. At 0.1 a
+///   `tiny` run flattened its depth (the term fell 10× while photometric did
+///   not move, 826 steps); at 0.01 depth shows structure after 150 steps;
 /// - `cycle_rotation` 1e-3, `cycle_translation` 1e-2: the rotation and
 ///   translation cycle-consistency weights of Gordon et al. 2019 ("Depth from
 ///   videos in the wild"), whose normalised form [`crate::loss::cycle_consistency`] uses;
@@ -19,7 +24,9 @@ use serde::{Deserialize, Serialize};
 ///   factor ≈ 1.35 of each other count as the same surface), `residual_sparsity`
 ///   0.1 and `residual_smoothness` 0.1: our choice (the paper gives no numbers);
 /// - `weight_photo_by_geometry` true: SC-SfMLearner's `1 − D_diff` weighting of
-///   the photometric error.
+///   the photometric error;
+/// - `photometric_blur` empty: [5, 11, 21] cost 40 % of the step rate and
+///   gave no better validation at 150 steps (urban AbsRel 0.631 against 0.576).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct LossConfig {
@@ -45,13 +52,22 @@ pub struct LossConfig {
     pub occlusion_mask: bool,
     /// Weight the photometric error by `1 − D_diff`.
     pub weight_photo_by_geometry: bool,
+    /// Box-blur sizes (odd, pixels) of the coarse photometric levels: the
+    /// photometric term is the mean over the full-resolution level and one
+    /// level per size, each comparing the blurred target with the blurred
+    /// source sampled at the same warp. Bilinear sampling gives a warp
+    /// gradient only within a pixel of the match, while the motion of a
+    /// `tiny` frame reaches 10–30 px (urban, 1.5 m/frame); the blurred levels
+    /// widen that basin, as the image pyramids of SfMLearner (Zhou et al.
+    /// 2017) do. Empty: full resolution only.
+    pub photometric_blur: Vec<usize>,
 }
 
 impl Default for LossConfig {
     fn default() -> Self {
         LossConfig {
             photometric: 1.0,
-            smoothness: 0.1,
+            smoothness: 0.01,
             geometry: 0.5,
             cycle_rotation: 1e-3,
             cycle_translation: 1e-2,
@@ -61,6 +77,7 @@ impl Default for LossConfig {
             d_n: 0.15,
             occlusion_mask: true,
             weight_photo_by_geometry: true,
+            photometric_blur: Vec::new(),
         }
     }
 }
@@ -164,10 +181,12 @@ impl SpecConfig {
 
 /// Everything a run is made of.
 ///
-/// `batch` 4 and `lr` 5e-4 for `tiny` on CPU: the paper trains with batch 8 and
+/// `batch` 4 and `lr` 1e-3 for `tiny` on CPU: the paper trains with batch 8 and
 /// 1e-3 on a GPU; on 2 CPU cores a step costs about linearly in the batch, so
-/// batch 4 gives twice the updates per hour, and the learning rate follows the
-/// linear scaling rule (Goyal et al. 2017): 1e-3 · 4/8.
+/// batch 4 gives twice the updates per hour. The learning rate stays at the
+/// paper's 1e-3, which trained `models/tiny.dpvo` (an earlier 826-step run at
+/// 5e-4, the linear scaling rule, with the older head init had not left a
+/// flat depth map).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
     /// Networks.
@@ -198,6 +217,10 @@ pub struct TrainConfig {
     pub brightness: f64,
     /// Losses.
     pub loss: LossConfig,
+    /// How the heads start (runs saved before this key existed used
+    /// `pose_head_std` 0.01, `depth_bias` 0; see [`ModelInit`]).
+    #[serde(default)]
+    pub init: ModelInit,
     /// Steps between checkpoints.
     pub checkpoint_every: u64,
     /// Steps between validations (0: only at the end).
@@ -219,7 +242,7 @@ impl TrainConfig {
             sequences,
             val_sequences: Vec::new(),
             batch: 4,
-            lr: 5e-4,
+            lr: 1e-3,
             beta1: 0.9,
             beta2: 0.999,
             adam_eps: 1e-8,
@@ -228,6 +251,7 @@ impl TrainConfig {
             flip_prob: 0.5,
             brightness: 0.2,
             loss: LossConfig::default(),
+            init: ModelInit::default(),
             checkpoint_every: 200,
             val_every: 500,
             val_depth_frames: 60,

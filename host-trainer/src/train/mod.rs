@@ -77,7 +77,7 @@ pub struct TrainArgs {
     /// Snippets per step (default 4).
     #[arg(long)]
     pub batch: Option<usize>,
-    /// Adam learning rate (default 5e-4).
+    /// Adam learning rate (default 1e-3).
     #[arg(long)]
     pub lr: Option<f64>,
     /// Seed of weights, data order and augmentation (default 1).
@@ -95,6 +95,55 @@ pub struct TrainArgs {
     /// Steps between validations (default 500; 0: only at the end).
     #[arg(long)]
     pub val_every: Option<u64>,
+    /// JSON file whose keys override the default config (the keys of
+    /// `RUN/config.json`, e.g. `{"loss": {"smoothness": 0.01}, "init": {"depth_bias": -1.5}}`);
+    /// the flags above override it in turn.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+}
+
+/// Overlays the JSON object `over` on `base`, key by key (nested objects merge).
+fn merge_json(base: &mut serde_json::Value, over: serde_json::Value) {
+    match (base, over) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot) => merge_json(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (slot, v) => *slot = v,
+    }
+}
+
+/// `config` with the overrides of the JSON file `path` (unknown keys refused).
+fn apply_config_file(config: TrainConfig, path: &Path) -> CliResult<TrainConfig> {
+    let text = fs::read_to_string(path).map_err(|e| CliError::input(path, format!("cannot read the config file: {e}")))?;
+    let over: serde_json::Value = serde_json::from_str(&text).map_err(|e| CliError::input(path, e))?;
+    if !over.is_object() {
+        return Err(CliError::input(path, "expected a JSON object of config keys"));
+    }
+    let mut base = serde_json::to_value(&config).map_err(internal)?;
+    let known = base.clone();
+    check_known_keys(&known, &over, "").map_err(|k| CliError::input(path, format!("unknown config key {k:?}")))?;
+    merge_json(&mut base, over);
+    serde_json::from_value(base).map_err(|e| CliError::input(path, e))
+}
+
+fn check_known_keys(known: &serde_json::Value, over: &serde_json::Value, prefix: &str) -> Result<(), String> {
+    if let (serde_json::Value::Object(k), serde_json::Value::Object(o)) = (known, over) {
+        for (key, v) in o {
+            let path = format!("{prefix}{key}");
+            match k.get(key) {
+                None => return Err(path),
+                Some(sub) => check_known_keys(sub, v, &format!("{path}."))?,
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Makes the compute device named `name` (with autodiff).
@@ -211,6 +260,12 @@ impl Trainer {
         if config.batch == 0 {
             return Err(CliError::usage("--batch must be at least 1"));
         }
+        if let Some(k) = config.loss.photometric_blur.iter().find(|&&k| k % 2 == 0 || k >= spec.height.min(spec.width) as usize) {
+            return Err(CliError::usage(format!(
+                "loss.photometric_blur: {k} must be odd and smaller than the image ({}x{})",
+                spec.width, spec.height
+            )));
+        }
         let size = (spec.width as u32, spec.height as u32);
         let load = |names: &[String]| -> CliResult<Vec<(String, LoadedSequence)>> {
             names.iter().map(|n| Ok((n.clone(), LoadedSequence::load(&config.data, n, size).map_err(data_err)?))).collect()
@@ -232,7 +287,8 @@ impl Trainer {
             ));
         }
         device.seed(config.seed);
-        let mut nets = Nets { depth: DepthNet::new(&spec, &device), pose: PoseNet::new(&spec, &device) };
+        let init = config.init;
+        let mut nets = Nets { depth: DepthNet::with_init(&spec, &init, &device), pose: PoseNet::with_init(&spec, &init, &device) };
         let mut optim = AdamConfig::new().with_beta_1(config.beta1).with_beta_2(config.beta2).with_epsilon(config.adam_eps).init();
         let mut step = 0;
         fs::create_dir_all(run).map_err(|e| CliError::input(run, format!("cannot create the run directory: {e}")))?;
@@ -552,8 +608,15 @@ pub fn run(args: &TrainArgs) -> CliResult {
     }
     // Absolute, so that `dpvo export` finds the calibration from any directory.
     let data = std::fs::canonicalize(&args.data).map_err(|e| CliError::input(&args.data, e))?;
-    let mut config = TrainConfig::new(&spec, data, args.sequences.clone());
-    config.val_sequences = args.val_sequences.clone();
+    let mut config = TrainConfig::new(&spec, data.clone(), args.sequences.clone());
+    if let Some(path) = &args.config {
+        config = apply_config_file(config, path)?;
+        config.data = data;
+        config.sequences = args.sequences.clone();
+    }
+    if !args.val_sequences.is_empty() || args.config.is_none() {
+        config.val_sequences = args.val_sequences.clone();
+    }
     if let Some(b) = args.batch {
         config.batch = b;
     }

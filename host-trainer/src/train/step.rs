@@ -8,7 +8,8 @@
 //!   `[n, p, t]` and `[p, n, t]`, whose "next" slots are `T_{p→t}` and
 //!   `T_{n→t}` with fields over the source's pixels — one batched call;
 //! - each source is warped into the target and the target into each source
-//!   (four directions): photometric error (L1 + SSIM) on pixels in view and kept
+//!   (four directions): photometric error (L1 + SSIM, averaged over the full
+//!   resolution and the blurred levels of `photometric_blur`) on pixels in view and kept
 //!   by the occlusion mask, weighted by `1 − D_diff`; geometry consistency
 //!   `D_diff` on pixels in view;
 //! - cycle consistency pairs each forward motion with its backward motion, the
@@ -21,7 +22,7 @@ use burn::tensor::Tensor;
 
 use super::config::LossConfig;
 use super::data::Batch;
-use crate::loss::{cycle_consistency, depth_diff, masked_mean, photometric_error, residual_prior, smoothness, EPS};
+use crate::loss::{box_blur, cycle_consistency, depth_diff, masked_mean, photometric_error, residual_prior, smoothness, EPS};
 use crate::model::{DepthNet, PoseNet};
 use crate::warp::{inverse_warp, sample, so3_exp, BatchCamera};
 
@@ -101,25 +102,30 @@ struct Direction {
 
 #[allow(clippy::too_many_arguments)]
 fn direction(
-    ref_img: &Tensor<4>,
+    ref_levels: &[Tensor<4>],
     ref_depth: &Tensor<4>,
-    src_img: &Tensor<4>,
+    src_levels: &[Tensor<4>],
     src_depth: &Tensor<4>,
     rot: Tensor<3>,
     trans: Tensor<4>,
     cam: &BatchCamera,
     cfg: &LossConfig,
 ) -> Direction {
-    let src = Tensor::cat(vec![src_img.clone(), src_depth.clone()], 1);
-    let w = inverse_warp(src, ref_depth.clone(), rot, trans, cam);
-    let img = w.sampled.clone().narrow(1, 0, 3);
-    let sampled_depth = w.sampled.narrow(1, 3, 1);
+    let mut src = vec![src_depth.clone()];
+    src.extend(src_levels.iter().cloned());
+    let w = inverse_warp(Tensor::cat(src, 1), ref_depth.clone(), rot, trans, cam);
+    let sampled_depth = w.sampled.clone().narrow(1, 0, 1);
+    let level = |i: usize| w.sampled.clone().narrow(1, 1 + 3 * i, 3);
     let diff = depth_diff(w.projected_depth, sampled_depth);
     let mut mask = w.in_view.clone();
     if cfg.occlusion_mask {
         mask = mask * diff.clone().lower_elem(cfg.d_n).float().detach();
     }
-    let mut pe = photometric_error(ref_img.clone(), img, cfg.ssim_alpha);
+    let mut pe = photometric_error(ref_levels[0].clone(), level(0), cfg.ssim_alpha);
+    for (i, r) in ref_levels.iter().enumerate().skip(1) {
+        pe = pe + photometric_error(r.clone(), level(i), cfg.ssim_alpha);
+    }
+    let mut pe = pe / ref_levels.len() as f32;
     if cfg.weight_photo_by_geometry {
         pe = pe * (-diff.clone() + 1.0);
     }
@@ -151,12 +157,21 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
     let (t_pt, t_nt) = (part4(field1.clone(), 1), part4(field1, 2));
     let cam = &batch.cam;
     let (i_p, i_t, i_n) = (&batch.prev, &batch.target, &batch.next);
+    // Each frame at full resolution and blurred (the photometric levels), made once.
+    let levels = |img: &Tensor<4>| {
+        let mut v = vec![img.clone()];
+        v.extend(cfg.photometric_blur.iter().map(|&k| box_blur(img.clone(), k)));
+        v
+    };
+    let (l_p, l_t, l_n) = (levels(i_p), levels(i_t), levels(i_n));
     let dirs = [
-        (direction(i_t, &d_t, i_p, &d_p, so3_exp(r_tp.clone()), t_tp.clone(), cam, cfg), r_tp, t_tp, r_pt.clone(), t_pt.clone()),
-        (direction(i_t, &d_t, i_n, &d_n, so3_exp(r_tn.clone()), t_tn.clone(), cam, cfg), r_tn, t_tn, r_nt.clone(), t_nt.clone()),
+        (direction(&l_t, &d_t, &l_p, &d_p, so3_exp(r_tp.clone()), t_tp.clone(), cam, cfg), r_tp, t_tp, r_pt.clone(), t_pt.clone()),
+        (direction(&l_t, &d_t, &l_n, &d_n, so3_exp(r_tn.clone()), t_tn.clone(), cam, cfg), r_tn, t_tn, r_nt.clone(), t_nt.clone()),
     ];
-    let back =
-        [direction(i_p, &d_p, i_t, &d_t, so3_exp(r_pt), t_pt, cam, cfg), direction(i_n, &d_n, i_t, &d_t, so3_exp(r_nt), t_nt, cam, cfg)];
+    let back = [
+        direction(&l_p, &d_p, &l_t, &d_t, so3_exp(r_pt), t_pt, cam, cfg),
+        direction(&l_n, &d_n, &l_t, &d_t, so3_exp(r_nt), t_nt, cam, cfg),
+    ];
     let mut photo = back[0].photo.clone() + back[1].photo.clone();
     let mut geo = back[0].geo.clone() + back[1].geo.clone();
     let mut kept = back[0].kept.clone() + back[1].kept.clone();
