@@ -25,8 +25,11 @@ use crate::model::ModelInit;
 ///   0.1 and `residual_smoothness` 0.1: our choice (the paper gives no numbers);
 /// - `weight_photo_by_geometry` true: SC-SfMLearner's `1 − D_diff` weighting of
 ///   the photometric error;
-/// - `photometric_blur` empty: [5, 11, 21] cost 40 % of the step rate and
-///   gave no better validation at 150 steps (urban AbsRel 0.631 against 0.576).
+/// - `photometric_blur` [5]: one blurred level, which averages the tunnel's
+///   sensor noise (≈ 4 grey levels, as large as its frame-to-frame change)
+///   over 25 pixels; [5, 11, 21] cost 40 % of the step rate and gave no
+///   better urban validation at 150 steps (AbsRel 0.631 against 0.576);
+/// - `gain_target` 0.45 (the input normalisation's mean): see the field.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct LossConfig {
@@ -61,7 +64,21 @@ pub struct LossConfig {
     /// widen that basin, as the image pyramids of SfMLearner (Zhou et al.
     /// 2017) do. Empty: full resolution only.
     pub photometric_blur: Vec<usize>,
+    /// Mean brightness the loss images of each snippet are scaled to (0: off).
+    /// The three frames of a snippet share one gain `g = gain_target /
+    /// mean(target frame)`, clamped to `[1, MAX_GAIN]`, applied to the images
+    /// the photometric and smoothness terms see (not the network input). The
+    /// synthetic tunnel's frames average ≈ 0.17 and its streets ≈ 0.28 (frames
+    /// 12/100, 10/200, 22/100, 20/50): a dark snippet's L1 errors are smaller
+    /// in proportion, and SSIM's stabilisers `C1`, `C2` weigh more against its
+    /// contrast, so without the gain dark snippets count for less in a mixed
+    /// batch. A gain shared by the three frames leaves photometric
+    /// consistency between them as it was.
+    pub gain_target: f32,
 }
+
+/// Largest loss-image gain of [`LossConfig::gain_target`].
+pub const MAX_GAIN: f32 = 10.0;
 
 impl Default for LossConfig {
     fn default() -> Self {
@@ -77,7 +94,8 @@ impl Default for LossConfig {
             d_n: 0.15,
             occlusion_mask: true,
             weight_photo_by_geometry: true,
-            photometric_blur: Vec::new(),
+            photometric_blur: vec![5],
+            gain_target: 0.45,
         }
     }
 }

@@ -659,15 +659,11 @@ pub fn run(args: &TrainArgs) -> CliResult {
         trainer.step
     );
     let s = trainer.run(stop, true, true)?;
-    eprintln!(
-        "dpvo train: {} steps ({} now) in {:.0} s, {:.3} steps/s; loss {:.4} → {:.4}",
-        s.steps,
-        s.steps_this_run,
-        s.train_seconds,
-        s.steps_per_s,
-        s.first_losses.first().map_or(f64::NAN, |x| x.1),
-        s.last_losses.first().map_or(f64::NAN, |x| x.1)
-    );
+    let losses = match (s.steps_this_run, s.first_losses.first(), s.last_losses.first()) {
+        (1.., Some(a), Some(b)) => format!("; loss {:.4} → {:.4}", a.1, b.1),
+        _ => String::new(),
+    };
+    eprintln!("dpvo train: {} steps ({} now) in {:.0} s, {:.3} steps/s{losses}", s.steps, s.steps_this_run, s.train_seconds, s.steps_per_s);
     for m in &s.validation {
         eprintln!(
             "dpvo train: val {}: AbsRel {:.3}, t_err {:.2}% (constant velocity {:.2}%), r_err {:.2}°/100m",

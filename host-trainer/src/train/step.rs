@@ -20,7 +20,7 @@
 use burn::module::Module;
 use burn::tensor::Tensor;
 
-use super::config::LossConfig;
+use super::config::{LossConfig, MAX_GAIN};
 use super::data::Batch;
 use crate::loss::{box_blur, cycle_consistency, depth_diff, masked_mean, photometric_error, residual_prior, smoothness, EPS};
 use crate::model::{DepthNet, PoseNet};
@@ -132,6 +132,20 @@ fn direction(
     Direction { photo: masked_mean(pe, mask.clone()), geo: masked_mean(diff, w.in_view), kept: mask.clone().mean(), grid: w.grid, mask }
 }
 
+/// The batch's loss images scaled per snippet by `gain_target / mean(target)`,
+/// clamped to `[1, MAX_GAIN]` (see [`LossConfig::gain_target`]); unscaled when
+/// `gain_target` is 0.
+fn gained(batch: &Batch, gain_target: f32) -> (Tensor<4>, Tensor<4>, Tensor<4>) {
+    let (p, t, n) = (batch.prev.clone(), batch.target.clone(), batch.next.clone());
+    if gain_target <= 0.0 {
+        return (p, t, n);
+    }
+    let [b, _, _, _] = t.dims();
+    let mean = t.clone().mean_dims(&[1, 2, 3]).reshape([b, 1, 1, 1]);
+    let g = (mean.clamp_min(EPS).recip() * gain_target).clamp(1.0, MAX_GAIN).detach();
+    (p * g.clone(), t * g.clone(), n * g)
+}
+
 /// All loss terms of `batch` under `cfg`.
 pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms {
     let [b, _, _, _] = batch.target.dims();
@@ -156,7 +170,8 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
     let (t_tp, t_tn) = (part4(field0, 0), part4(field1.clone(), 0));
     let (t_pt, t_nt) = (part4(field1.clone(), 1), part4(field1, 2));
     let cam = &batch.cam;
-    let (i_p, i_t, i_n) = (&batch.prev, &batch.target, &batch.next);
+    let (i_p, i_t, i_n) = gained(batch, cfg.gain_target);
+    let (i_p, i_t, i_n) = (&i_p, &i_t, &i_n);
     // Each frame at full resolution and blurred (the photometric levels), made once.
     let levels = |img: &Tensor<4>| {
         let mut v = vec![img.clone()];
