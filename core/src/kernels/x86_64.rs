@@ -1,21 +1,31 @@
 //! AVX2 + FMA + F16C convolution, bit-identical to [`super::reference::conv2d`].
 //!
-//! Register blocking: 4 output channels × 16 output columns (8 `__m256`
-//! accumulators) per block; weights of the 4 channels converted to f32 once
-//! per channel block into a stack buffer; input rows converted from f16 with
-//! `vcvtph2ps` as they are loaded. Each output element still accumulates
-//! `bias`, then `ci`, `ky`, `kx` ascending with one fused multiply-add per tap
-//! (`vfmadd` rounds once, like `libm::fmaf`), then the residual add, the
-//! activation and the f16 rounding in scalar code shared with the reference.
-//! Border columns, where some taps fall in the padding, and leftover columns
-//! are computed by the reference's per-element routine, so skipping padded
-//! taps stays exactly as in the reference.
+//! Work is done one output row at a time, for a chunk of output channels:
+//! - the chunk's weights are converted to f32 once, channel-interleaved in
+//!   blocks of 4 (`wbuf[(block·taps + tap)·4 + j]`);
+//! - for each input channel, its `kh` input rows are staged once as f32 with
+//!   zeros in the padding (at stride 2 split into even and odd columns, so
+//!   that 8 output columns read 8 consecutive values);
+//! - register blocks of 4 channels × 16 columns (8 `__m256` accumulators)
+//!   load their partial sums from an f32 row buffer, add this input
+//!   channel's `kh·kw` taps with one fused multiply-add each, and store them.
+//!
+//! Every output element therefore accumulates `bias`, then `ci`, `ky`, `kx`
+//! ascending with one FMA per tap (`vfmadd` rounds once, like `libm::fmaf`),
+//! exactly as the reference. Where a tap falls in the padding for some lanes
+//! (the border blocks), those lanes keep their accumulator through a blend,
+//! which skips the tap exactly as the reference does (adding `0·w` would turn
+//! a `−0` sum into `+0`). Rows in the padding are skipped for all lanes, as
+//! in the reference. The residual add, the activation and the f16 rounding
+//! run per element in the reference's scalar code. Layers whose buffers would
+//! exceed the stack caps below use the reference routine.
 
 #![allow(unsafe_code)]
 
 use core::arch::x86_64::{
-    __m128i, __m256, _mm256_broadcast_ss, _mm256_castpd_ps, _mm256_castps_pd, _mm256_cvtph_ps, _mm256_fmadd_ps, _mm256_permute4x64_pd,
-    _mm256_set1_ps, _mm256_shuffle_ps, _mm256_storeu_ps, _mm_cvtss_f32, _mm_fmadd_ss, _mm_loadu_si128, _mm_set_ss,
+    __m128i, __m256, _mm256_and_si256, _mm256_blendv_ps, _mm256_broadcast_ss, _mm256_castpd_ps, _mm256_castps_pd, _mm256_castsi256_ps,
+    _mm256_cmpeq_epi32, _mm256_cvtph_ps, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_permute4x64_pd, _mm256_set1_epi32, _mm256_set1_ps,
+    _mm256_setr_epi32, _mm256_shuffle_ps, _mm256_storeu_ps, _mm_cvtss_f32, _mm_fmadd_ss, _mm_loadu_si128, _mm_set_ss,
 };
 use core::ops::Range;
 
@@ -29,14 +39,57 @@ use crate::error::Result;
 const CO_BLOCK: usize = 4;
 /// Output columns per register block (two vectors of 8).
 const PX_BLOCK: usize = 16;
-/// Largest `cin · kh · kw` the stack weight buffer holds; larger layers use the reference.
-const MAX_TAPS: usize = 4608;
+/// f32 weights of one channel chunk (the chunk shrinks to fit; 72 KiB).
+const W_CAP: usize = 18432;
+/// f32 partial sums of one output row of a channel chunk (32 KiB).
+const ACC_CAP: usize = 8192;
+/// f32 values of one input channel's staged rows (16 KiB).
+const STAGE_CAP: usize = 4096;
+/// Widest kernel the per-lane masks cover.
+const MAX_KW: usize = 11;
+/// Tallest kernel.
+const MAX_KH: usize = 16;
+/// Most 16-column blocks in a row.
+const MAX_BLOCKS: usize = ACC_CAP / CO_BLOCK / PX_BLOCK;
 
 /// 2-D convolution, same contract and bits as the reference.
 pub fn conv2d(p: &Conv2d, x0: &[f16], x1: &[f16], w: &[f16], b: &[f16], residual: Option<&[f16]>, y: &mut [f16]) -> Result<()> {
     check_conv(p, x0, x1, w, b, residual, y)?;
     conv2d_channels(p, x0, x1, w, b, residual, 0..p.cout as usize, y);
     Ok(())
+}
+
+/// Row geometry of a vectorisable convolution.
+#[derive(Clone, Copy)]
+struct Geometry {
+    /// Horizontal stride (1 or 2).
+    s: usize,
+    /// Output columns rounded up to [`PX_BLOCK`].
+    cols: usize,
+    /// Staged values per phase of a row (`s` phases per row).
+    half: usize,
+    /// `cin · kh · kw`.
+    taps: usize,
+}
+
+impl Geometry {
+    fn new(p: &Conv2d) -> Option<Geometry> {
+        let (kh, kw) = (p.kh as usize, p.kw as usize);
+        let s = p.sw as usize;
+        let taps = p.cin_total() * kh * kw;
+        let cols = (p.out_w as usize).div_ceil(PX_BLOCK) * PX_BLOCK;
+        // Phase index read by column `c`, tap `kx`: `c + kx / s` (< cols + kw).
+        let half = cols + kw;
+        let fits = (s == 1 || s == 2)
+            && kw <= MAX_KW
+            && kh <= MAX_KH
+            && taps * CO_BLOCK <= W_CAP
+            && cols * CO_BLOCK <= ACC_CAP
+            && kh * s * half <= STAGE_CAP
+            && p.out_w > 0
+            && p.out_h > 0;
+        fits.then_some(Geometry { s, cols, half, taps })
+    }
 }
 
 /// Output channels `cos` of the convolution into `y_part` (those channels'
@@ -54,29 +107,26 @@ pub(crate) fn conv2d_channels(
     cos: Range<usize>,
     y_part: &mut [f16],
 ) {
-    let taps = p.cin_total() * p.kh as usize * p.kw as usize;
     let out_plane = p.out_h as usize * p.out_w as usize;
-    let vector_ok = p.sh == p.sw && (p.sw == 1 || p.sw == 2) && taps <= MAX_TAPS;
-    let (lo, hi) = if vector_ok { vector_columns(p) } else { (0, 0) };
-    let mut co = cos.start;
-    while co < cos.end {
-        let n = if vector_ok && cos.end - co >= CO_BLOCK { CO_BLOCK } else { 1 };
-        let base = (co - cos.start) * out_plane;
-        let out = &mut y_part[base..base + n * out_plane];
-        if vector_ok && n == CO_BLOCK {
-            // SAFETY: this module is compiled only where avx2, fma and f16c are
-            // enabled for the whole build (`cfg(target_feature)` in `kernels`).
-            unsafe { channel_block::<CO_BLOCK>(p, x0, x1, w, b, residual, co, out, lo, hi) };
-        } else if vector_ok {
-            // SAFETY: as above.
-            unsafe { channel_block::<1>(p, x0, x1, w, b, residual, co, out, lo, hi) };
-        } else {
+    let Some(g) = Geometry::new(p) else {
+        for (k, co) in cos.clone().enumerate() {
             for oy in 0..p.out_h as usize {
                 for ox in 0..p.out_w as usize {
-                    out[oy * p.out_w as usize + ox] = conv_point_with(fma_hw, p, x0, x1, w, b, residual, co, oy, ox);
+                    y_part[k * out_plane + oy * p.out_w as usize + ox] = conv_point_with(fma_hw, p, x0, x1, w, b, residual, co, oy, ox);
                 }
             }
         }
+        return;
+    };
+    // Channels per chunk: as many as the weight and row buffers hold, in whole blocks.
+    let fit = (W_CAP / (g.taps * CO_BLOCK)).min(ACC_CAP / (g.cols * CO_BLOCK)) * CO_BLOCK;
+    let mut co = cos.start;
+    while co < cos.end {
+        let n = fit.min(cos.end - co);
+        let base = (co - cos.start) * out_plane;
+        // SAFETY: this module is compiled only where avx2, fma and f16c are
+        // enabled for the whole build (`cfg(target_feature)` in `kernels`).
+        unsafe { chunk(p, &g, x0, x1, w, b, residual, co..co + n, &mut y_part[base..base + n * out_plane]) };
         co += n;
     }
 }
@@ -88,130 +138,223 @@ fn fma_hw(a: f32, b: f32, c: f32) -> f32 {
     unsafe { _mm_cvtss_f32(_mm_fmadd_ss(_mm_set_ss(a), _mm_set_ss(b), _mm_set_ss(c))) }
 }
 
-/// Columns `[lo, hi)` where a 16-column block may start and read only inside
-/// the input row: every tap of every column (and, at stride 2, the odd
-/// neighbour loaded with it) lies in `[0, in_w)`.
-fn vector_columns(p: &Conv2d) -> (usize, usize) {
-    let (s, pl, kw, in_w) = (p.sw as isize, p.pad_left as isize, p.kw as isize, p.in_w as isize);
-    let lo = (pl + s - 1) / s;
-    // last column c of a block: c·s + (kw − 1) − pl + (s − 1) ≤ in_w − 1
-    let last = (in_w - kw + pl - s + 1).div_euclid(s).min(p.out_w as isize - 1);
-    let hi = last - PX_BLOCK as isize + 2; // block start ≤ last − 15
-    if hi <= lo {
-        (0, 0)
-    } else {
-        (lo as usize, hi as usize)
-    }
-}
-
+/// Channels `cos` (at most what the buffers hold) into `out` (their planes).
 #[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx2,fma,f16c")]
-fn channel_block<const CO: usize>(
+fn chunk(
     p: &Conv2d,
+    g: &Geometry,
     x0: &[f16],
     x1: &[f16],
     w: &[f16],
     b: &[f16],
     residual: Option<&[f16]>,
-    co0: usize,
+    cos: Range<usize>,
     out: &mut [f16],
-    lo: usize,
-    hi: usize,
 ) {
     let (kh, kw) = (p.kh as usize, p.kw as usize);
-    let taps = p.cin_total() * kh * kw;
-    let s = p.sw as usize;
-    let (in_w, plane) = (p.in_w as usize, p.in_h as usize * p.in_w as usize);
-    let (out_w, out_h) = (p.out_w as usize, p.out_h as usize);
-    let mut wbuf = [0f32; MAX_TAPS * CO_BLOCK];
-    for t in 0..taps {
-        for j in 0..CO {
-            wbuf[t * CO + j] = w[(co0 + j) * taps + t].to_f32();
+    let (in_h, in_w) = (p.in_h as usize, p.in_w as usize);
+    let (out_h, out_w) = (p.out_h as usize, p.out_w as usize);
+    let plane = in_h * in_w;
+    let n = cos.len();
+    let blocks = n.div_ceil(CO_BLOCK);
+    let ktaps = kh * kw;
+    // Weights, channel-interleaved per block; a short last block is zero-padded
+    // (its extra lanes are computed and never stored).
+    let mut wbuf = [0f32; W_CAP];
+    for k in 0..n {
+        let (blk, j) = (k / CO_BLOCK, k % CO_BLOCK);
+        for t in 0..g.taps {
+            wbuf[(blk * g.taps + t) * CO_BLOCK + j] = w[(cos.start + k) * g.taps + t].to_f32();
         }
     }
+    let masks = lane_masks(p, g);
+    let mut acc = [0f32; ACC_CAP];
+    let mut stage = [0f32; STAGE_CAP];
+    let row_len = g.s * g.half;
     for oy in 0..out_h {
-        let mut ox = 0;
-        while ox < out_w {
-            if ox >= lo && ox < hi {
-                let acc = block::<CO>(p, x0, x1, &wbuf, b, co0, oy, ox, in_w, plane, s);
-                for (j, lanes) in acc.iter().enumerate() {
-                    let co = co0 + j;
-                    for (e, &a) in lanes.iter().enumerate() {
-                        let i = (co * out_h + oy) * out_w + ox + e;
-                        let mut v = a;
-                        if let Some(r) = residual {
-                            v += r[i].to_f32();
-                        }
-                        out[(j * out_h + oy) * out_w + ox + e] = f16::from_f32(p.act.apply(v));
-                    }
+        for k in 0..blocks * CO_BLOCK {
+            let bias = if k < n { b[cos.start + k].to_f32() } else { 0.0 };
+            acc[k * g.cols..(k + 1) * g.cols].fill(bias);
+        }
+        let cin0 = p.cin[0] as usize;
+        for ci in 0..p.cin_total() {
+            let xc = if ci < cin0 { &x0[ci * plane..(ci + 1) * plane] } else { &x1[(ci - cin0) * plane..(ci - cin0 + 1) * plane] };
+            // Rows of this output row inside the image (the reference skips the others).
+            let mut live = [false; MAX_KH];
+            for ky in 0..kh {
+                let iy = (oy * p.sh as usize + ky) as isize - p.pad_top as isize;
+                if iy >= 0 && (iy as usize) < in_h {
+                    live[ky] = true;
+                    let row = &xc[iy as usize * in_w..(iy as usize + 1) * in_w];
+                    stage_row(row, p.pad_left as usize, g, &mut stage[ky * row_len..(ky + 1) * row_len]);
                 }
-                ox += PX_BLOCK;
-            } else {
-                for j in 0..CO {
-                    out[(j * out_h + oy) * out_w + ox] = conv_point_with(fma_hw, p, x0, x1, w, b, residual, co0 + j, oy, ox);
+            }
+            for blk in 0..blocks {
+                let wb = &wbuf[(blk * g.taps + ci * ktaps) * CO_BLOCK..];
+                let accb = &mut acc[blk * CO_BLOCK * g.cols..(blk + 1) * CO_BLOCK * g.cols];
+                for c0 in (0..g.cols).step_by(PX_BLOCK) {
+                    let bi = c0 / PX_BLOCK;
+                    let m = (!masks.interior[bi]).then_some(&masks.bits[bi]);
+                    taps_block(g, kh, kw, &live, &stage, wb, accb, c0, m);
                 }
-                ox += 1;
+            }
+        }
+        // Epilogue: the reference's residual add, activation and rounding.
+        for k in 0..n {
+            let co = cos.start + k;
+            for ox in 0..out_w {
+                let mut v = acc[k * g.cols + ox];
+                if let Some(r) = residual {
+                    v += r[(co * out_h + oy) * out_w + ox].to_f32();
+                }
+                out[(k * out_h + oy) * out_w + ox] = f16::from_f32(p.act.apply(v));
             }
         }
     }
 }
 
-/// Accumulators of one block: `CO` channels × 16 columns starting at `ox0`.
-#[allow(clippy::too_many_arguments)]
-#[target_feature(enable = "avx2,fma,f16c")]
-#[inline]
-fn block<const CO: usize>(
-    p: &Conv2d,
-    x0: &[f16],
-    x1: &[f16],
-    wbuf: &[f32],
-    b: &[f16],
-    co0: usize,
-    oy: usize,
-    ox0: usize,
-    in_w: usize,
-    plane: usize,
-    s: usize,
-) -> [[f32; PX_BLOCK]; CO] {
-    let (kh, kw) = (p.kh as usize, p.kw as usize);
-    let mut acc: [[__m256; 2]; CO] = [[_mm256_set1_ps(0.0); 2]; CO];
-    for (j, a) in acc.iter_mut().enumerate() {
-        let bias = _mm256_set1_ps(b[co0 + j].to_f32());
-        *a = [bias, bias];
-    }
-    let cin0 = p.cin[0] as usize;
-    for ci in 0..p.cin_total() {
-        let xc = if ci < cin0 { &x0[ci * plane..(ci + 1) * plane] } else { &x1[(ci - cin0) * plane..(ci - cin0 + 1) * plane] };
-        for ky in 0..kh {
-            let iy = (oy * p.sh as usize + ky) as isize - p.pad_top as isize;
-            if iy < 0 || iy >= p.in_h as isize {
-                continue;
-            }
-            let row = &xc[iy as usize * in_w..(iy as usize + 1) * in_w];
-            for kx in 0..kw {
-                let start = ox0 * s + kx - p.pad_left as usize;
-                let seg = &row[start..start + PX_BLOCK * s];
-                let (xa, xb) = load_columns(seg, s);
-                let t = ((ci * kh + ky) * kw + kx) * CO;
-                for (j, a) in acc.iter_mut().enumerate() {
-                    // SAFETY: `t + j < taps · CO ≤ wbuf.len()`, a valid f32 to broadcast.
-                    let wv = unsafe { _mm256_broadcast_ss(&*wbuf.as_ptr().add(t + j)) };
-                    a[0] = _mm256_fmadd_ps(wv, xa, a[0]);
-                    a[1] = _mm256_fmadd_ps(wv, xb, a[1]);
+/// Per 16-column block: for each tap `kx`, bit `e` set when lane `e`'s tap
+/// lies inside the input row; `interior[block]` when all of them are set.
+struct LaneMasks {
+    bits: [[u16; MAX_KW]; MAX_BLOCKS],
+    interior: [bool; MAX_BLOCKS],
+}
+
+fn lane_masks(p: &Conv2d, g: &Geometry) -> LaneMasks {
+    let mut m = LaneMasks { bits: [[0; MAX_KW]; MAX_BLOCKS], interior: [true; MAX_BLOCKS] };
+    let (kw, pl, in_w) = (p.kw as usize, p.pad_left as isize, p.in_w as isize);
+    for bi in 0..g.cols / PX_BLOCK {
+        for kx in 0..kw {
+            for e in 0..PX_BLOCK {
+                let ix = ((bi * PX_BLOCK + e) * g.s + kx) as isize - pl;
+                if ix >= 0 && ix < in_w {
+                    m.bits[bi][kx] |= 1 << e;
+                } else {
+                    m.interior[bi] = false;
                 }
             }
         }
     }
-    let mut out = [[0f32; PX_BLOCK]; CO];
-    for (o, a) in out.iter_mut().zip(&acc) {
-        let (lo, hi) = o.split_at_mut(8);
-        // SAFETY: each half is 8 f32s, the width of one unaligned store.
-        unsafe {
-            _mm256_storeu_ps(lo.as_mut_ptr(), a[0]);
-            _mm256_storeu_ps(hi.as_mut_ptr(), a[1]);
+    m
+}
+
+/// Lanes `0..8` (`hi` false) or `8..16` of a 16-bit lane set as an
+/// all-ones / zero f32 mask vector.
+#[target_feature(enable = "avx2,fma,f16c")]
+#[inline]
+fn mask_vector(bits: u16, hi: bool) -> __m256 {
+    let v = if hi { bits >> 8 } else { bits & 0xff } as i32;
+    let lanes = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
+    _mm256_castsi256_ps(_mm256_cmpeq_epi32(_mm256_and_si256(_mm256_set1_epi32(v), lanes), lanes))
+}
+
+/// Stages one input row as f32 with zero padding: staged position `q` holds
+/// input column `q − pl`; at stride 2, phase 0 (`dst[..half]`) holds the even
+/// positions and phase 1 the odd ones.
+#[target_feature(enable = "avx2,fma,f16c")]
+fn stage_row(row: &[f16], pl: usize, g: &Geometry, dst: &mut [f32]) {
+    let value = |q: usize| if q >= pl && q - pl < row.len() { row[q - pl].to_f32() } else { 0.0 };
+    if g.s == 1 {
+        let len = g.half;
+        let (lo, hi) = (pl.min(len), (pl + row.len()).min(len));
+        dst[..lo].fill(0.0);
+        dst[hi..len].fill(0.0);
+        let mut q = lo;
+        while q + 8 <= hi {
+            // SAFETY: `dst[q..q + 8]` is in bounds (q + 8 ≤ hi ≤ len) and 8 f32 wide.
+            unsafe { _mm256_storeu_ps(dst.as_mut_ptr().add(q), load8(row, q - pl)) };
+            q += 8;
+        }
+        for (q, d) in dst.iter_mut().enumerate().take(hi).skip(q) {
+            *d = value(q);
+        }
+    } else {
+        let (even, odd) = dst.split_at_mut(g.half);
+        let mut i = 0;
+        while i < g.half {
+            let q = 2 * i;
+            if q >= pl && q + 16 <= pl + row.len() && i + 8 <= g.half {
+                let (a, b) = (load8(row, q - pl), load8(row, q - pl + 8));
+                // SAFETY: `even[i..i + 8]` and `odd[i..i + 8]` are in bounds (i + 8 ≤ half).
+                unsafe {
+                    _mm256_storeu_ps(even.as_mut_ptr().add(i), evens(a, b));
+                    _mm256_storeu_ps(odd.as_mut_ptr().add(i), odds(a, b));
+                }
+                i += 8;
+            } else {
+                even[i] = value(q);
+                odd[i] = value(q + 1);
+                i += 1;
+            }
         }
     }
-    out
+}
+
+/// One register block: 4 channels × 16 columns from `c0`, this input
+/// channel's taps added to the partial sums in `accb` (`4 × cols`).
+#[allow(clippy::too_many_arguments)]
+#[target_feature(enable = "avx2,fma,f16c")]
+#[inline]
+fn taps_block(
+    g: &Geometry,
+    kh: usize,
+    kw: usize,
+    live: &[bool; MAX_KH],
+    stage: &[f32],
+    wb: &[f32],
+    accb: &mut [f32],
+    c0: usize,
+    masks: Option<&[u16; MAX_KW]>,
+) {
+    let row_len = g.s * g.half;
+    let mut a = [[_mm256_set1_ps(0.0); 2]; CO_BLOCK];
+    for (j, aj) in a.iter_mut().enumerate() {
+        let base = j * g.cols + c0;
+        // SAFETY: `base + 16 ≤ 4 · cols = accb.len()`; two 8-wide loads.
+        unsafe { *aj = [_mm256_loadu_ps(accb.as_ptr().add(base)), _mm256_loadu_ps(accb.as_ptr().add(base + 8))] };
+    }
+    for ky in 0..kh {
+        if !live[ky] {
+            continue;
+        }
+        let row = &stage[ky * row_len..(ky + 1) * row_len];
+        for kx in 0..kw {
+            // Phase `kx % s`, offset `c0 + kx / s`: 16 consecutive staged values.
+            let at = (kx % g.s) * g.half + c0 + kx / g.s;
+            let seg = &row[at..at + PX_BLOCK];
+            // SAFETY: `seg` holds 16 f32; two 8-wide loads.
+            let (xa, xb) = unsafe { (_mm256_loadu_ps(seg.as_ptr()), _mm256_loadu_ps(seg.as_ptr().add(8))) };
+            let t = (ky * kw + kx) * CO_BLOCK;
+            match masks {
+                None => {
+                    for (j, aj) in a.iter_mut().enumerate() {
+                        // SAFETY: `t + j < kh·kw·4 ≤ wb.len()`, one f32 to broadcast.
+                        let wv = unsafe { _mm256_broadcast_ss(&*wb.as_ptr().add(t + j)) };
+                        aj[0] = _mm256_fmadd_ps(wv, xa, aj[0]);
+                        aj[1] = _mm256_fmadd_ps(wv, xb, aj[1]);
+                    }
+                }
+                Some(m) => {
+                    let (ma, mb) = (mask_vector(m[kx], false), mask_vector(m[kx], true));
+                    for (j, aj) in a.iter_mut().enumerate() {
+                        // SAFETY: as above.
+                        let wv = unsafe { _mm256_broadcast_ss(&*wb.as_ptr().add(t + j)) };
+                        aj[0] = _mm256_blendv_ps(aj[0], _mm256_fmadd_ps(wv, xa, aj[0]), ma);
+                        aj[1] = _mm256_blendv_ps(aj[1], _mm256_fmadd_ps(wv, xb, aj[1]), mb);
+                    }
+                }
+            }
+        }
+    }
+    for (j, aj) in a.iter().enumerate() {
+        let base = j * g.cols + c0;
+        // SAFETY: as for the loads.
+        unsafe {
+            _mm256_storeu_ps(accb.as_mut_ptr().add(base), aj[0]);
+            _mm256_storeu_ps(accb.as_mut_ptr().add(base + 8), aj[1]);
+        }
+    }
 }
 
 /// Eight f16 values from `seg[k..k + 8]` as f32.
@@ -231,13 +374,10 @@ fn evens(a: __m256, b: __m256) -> __m256 {
     _mm256_castpd_ps(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(e)))
 }
 
-/// 16 columns of one input row as f32: `seg[0], seg[s], …, seg[15·s]`.
+/// The odd lanes of `a` then `b`.
 #[target_feature(enable = "avx2,fma,f16c")]
 #[inline]
-fn load_columns(seg: &[f16], s: usize) -> (__m256, __m256) {
-    if s == 1 {
-        (load8(seg, 0), load8(seg, 8))
-    } else {
-        (evens(load8(seg, 0), load8(seg, 8)), evens(load8(seg, 16), load8(seg, 24)))
-    }
+fn odds(a: __m256, b: __m256) -> __m256 {
+    let o = _mm256_shuffle_ps::<0b11_01_11_01>(a, b);
+    _mm256_castpd_ps(_mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_castps_pd(o)))
 }
