@@ -1,8 +1,7 @@
 //! AVX2 + FMA + F16C convolution, bit-identical to [`super::reference::conv2d`].
 //!
 //! Work is done one output row at a time, for a chunk of output channels:
-//! - the chunk's weights are converted to f32 once, channel-interleaved in
-//!   blocks of 4 (`wbuf[(block·taps + tap)·4 + j]`);
+//! - the chunk's weights are converted to f32 once (`wbuf[channel·taps + tap]`);
 //! - for each input channel, its `kh` input rows are staged once as f32 with
 //!   zeros in the padding (at stride 2 split into even and odd columns, so
 //!   that 8 output columns read 8 consecutive values);
@@ -159,15 +158,10 @@ fn chunk(
     let n = cos.len();
     let blocks = n.div_ceil(CO_BLOCK);
     let ktaps = kh * kw;
-    // Weights, channel-interleaved per block; a short last block is zero-padded
-    // (its extra lanes are computed and never stored).
+    // Weights as f32, channel after channel (`wbuf[k·taps + t]`); a short last
+    // block's missing channels stay zero (their lanes are never stored).
     let mut wbuf = [0f32; W_CAP];
-    for k in 0..n {
-        let (blk, j) = (k / CO_BLOCK, k % CO_BLOCK);
-        for t in 0..g.taps {
-            wbuf[(blk * g.taps + t) * CO_BLOCK + j] = w[(cos.start + k) * g.taps + t].to_f32();
-        }
-    }
+    convert(&w[cos.start * g.taps..cos.end * g.taps], &mut wbuf[..n * g.taps]);
     let masks = lane_masks(p, g);
     let mut acc = [0f32; ACC_CAP];
     let mut stage = [0f32; STAGE_CAP];
@@ -191,7 +185,7 @@ fn chunk(
                 }
             }
             for blk in 0..blocks {
-                let wb = &wbuf[(blk * g.taps + ci * ktaps) * CO_BLOCK..];
+                let wb = &wbuf[blk * CO_BLOCK * g.taps + ci * ktaps..];
                 let accb = &mut acc[blk * CO_BLOCK * g.cols..(blk + 1) * CO_BLOCK * g.cols];
                 for c0 in (0..g.cols).step_by(PX_BLOCK) {
                     let bi = c0 / PX_BLOCK;
@@ -325,12 +319,12 @@ fn taps_block(
             let seg = &row[at..at + PX_BLOCK];
             // SAFETY: `seg` holds 16 f32; two 8-wide loads.
             let (xa, xb) = unsafe { (_mm256_loadu_ps(seg.as_ptr()), _mm256_loadu_ps(seg.as_ptr().add(8))) };
-            let t = (ky * kw + kx) * CO_BLOCK;
+            let t = ky * kw + kx;
             match masks {
                 None => {
                     for (j, aj) in a.iter_mut().enumerate() {
-                        // SAFETY: `t + j < kh·kw·4 ≤ wb.len()`, one f32 to broadcast.
-                        let wv = unsafe { _mm256_broadcast_ss(&*wb.as_ptr().add(t + j)) };
+                        // SAFETY: `j·taps + t` lies inside channel j's weights of this block, within `wb`.
+                        let wv = unsafe { _mm256_broadcast_ss(&*wb.as_ptr().add(j * g.taps + t)) };
                         aj[0] = _mm256_fmadd_ps(wv, xa, aj[0]);
                         aj[1] = _mm256_fmadd_ps(wv, xb, aj[1]);
                     }
@@ -339,7 +333,7 @@ fn taps_block(
                     let (ma, mb) = (mask_vector(m[kx], false), mask_vector(m[kx], true));
                     for (j, aj) in a.iter_mut().enumerate() {
                         // SAFETY: as above.
-                        let wv = unsafe { _mm256_broadcast_ss(&*wb.as_ptr().add(t + j)) };
+                        let wv = unsafe { _mm256_broadcast_ss(&*wb.as_ptr().add(j * g.taps + t)) };
                         aj[0] = _mm256_blendv_ps(aj[0], _mm256_fmadd_ps(wv, xa, aj[0]), ma);
                         aj[1] = _mm256_blendv_ps(aj[1], _mm256_fmadd_ps(wv, xb, aj[1]), mb);
                     }
@@ -354,6 +348,21 @@ fn taps_block(
             _mm256_storeu_ps(accb.as_mut_ptr().add(base), aj[0]);
             _mm256_storeu_ps(accb.as_mut_ptr().add(base + 8), aj[1]);
         }
+    }
+}
+
+/// `dst[i] = src[i]` as f32, eight at a time with `vcvtph2ps`.
+#[target_feature(enable = "avx2,fma,f16c")]
+fn convert(src: &[f16], dst: &mut [f32]) {
+    let n = src.len().min(dst.len());
+    let mut i = 0;
+    while i + 8 <= n {
+        // SAFETY: `dst[i..i + 8]` is in bounds (i + 8 ≤ n ≤ dst.len()).
+        unsafe { _mm256_storeu_ps(dst.as_mut_ptr().add(i), load8(src, i)) };
+        i += 8;
+    }
+    for (d, s) in dst[i..n].iter_mut().zip(&src[i..n]) {
+        *d = s.to_f32();
     }
 }
 

@@ -7,7 +7,7 @@
 use half::f16;
 
 use crate::error::{Error, Result};
-use crate::kernels::{self, Activation, Conv2d};
+use crate::kernels::{self, Activation, Conv2d, KernelSet};
 
 /// Shape of one DE module: `c × h × w` features, `hid` hidden units.
 #[derive(Debug, Clone, Copy)]
@@ -27,8 +27,8 @@ impl DeShape {
 }
 
 /// Runs the module on `feat` (`c × h × w`) with `tensors` = fc1 w, fc1 b, fc2 w,
-/// fc2 b, spatial w (1×2×7×7), spatial b.
-pub(crate) fn run(s: &DeShape, tensors: &[&[f16]], feat: &mut [f16], scratch: &mut [f16]) -> Result<()> {
+/// fc2 b, spatial w (1×2×7×7), spatial b; the spatial conv with `set`'s kernel.
+pub(crate) fn run(s: &DeShape, tensors: &[&[f16]], feat: &mut [f16], scratch: &mut [f16], set: KernelSet) -> Result<()> {
     let hw = s.h * s.w;
     if scratch.len() != s.scratch_len() || tensors.len() != 6 {
         return Err(Error::BadLength("DE scratch"));
@@ -44,6 +44,9 @@ pub(crate) fn run(s: &DeShape, tensors: &[&[f16]], feat: &mut [f16], scratch: &m
     let (mean, maxmap) = mean_max.split_at_mut(hw);
     kernels::channel_mean_max(s.c, hw, feat, mean, maxmap)?;
     let conv = Conv2d::same([2, 0], 1, s.h as u16, s.w as u16, 7, 1, Activation::Sigmoid);
-    kernels::conv2d(&conv, mean_max, &[], tensors[4], tensors[5], None, a_s)?;
+    match set {
+        KernelSet::Reference => kernels::conv2d(&conv, mean_max, &[], tensors[4], tensors[5], None, a_s)?,
+        KernelSet::Optimized => kernels::conv2d_optimized(&conv, mean_max, &[], tensors[4], tensors[5], None, a_s)?,
+    }
     kernels::scale_pixels(a_s, feat)
 }

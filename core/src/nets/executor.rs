@@ -108,7 +108,7 @@ fn run_op(op: &Op, plan: &Plan, w: &[&[f16]], arena: &mut [f16], set: KernelSet,
             let (f, s) = two_mut(arena, plan.region(feat), plan.region(scratch))?;
             let t = first_tensor as usize;
             let shape = de_module::DeShape { c: c as usize, h: h as usize, w: width as usize, hid: hid as usize };
-            de_module::run(&shape, &w[t..t + 6], f, s)
+            de_module::run(&shape, &w[t..t + 6], f, s, set)
         }
     }
 }
