@@ -10,9 +10,10 @@ $DPVO synth --scene urban --frames 400 --seed 201 --movers 3 --out data --sequen
 $DPVO synth --scene urban --frames 400 --seed 202 --movers 3 --out data --sequence 21
 $DPVO synth --scene tunnel --frames 400 --seed 103 --out data --sequence 12
 $DPVO synth --scene urban --frames 400 --seed 203 --movers 3 --out data --sequence 22
-# 40 minutes of wall time on the project's 2-core machine (826 steps there).
+# 90 minutes of wall time on the project's 2-core machine, default config
+# (host-trainer/src/train/config.rs; the run's config is models/tiny.config.json).
 $DPVO train --data data --sequences 10,11,20,21 --val-sequences 12,22 --preset tiny \
-    --out tiny-run --minutes 40 --val-every 300 --checkpoint-every 100
+    --out tiny-run --minutes 90 --val-every 500 --checkpoint-every 250
 $DPVO export --run tiny-run --out tiny.dpvo --onnx tiny.onnx
 # Held-out figures (seeds never seen in training, 300 frames each).
 $DPVO synth --scene tunnel --frames 300 --seed 4242 --out heldout --sequence 30

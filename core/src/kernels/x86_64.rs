@@ -15,14 +15,16 @@
 //! (the border blocks), those lanes keep their accumulator through a blend,
 //! which skips the tap exactly as the reference does (adding `0·w` would turn
 //! a `−0` sum into `+0`). Rows in the padding are skipped for all lanes, as
-//! in the reference. The residual add, the activation and the f16 rounding
-//! run per element in the reference's scalar code. Layers whose buffers would
+//! in the reference. The residual add, ReLU, ELU's positive side and the f16
+//! rounding run eight lanes at a time (the same IEEE operations); other
+//! activation values go through the reference's scalar code. Layers whose buffers would
 //! exceed the stack caps below use the reference routine.
 
 #![allow(unsafe_code)]
 
 use core::arch::x86_64::{
-    __m128i, __m256, _mm256_and_si256, _mm256_blendv_ps, _mm256_broadcast_ss, _mm256_castpd_ps, _mm256_castps_pd, _mm256_castsi256_ps,
+    __m128i, __m256, _mm256_add_ps, _mm256_cmp_ps, _mm256_cvtps_ph, _mm256_max_ps, _mm256_movemask_ps, _mm_storeu_si128, _CMP_GT_OQ,
+    _MM_FROUND_TO_NEAREST_INT, _mm256_and_si256, _mm256_blendv_ps, _mm256_broadcast_ss, _mm256_castpd_ps, _mm256_castps_pd, _mm256_castsi256_ps,
     _mm256_cmpeq_epi32, _mm256_cvtph_ps, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_permute4x64_pd, _mm256_set1_epi32, _mm256_set1_ps,
     _mm256_setr_epi32, _mm256_shuffle_ps, _mm256_storeu_ps, _mm_cvtss_f32, _mm_fmadd_ss, _mm_loadu_si128, _mm_set_ss,
 };
@@ -31,7 +33,7 @@ use core::ops::Range;
 use half::f16;
 
 use super::reference::{check_conv, conv_point_with};
-use super::Conv2d;
+use super::{Activation, Conv2d};
 use crate::error::Result;
 
 /// Output channels per register block.
@@ -194,17 +196,56 @@ fn chunk(
                 }
             }
         }
-        // Epilogue: the reference's residual add, activation and rounding.
         for k in 0..n {
             let co = cos.start + k;
-            for ox in 0..out_w {
-                let mut v = acc[k * g.cols + ox];
-                if let Some(r) = residual {
-                    v += r[(co * out_h + oy) * out_w + ox].to_f32();
-                }
-                out[(k * out_h + oy) * out_w + ox] = f16::from_f32(p.act.apply(v));
-            }
+            let res = residual.map(|r| &r[(co * out_h + oy) * out_w..(co * out_h + oy + 1) * out_w]);
+            epilogue(p.act, &acc[k * g.cols..k * g.cols + out_w], res, &mut out[(k * out_h + oy) * out_w..(k * out_h + oy + 1) * out_w]);
         }
+    }
+}
+
+/// One output row: `f16(act(acc + residual))`, the reference's operations.
+/// Eight lanes at a time: the residual add, ReLU (`max(v, 0)` is `v > 0 ? v :
+/// 0`, NaN included) and ELU's positive lanes in vector code, every other
+/// activation lane with the reference's scalar `apply`; f16 rounding with
+/// `vcvtps2ph` (nearest-even, what `f16::from_f32` computes).
+#[target_feature(enable = "avx2,fma,f16c")]
+fn epilogue(act: Activation, acc: &[f32], residual: Option<&[f16]>, out: &mut [f16]) {
+    let n = out.len();
+    let zero = _mm256_set1_ps(0.0);
+    let mut ox = 0;
+    while ox + 8 <= n {
+        // SAFETY: `acc[ox..ox + 8]` is in bounds (acc.len() = n).
+        let mut v = unsafe { _mm256_loadu_ps(acc.as_ptr().add(ox)) };
+        if let Some(r) = residual {
+            v = _mm256_add_ps(v, load8(r, ox));
+        }
+        v = match act {
+            Activation::None => v,
+            Activation::Relu => _mm256_max_ps(v, zero),
+            Activation::Elu(_) if _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(v, zero)) == 0xff => v,
+            _ => {
+                let mut lanes = [0f32; 8];
+                // SAFETY: `lanes` holds 8 f32.
+                unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), v) };
+                for l in &mut lanes {
+                    *l = act.apply(*l);
+                }
+                // SAFETY: as above.
+                unsafe { _mm256_loadu_ps(lanes.as_ptr()) }
+            }
+        };
+        let h = _mm256_cvtps_ph::<_MM_FROUND_TO_NEAREST_INT>(v);
+        // SAFETY: `out[ox..ox + 8]` is 8 f16 = 16 bytes in bounds.
+        unsafe { _mm_storeu_si128(out.as_mut_ptr().add(ox) as *mut __m128i, h) };
+        ox += 8;
+    }
+    for i in ox..n {
+        let mut v = acc[i];
+        if let Some(r) = residual {
+            v += r[i].to_f32();
+        }
+        out[i] = f16::from_f32(act.apply(v));
     }
 }
 

@@ -7,6 +7,8 @@
 //!   their fields over the target's pixels) and, for the backward motions, on
 //!   `[n, p, t]` and `[p, n, t]`, whose "next" slots are `T_{p→t}` and
 //!   `T_{n→t}` with fields over the source's pixels — one batched call;
+//! - the photometric and smoothness terms see the frames scaled by one gain
+//!   per snippet (`LossConfig::gain_target`), not the network input;
 //! - each source is warped into the target and the target into each source
 //!   (four directions): photometric error (L1 + SSIM, averaged over the full
 //!   resolution and the blurred levels of `photometric_blur`) on pixels in view and kept
