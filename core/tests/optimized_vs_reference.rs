@@ -50,6 +50,34 @@ fn conv2d_optimized_is_bit_identical_on_random_shapes() {
     assert!(vector_cases > 20, "too few cases reach the vector path: {vector_cases}");
 }
 
+#[test]
+fn de_pixel_kernels_optimized_are_bit_identical() {
+    let mut rng = SplitMix64(77);
+    for case in 0..40 {
+        let c = 1 + (rng.next_u64() % 20) as usize;
+        let hw = 1 + (rng.next_u64() % 70) as usize;
+        let x = rand_vec(&mut rng, c * hw, 4.0);
+        let (mut m_ref, mut x_ref) = (vec![f16::ZERO; hw], vec![f16::ZERO; hw]);
+        let (mut m_opt, mut x_opt) = (vec![f16::ONE; hw], vec![f16::ONE; hw]);
+        kernels::channel_mean_max(c, hw, &x, &mut m_ref, &mut x_ref).unwrap();
+        kernels::channel_mean_max_optimized(c, hw, &x, &mut m_opt, &mut x_opt).unwrap();
+        assert!(bits(&m_ref) == bits(&m_opt) && bits(&x_ref) == bits(&x_opt), "channel_mean_max case {case}: c {c}, hw {hw}");
+        let sc = rand_vec(&mut rng, c, 2.0);
+        let (mut a, mut b) = (x.clone(), x.clone());
+        kernels::scale_channels(hw, &sc, &mut a).unwrap();
+        kernels::scale_channels_optimized(hw, &sc, &mut b).unwrap();
+        assert!(bits(&a) == bits(&b), "scale_channels case {case}");
+        let sp = rand_vec(&mut rng, hw, 2.0);
+        let (mut a, mut b) = (x.clone(), x.clone());
+        kernels::scale_pixels(&sp, &mut a).unwrap();
+        kernels::scale_pixels_optimized(&sp, &mut b).unwrap();
+        assert!(bits(&a) == bits(&b), "scale_pixels case {case}");
+    }
+    // Bad shapes give the reference's typed error.
+    let mut out = vec![f16::ZERO; 3];
+    assert!(kernels::channel_mean_max_optimized(2, 3, &[f16::ZERO; 5], &mut out.clone(), &mut out).is_err());
+}
+
 /// Runs every part on its own OS thread (what a host does).
 fn threads(parts: &mut [ConvPart<'_>], work: &(dyn Fn(&mut ConvPart<'_>) + Sync)) {
     std::thread::scope(|s| {

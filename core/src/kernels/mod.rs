@@ -11,6 +11,20 @@
 pub mod reference;
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
 pub mod x86_64;
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
+pub mod x86_64_attention;
+
+/// The fastest DE-module pixel kernels this build has (here: the reference).
+#[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]
+pub use reference::{
+    channel_mean_max as channel_mean_max_optimized, scale_channels as scale_channels_optimized, scale_pixels as scale_pixels_optimized,
+};
+/// The fastest DE-module pixel kernels this build has: AVX2/F16C on x86-64
+/// built with those features. Bit-identical to the reference either way.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
+pub use x86_64_attention::{
+    channel_mean_max as channel_mean_max_optimized, scale_channels as scale_channels_optimized, scale_pixels as scale_pixels_optimized,
+};
 
 /// The fastest convolution this build has (here: the reference).
 #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]

@@ -27,7 +27,8 @@ impl DeShape {
 }
 
 /// Runs the module on `feat` (`c × h × w`) with `tensors` = fc1 w, fc1 b, fc2 w,
-/// fc2 b, spatial w (1×2×7×7), spatial b; the spatial conv with `set`'s kernel.
+/// fc2 b, spatial w (1×2×7×7), spatial b; the per-pixel kernels and the
+/// spatial conv from `set`.
 pub(crate) fn run(s: &DeShape, tensors: &[&[f16]], feat: &mut [f16], scratch: &mut [f16], set: KernelSet) -> Result<()> {
     let hw = s.h * s.w;
     if scratch.len() != s.scratch_len() || tensors.len() != 6 {
@@ -40,13 +41,20 @@ pub(crate) fn run(s: &DeShape, tensors: &[&[f16]], feat: &mut [f16], scratch: &m
     let (mean_max, a_s) = rest.split_at_mut(2 * hw);
     kernels::global_avg_max_pool(s.c, hw, feat, avg, max)?;
     kernels::channel_attention(avg, max, tensors[0], tensors[1], tensors[2], tensors[3], hidden, a_c)?;
-    kernels::scale_channels(hw, a_c, feat)?;
     let (mean, maxmap) = mean_max.split_at_mut(hw);
-    kernels::channel_mean_max(s.c, hw, feat, mean, maxmap)?;
     let conv = Conv2d::same([2, 0], 1, s.h as u16, s.w as u16, 7, 1, Activation::Sigmoid);
     match set {
-        KernelSet::Reference => kernels::conv2d(&conv, mean_max, &[], tensors[4], tensors[5], None, a_s)?,
-        KernelSet::Optimized => kernels::conv2d_optimized(&conv, mean_max, &[], tensors[4], tensors[5], None, a_s)?,
+        KernelSet::Reference => {
+            kernels::scale_channels(hw, a_c, feat)?;
+            kernels::channel_mean_max(s.c, hw, feat, mean, maxmap)?;
+            kernels::conv2d(&conv, mean_max, &[], tensors[4], tensors[5], None, a_s)?;
+            kernels::scale_pixels(a_s, feat)
+        }
+        KernelSet::Optimized => {
+            kernels::scale_channels_optimized(hw, a_c, feat)?;
+            kernels::channel_mean_max_optimized(s.c, hw, feat, mean, maxmap)?;
+            kernels::conv2d_optimized(&conv, mean_max, &[], tensors[4], tensors[5], None, a_s)?;
+            kernels::scale_pixels_optimized(a_s, feat)
+        }
     }
-    kernels::scale_pixels(a_s, feat)
 }
