@@ -11,7 +11,7 @@
 //!   same three random frames every time.
 //! - `core_ms_per_frame`: optimized kernels, each convolution split over
 //!   `--threads` OS threads by output channels
-//!   ([`crate::run::scoped_threads`]); `core_ref_ms_per_frame`: the scalar
+//!   ([`crate::run::pool_threads`]); `core_ref_ms_per_frame`: the scalar
 //!   reference kernels with the same split. Pooling, upsampling and the DE
 //!   modules run serially in both (the core's design).
 //! - `tract_ms_per_frame`: the same network in f32 through tract
@@ -65,7 +65,7 @@ use crate::atomic_write::write_atomic;
 use crate::cli_error::{CliError, CliResult};
 use crate::model::FoldedTensor;
 use crate::onnx_export::{frame_chw, onnx_bytes, onnx_model, TractNet};
-use crate::run::scoped_threads;
+use crate::run::pool_threads;
 
 /// `dpvo bench` arguments.
 #[derive(Debug, Clone, clap::Args)]
@@ -294,7 +294,7 @@ pub fn run(args: &BenchArgs) -> CliResult {
     let par = if args.threads == 1 {
         Parallelism::SERIAL
     } else {
-        Parallelism::new(args.threads, scoped_threads).map_err(|e| CliError::usage(format!("--threads {}: {e}", args.threads)))?
+        Parallelism::new(args.threads, pool_threads).map_err(|e| CliError::usage(format!("--threads {}: {e}", args.threads)))?
     };
 
     // The flash image (8-byte aligned storage: the core reads f16 in place).

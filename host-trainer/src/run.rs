@@ -132,16 +132,12 @@ fn trajectory_of(poses: &[FramePose]) -> Trajectory {
     Trajectory::from_poses(poses.iter().map(|p| p.pose.to_homogeneous()).collect())
 }
 
-/// A [`dpvo_core::nets::parallel::Runner`] on OS threads: every part but the
-/// first on a scoped thread, the first on the calling one.
-pub fn scoped_threads(parts: &mut [ConvPart<'_>], work: &(dyn Fn(&mut ConvPart<'_>) + Sync)) {
-    let Some((first, rest)) = parts.split_first_mut() else { return };
-    std::thread::scope(|s| {
-        for p in rest {
-            s.spawn(move || work(p));
-        }
-        work(first);
-    });
+/// A [`dpvo_core::nets::parallel::Runner`] on rayon's global pool: its
+/// worker threads persist, so a split convolution costs no thread start (a
+/// scoped thread per part cost tens of µs per layer, 51 convolutions a frame).
+pub fn pool_threads(parts: &mut [ConvPart<'_>], work: &(dyn Fn(&mut ConvPart<'_>) + Sync)) {
+    use rayon::prelude::*;
+    parts.par_iter_mut().for_each(|p| work(p));
 }
 
 /// What `run` did, for the caller and `report.json`.
@@ -227,7 +223,7 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
     let mut arena = vec![0u8; layout.total() + 1];
     let mut vo = VoPipeline::new(&image, &mut arena).map_err(|e| anyhow::anyhow!("binding the arena: {e}"))?;
     if args.threads != 1 {
-        let par = Parallelism::new(args.threads, scoped_threads)
+        let par = Parallelism::new(args.threads, pool_threads)
             .map_err(|_| CliError::usage(format!("--threads {}: must be 1 to {MAX_PARTS}", args.threads)))?;
         vo.set_parallelism(par);
     }
