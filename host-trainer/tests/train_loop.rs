@@ -53,6 +53,33 @@ fn gradients_reach_both_networks() {
     assert!(t.nets.num_params() > 0);
 }
 
+/// With the loss-image gain, a snippet and the same snippet at half the
+/// exposure give the same photometric and smoothness terms (both are scaled
+/// to the same mean brightness); without it they differ.
+#[test]
+fn the_gain_makes_the_photometric_term_exposure_invariant() {
+    let dir = tempfile::tempdir().unwrap();
+    dataset(dir.path());
+    let mut t = Trainer::open(config(dir.path()), &dir.path().join("run"), false, device()).unwrap();
+    let bright = t.batch(0);
+    let mut dark = bright.clone();
+    dark.prev = bright.prev.clone() * 0.5;
+    dark.target = bright.target.clone() * 0.5;
+    dark.next = bright.next.clone() * 0.5;
+    let terms = |b: &dpvo_trainer::train::data::Batch, gain: f32| {
+        let mut cfg = t.config.loss.clone();
+        cfg.gain_target = gain;
+        let v = compute_losses(&t.nets, b, &cfg).values();
+        (v[1], v[2])
+    };
+    let (pb, sb) = terms(&bright, 0.45);
+    let (pd, sd) = terms(&dark, 0.45);
+    assert!((pb - pd).abs() <= 1e-4 * pb.abs() && (sb - sd).abs() <= 1e-4 * sb.abs(), "gain on: {pb} {sb} vs {pd} {sd}");
+    let (pb0, _) = terms(&bright, 0.0);
+    let (pd0, _) = terms(&dark, 0.0);
+    assert!((pb0 - pd0).abs() > 0.05 * pb0.abs(), "gain off: {pb0} vs {pd0}");
+}
+
 #[test]
 fn twenty_steps_lower_the_loss() {
     let dir = tempfile::tempdir().unwrap();

@@ -27,8 +27,10 @@ use crate::model::ModelInit;
 ///   the photometric error;
 /// - `photometric_blur` [5]: one blurred level, which averages the tunnel's
 ///   sensor noise (≈ 4 grey levels, as large as its frame-to-frame change)
-///   over 25 pixels; [5, 11, 21] cost 40 % of the step rate and gave no
-///   better urban validation at 150 steps (AbsRel 0.631 against 0.576);
+///   over 25 pixels. [5, 11, 21] (without the gain) ran at about 0.5
+///   steps/s against 0.7 for none and gave no better urban validation at 150
+///   steps (AbsRel 0.631 against 0.576); [5] with the gain took the tunnel's
+///   validation AbsRel from 0.392 to 0.260 at 500 steps;
 /// - `gain_target` 0.45 (the input normalisation's mean): see the field.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]

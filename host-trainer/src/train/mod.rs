@@ -97,7 +97,8 @@ pub struct TrainArgs {
     pub val_every: Option<u64>,
     /// JSON file whose keys override the default config (the keys of
     /// `RUN/config.json`, e.g. `{"loss": {"smoothness": 0.01}, "init": {"depth_bias": -1.5}}`);
-    /// the flags above override it in turn.
+    /// the flags above override it in turn, except --preset, whose spec a
+    /// `spec` key in the file replaces.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
 }
