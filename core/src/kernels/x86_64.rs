@@ -71,6 +71,9 @@ struct Geometry {
     half: usize,
     /// `cin · kh · kw`.
     taps: usize,
+    /// Per tap column `kx`: where column 0 reads it in a staged row, phase
+    /// `kx % s` then index `kx / s` (precomputed: no division per tap).
+    offs: [usize; MAX_KW],
 }
 
 impl Geometry {
@@ -89,7 +92,11 @@ impl Geometry {
             && kh * s * half <= STAGE_CAP
             && p.out_w > 0
             && p.out_h > 0;
-        fits.then_some(Geometry { s, cols, half, taps })
+        let mut offs = [0; MAX_KW];
+        for (kx, o) in offs.iter_mut().enumerate().take(kw.min(MAX_KW)) {
+            *o = (kx % s.max(1)) * half + kx / s.max(1);
+        }
+        fits.then_some(Geometry { s, cols, half, taps, offs })
     }
 }
 
@@ -121,15 +128,26 @@ pub(crate) fn conv2d_channels(
     };
     // Channels per chunk: as many as the weight and row buffers hold, in whole blocks.
     let fit = (W_CAP / (g.taps * CO_BLOCK)).min(ACC_CAP / (g.cols * CO_BLOCK)) * CO_BLOCK;
+    let mut bufs = Buffers { w: [0.0; W_CAP], acc: [0.0; ACC_CAP], stage: [0.0; STAGE_CAP] };
     let mut co = cos.start;
     while co < cos.end {
         let n = fit.min(cos.end - co);
         let base = (co - cos.start) * out_plane;
         // SAFETY: this module is compiled only where avx2, fma and f16c are
         // enabled for the whole build (`cfg(target_feature)` in `kernels`).
-        unsafe { chunk(p, &g, x0, x1, w, b, residual, co..co + n, &mut y_part[base..base + n * out_plane]) };
+        unsafe { chunk(p, &g, x0, x1, w, b, residual, co..co + n, &mut y_part[base..base + n * out_plane], &mut bufs) };
         co += n;
     }
+}
+
+/// The stack buffers of one call, zeroed once and reused by every chunk.
+struct Buffers {
+    /// f32 weights of a chunk.
+    w: [f32; W_CAP],
+    /// Partial sums of a chunk's output row.
+    acc: [f32; ACC_CAP],
+    /// One input channel's staged rows.
+    stage: [f32; STAGE_CAP],
 }
 
 /// `a · b + c` rounded once: the hardware FMA, the same IEEE operation as `libm::fmaf`.
@@ -152,6 +170,7 @@ fn chunk(
     residual: Option<&[f16]>,
     cos: Range<usize>,
     out: &mut [f16],
+    bufs: &mut Buffers,
 ) {
     let (kh, kw) = (p.kh as usize, p.kw as usize);
     let (in_h, in_w) = (p.in_h as usize, p.in_w as usize);
@@ -161,12 +180,11 @@ fn chunk(
     let blocks = n.div_ceil(CO_BLOCK);
     let ktaps = kh * kw;
     // Weights as f32, channel after channel (`wbuf[k·taps + t]`); a short last
-    // block's missing channels stay zero (their lanes are never stored).
-    let mut wbuf = [0f32; W_CAP];
+    // block's missing channels are zero (their lanes are never stored).
+    let Buffers { w: wbuf, acc, stage } = bufs;
     convert(&w[cos.start * g.taps..cos.end * g.taps], &mut wbuf[..n * g.taps]);
+    wbuf[n * g.taps..blocks * CO_BLOCK * g.taps].fill(0.0);
     let masks = lane_masks(p, g);
-    let mut acc = [0f32; ACC_CAP];
-    let mut stage = [0f32; STAGE_CAP];
     let row_len = g.s * g.half;
     for oy in 0..out_h {
         for k in 0..blocks * CO_BLOCK {
@@ -192,7 +210,7 @@ fn chunk(
                 for c0 in (0..g.cols).step_by(PX_BLOCK) {
                     let bi = c0 / PX_BLOCK;
                     let m = (!masks.interior[bi]).then_some(&masks.bits[bi]);
-                    taps_block(g, kh, kw, &live, &stage, wb, accb, c0, m);
+                    taps_block(g, kh, kw, &live, &stage[..], wb, accb, c0, m);
                 }
             }
         }
@@ -343,41 +361,47 @@ fn taps_block(
     masks: Option<&[u16; MAX_KW]>,
 ) {
     let row_len = g.s * g.half;
+    assert!(kh <= MAX_KH && kw <= MAX_KW && stage.len() >= kh * row_len && wb.len() >= (CO_BLOCK - 1) * g.taps + kh * kw);
+    assert!(c0 + PX_BLOCK <= g.cols && accb.len() >= CO_BLOCK * g.cols);
     let mut a = [[_mm256_set1_ps(0.0); 2]; CO_BLOCK];
     for (j, aj) in a.iter_mut().enumerate() {
         let base = j * g.cols + c0;
-        // SAFETY: `base + 16 ≤ 4 · cols = accb.len()`; two 8-wide loads.
+        // SAFETY: `base + 16 ≤ 4 · cols ≤ accb.len()` (asserted); two 8-wide loads.
         unsafe { *aj = [_mm256_loadu_ps(accb.as_ptr().add(base)), _mm256_loadu_ps(accb.as_ptr().add(base + 8))] };
     }
+    // Lane masks of a border block, made once per tap column.
+    let mut mv = [[_mm256_set1_ps(0.0); 2]; MAX_KW];
+    if let Some(m) = masks {
+        for kx in 0..kw {
+            mv[kx] = [mask_vector(m[kx], false), mask_vector(m[kx], true)];
+        }
+    }
+    let wp = wb.as_ptr();
     for ky in 0..kh {
         if !live[ky] {
             continue;
         }
-        let row = &stage[ky * row_len..(ky + 1) * row_len];
+        // SAFETY: `ky · row_len + c0 < stage.len()` (asserted above and c0 < cols ≤ half).
+        let row = unsafe { stage.as_ptr().add(ky * row_len + c0) };
         for kx in 0..kw {
-            // Phase `kx % s`, offset `c0 + kx / s`: 16 consecutive staged values.
-            let at = (kx % g.s) * g.half + c0 + kx / g.s;
-            let seg = &row[at..at + PX_BLOCK];
-            // SAFETY: `seg` holds 16 f32; two 8-wide loads.
-            let (xa, xb) = unsafe { (_mm256_loadu_ps(seg.as_ptr()), _mm256_loadu_ps(seg.as_ptr().add(8))) };
+            // SAFETY: staged values `c0 + offs[kx] .. + 16` lie inside row `ky`:
+            // offs[kx] + c0 + 16 ≤ (s − 1)·half + (kw − 1)/s + cols ≤ s·half = row_len.
+            let (xa, xb) = unsafe { (_mm256_loadu_ps(row.add(g.offs[kx])), _mm256_loadu_ps(row.add(g.offs[kx] + 8))) };
             let t = ky * kw + kx;
-            match masks {
-                None => {
-                    for (j, aj) in a.iter_mut().enumerate() {
-                        // SAFETY: `j·taps + t` lies inside channel j's weights of this block, within `wb`.
-                        let wv = unsafe { _mm256_broadcast_ss(&*wb.as_ptr().add(j * g.taps + t)) };
-                        aj[0] = _mm256_fmadd_ps(wv, xa, aj[0]);
-                        aj[1] = _mm256_fmadd_ps(wv, xb, aj[1]);
-                    }
+            if masks.is_none() {
+                for (j, aj) in a.iter_mut().enumerate() {
+                    // SAFETY: `j·taps + t < 3·taps + kh·kw ≤ wb.len()` (asserted), one f32 to broadcast.
+                    let wv = unsafe { _mm256_broadcast_ss(&*wp.add(j * g.taps + t)) };
+                    aj[0] = _mm256_fmadd_ps(wv, xa, aj[0]);
+                    aj[1] = _mm256_fmadd_ps(wv, xb, aj[1]);
                 }
-                Some(m) => {
-                    let (ma, mb) = (mask_vector(m[kx], false), mask_vector(m[kx], true));
-                    for (j, aj) in a.iter_mut().enumerate() {
-                        // SAFETY: as above.
-                        let wv = unsafe { _mm256_broadcast_ss(&*wb.as_ptr().add(j * g.taps + t)) };
-                        aj[0] = _mm256_blendv_ps(aj[0], _mm256_fmadd_ps(wv, xa, aj[0]), ma);
-                        aj[1] = _mm256_blendv_ps(aj[1], _mm256_fmadd_ps(wv, xb, aj[1]), mb);
-                    }
+            } else {
+                let [ma, mb] = mv[kx];
+                for (j, aj) in a.iter_mut().enumerate() {
+                    // SAFETY: as above.
+                    let wv = unsafe { _mm256_broadcast_ss(&*wp.add(j * g.taps + t)) };
+                    aj[0] = _mm256_blendv_ps(aj[0], _mm256_fmadd_ps(wv, xa, aj[0]), ma);
+                    aj[1] = _mm256_blendv_ps(aj[1], _mm256_fmadd_ps(wv, xb, aj[1]), mb);
                 }
             }
         }
