@@ -50,6 +50,46 @@ fn conv2d_optimized_is_bit_identical_on_random_shapes() {
     assert!(vector_cases > 20, "too few cases reach the vector path: {vector_cases}");
 }
 
+/// The cases where a padded tap could change a result: a `−0` sum (bias −0,
+/// inputs −0, positive weights, so every product is −0) in identity and ELU
+/// layers, with and without a −0 residual; and non-finite weights, whose
+/// `w · 0` is NaN where the reference skips the tap.
+#[test]
+fn conv2d_optimized_matches_signed_zeros_and_non_finite_weights() {
+    let nz = f16::from_f32(-0.0);
+    for act in [Activation::None, Activation::Elu(1.0), Activation::Relu] {
+        for k in [3u8, 5] {
+            let p = Conv2d::same([3, 0], 5, 6, 37, k, 1 + (k == 5) as u8, act);
+            let x = vec![nz; p.in_len(0)];
+            let wt = vec![f16::from_f32(0.25); p.weight_len()];
+            let b = vec![nz; 5];
+            for res in [None, Some(vec![nz; p.out_len()])] {
+                let mut y_ref = vec![f16::ZERO; p.out_len()];
+                let mut y_opt = vec![f16::ONE; p.out_len()];
+                kernels::conv2d(&p, &x, &[], &wt, &b, res.as_deref(), &mut y_ref).unwrap();
+                kernels::conv2d_optimized(&p, &x, &[], &wt, &b, res.as_deref(), &mut y_opt).unwrap();
+                assert!(bits(&y_ref) == bits(&y_opt), "{act:?} k {k} residual {}", res.is_some());
+                if act == Activation::None && res.is_none() {
+                    assert!(y_ref.iter().all(|v| v.to_bits() == 0x8000), "the case keeps −0 sums");
+                }
+            }
+        }
+    }
+    let mut rng = SplitMix64(5);
+    let p = Conv2d::same([4, 0], 6, 5, 40, 3, 1, Activation::None);
+    let x = rand_vec(&mut rng, p.in_len(0), 1.0);
+    let b = rand_vec(&mut rng, 6, 0.5);
+    for bad in [f16::INFINITY, f16::NAN] {
+        let mut wt = rand_vec(&mut rng, p.weight_len(), 0.5);
+        wt[7] = bad;
+        let mut y_ref = vec![f16::ZERO; p.out_len()];
+        let mut y_opt = vec![f16::ONE; p.out_len()];
+        kernels::conv2d(&p, &x, &[], &wt, &b, None, &mut y_ref).unwrap();
+        kernels::conv2d_optimized(&p, &x, &[], &wt, &b, None, &mut y_opt).unwrap();
+        assert!(bits(&y_ref) == bits(&y_opt), "weight {bad}");
+    }
+}
+
 #[test]
 fn de_pixel_kernels_optimized_are_bit_identical() {
     let mut rng = SplitMix64(77);

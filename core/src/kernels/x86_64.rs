@@ -11,22 +11,26 @@
 //!
 //! Every output element therefore accumulates `bias`, then `ci`, `ky`, `kx`
 //! ascending with one FMA per tap (`vfmadd` rounds once, like `libm::fmaf`),
-//! exactly as the reference. Where a tap falls in the padding for some lanes
-//! (the border blocks), those lanes keep their accumulator through a blend,
-//! which skips the tap exactly as the reference does (adding `0·w` would turn
-//! a `−0` sum into `+0`). Rows in the padding are skipped for all lanes, as
-//! in the reference. The residual add, ReLU, ELU's positive side and the f16
-//! rounding run eight lanes at a time (the same IEEE operations); other
-//! activation values go through the reference's scalar code. Layers whose buffers would
-//! exceed the stack caps below use the reference routine.
+//! as the reference does, except that a tap in the left or right padding adds
+//! `w · (+0)` where the reference skips it. For a finite `w` that product is
+//! a zero, which leaves any nonzero sum unchanged, so the sums can differ only
+//! in the sign of a zero: `−0 + (+0) = +0`. ReLU, sigmoid and softplus map
+//! both zeros to the same value; for an identity or ELU layer the kernel
+//! recomputes every zero output with the reference routine. A chunk with a
+//! non-finite weight (`∞ · 0 = NaN`) runs the reference routine. Rows in the
+//! padding are skipped, as in the reference. The residual add, ReLU, ELU's
+//! positive side and the f16 rounding run eight lanes at a time (the same
+//! IEEE operations); other activation values go through the reference's
+//! scalar code. Layers whose buffers would exceed the stack caps below use
+//! the reference routine.
 
 #![allow(unsafe_code)]
 
 use core::arch::x86_64::{
-    __m128i, __m256, _mm256_add_ps, _mm256_and_si256, _mm256_blendv_ps, _mm256_broadcast_ss, _mm256_castpd_ps, _mm256_castps_pd,
-    _mm256_castsi256_ps, _mm256_cmp_ps, _mm256_cmpeq_epi32, _mm256_cvtph_ps, _mm256_cvtps_ph, _mm256_fmadd_ps, _mm256_loadu_ps,
-    _mm256_max_ps, _mm256_movemask_ps, _mm256_permute4x64_pd, _mm256_set1_epi32, _mm256_set1_ps, _mm256_setr_epi32, _mm256_shuffle_ps,
-    _mm256_storeu_ps, _mm_cvtss_f32, _mm_fmadd_ss, _mm_loadu_si128, _mm_set_ss, _mm_storeu_si128, _CMP_GT_OQ, _MM_FROUND_TO_NEAREST_INT,
+    __m128i, __m256, _mm256_add_ps, _mm256_broadcast_ss, _mm256_castpd_ps, _mm256_castps_pd, _mm256_cmp_ps, _mm256_cvtph_ps,
+    _mm256_cvtps_ph, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_max_ps, _mm256_movemask_ps, _mm256_permute4x64_pd, _mm256_set1_ps,
+    _mm256_shuffle_ps, _mm256_storeu_ps, _mm_cvtss_f32, _mm_fmadd_ss, _mm_loadu_si128, _mm_set_ss, _mm_storeu_si128, _CMP_GT_OQ,
+    _MM_FROUND_TO_NEAREST_INT,
 };
 use core::ops::Range;
 
@@ -46,12 +50,10 @@ const W_CAP: usize = 18432;
 const ACC_CAP: usize = 8192;
 /// f32 values of one input channel's staged rows (16 KiB).
 const STAGE_CAP: usize = 4096;
-/// Widest kernel the per-lane masks cover.
+/// Widest kernel (the per-tap offset table).
 const MAX_KW: usize = 11;
 /// Tallest kernel.
 const MAX_KH: usize = 16;
-/// Most 16-column blocks in a row.
-const MAX_BLOCKS: usize = ACC_CAP / CO_BLOCK / PX_BLOCK;
 
 /// 2-D convolution, same contract and bits as the reference.
 pub fn conv2d(p: &Conv2d, x0: &[f16], x1: &[f16], w: &[f16], b: &[f16], residual: Option<&[f16]>, y: &mut [f16]) -> Result<()> {
@@ -184,7 +186,18 @@ fn chunk(
     let Buffers { w: wbuf, acc, stage } = bufs;
     convert(&w[cos.start * g.taps..cos.end * g.taps], &mut wbuf[..n * g.taps]);
     wbuf[n * g.taps..blocks * CO_BLOCK * g.taps].fill(0.0);
-    let masks = lane_masks(p, g);
+    if !wbuf[..n * g.taps].iter().all(|v| v.is_finite()) {
+        // A padded tap adds `w · 0`, which is NaN for a non-finite weight where
+        // the reference skips the tap: such a chunk runs the reference routine.
+        for (k, co) in cos.clone().enumerate() {
+            for oy in 0..out_h {
+                for ox in 0..out_w {
+                    out[(k * out_h + oy) * out_w + ox] = conv_point_with(fma_hw, p, x0, x1, w, b, residual, co, oy, ox);
+                }
+            }
+        }
+        return;
+    }
     let row_len = g.s * g.half;
     for oy in 0..out_h {
         for k in 0..blocks * CO_BLOCK {
@@ -208,16 +221,25 @@ fn chunk(
                 let wb = &wbuf[blk * CO_BLOCK * g.taps + ci * ktaps..];
                 let accb = &mut acc[blk * CO_BLOCK * g.cols..(blk + 1) * CO_BLOCK * g.cols];
                 for c0 in (0..g.cols).step_by(PX_BLOCK) {
-                    let bi = c0 / PX_BLOCK;
-                    let m = (!masks.interior[bi]).then_some(&masks.bits[bi]);
-                    taps_block(g, kh, kw, &live, &stage[..], wb, accb, c0, m);
+                    taps_block(g, kh, kw, &live, &stage[..], wb, accb, c0);
                 }
             }
         }
         for k in 0..n {
             let co = cos.start + k;
             let res = residual.map(|r| &r[(co * out_h + oy) * out_w..(co * out_h + oy + 1) * out_w]);
-            epilogue(p.act, &acc[k * g.cols..k * g.cols + out_w], res, &mut out[(k * out_h + oy) * out_w..(k * out_h + oy + 1) * out_w]);
+            let row = &mut out[(k * out_h + oy) * out_w..(k * out_h + oy + 1) * out_w];
+            epilogue(p.act, &acc[k * g.cols..k * g.cols + out_w], res, row);
+            // Padded taps added `w · (+0)`: the sums differ from the reference's
+            // at most in the sign of a zero, which only an identity or ELU
+            // output keeps. Those zero outputs are recomputed exactly.
+            if matches!(p.act, Activation::None | Activation::Elu(_)) {
+                for (ox, v) in row.iter_mut().enumerate() {
+                    if v.to_bits() & 0x7fff == 0 {
+                        *v = conv_point_with(fma_hw, p, x0, x1, w, b, residual, co, oy, ox);
+                    }
+                }
+            }
         }
     }
 }
@@ -267,41 +289,6 @@ fn epilogue(act: Activation, acc: &[f32], residual: Option<&[f16]>, out: &mut [f
     }
 }
 
-/// Per 16-column block: for each tap `kx`, bit `e` set when lane `e`'s tap
-/// lies inside the input row; `interior[block]` when all of them are set.
-struct LaneMasks {
-    bits: [[u16; MAX_KW]; MAX_BLOCKS],
-    interior: [bool; MAX_BLOCKS],
-}
-
-fn lane_masks(p: &Conv2d, g: &Geometry) -> LaneMasks {
-    let mut m = LaneMasks { bits: [[0; MAX_KW]; MAX_BLOCKS], interior: [true; MAX_BLOCKS] };
-    let (kw, pl, in_w) = (p.kw as usize, p.pad_left as isize, p.in_w as isize);
-    for bi in 0..g.cols / PX_BLOCK {
-        for kx in 0..kw {
-            for e in 0..PX_BLOCK {
-                let ix = ((bi * PX_BLOCK + e) * g.s + kx) as isize - pl;
-                if ix >= 0 && ix < in_w {
-                    m.bits[bi][kx] |= 1 << e;
-                } else {
-                    m.interior[bi] = false;
-                }
-            }
-        }
-    }
-    m
-}
-
-/// Lanes `0..8` (`hi` false) or `8..16` of a 16-bit lane set as an
-/// all-ones / zero f32 mask vector.
-#[target_feature(enable = "avx2,fma,f16c")]
-#[inline]
-fn mask_vector(bits: u16, hi: bool) -> __m256 {
-    let v = if hi { bits >> 8 } else { bits & 0xff } as i32;
-    let lanes = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
-    _mm256_castsi256_ps(_mm256_cmpeq_epi32(_mm256_and_si256(_mm256_set1_epi32(v), lanes), lanes))
-}
-
 /// Stages one input row as f32 with zero padding: staged position `q` holds
 /// input column `q − pl`; at stride 2, phase 0 (`dst[..half]`) holds the even
 /// positions and phase 1 the odd ones.
@@ -349,17 +336,7 @@ fn stage_row(row: &[f16], pl: usize, g: &Geometry, dst: &mut [f32]) {
 #[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx2,fma,f16c")]
 #[inline]
-fn taps_block(
-    g: &Geometry,
-    kh: usize,
-    kw: usize,
-    live: &[bool; MAX_KH],
-    stage: &[f32],
-    wb: &[f32],
-    accb: &mut [f32],
-    c0: usize,
-    masks: Option<&[u16; MAX_KW]>,
-) {
+fn taps_block(g: &Geometry, kh: usize, kw: usize, live: &[bool; MAX_KH], stage: &[f32], wb: &[f32], accb: &mut [f32], c0: usize) {
     let row_len = g.s * g.half;
     assert!(kh <= MAX_KH && kw <= MAX_KW && stage.len() >= kh * row_len && wb.len() >= (CO_BLOCK - 1) * g.taps + kh * kw);
     assert!(c0 + PX_BLOCK <= g.cols && accb.len() >= CO_BLOCK * g.cols);
@@ -368,13 +345,6 @@ fn taps_block(
         let base = j * g.cols + c0;
         // SAFETY: `base + 16 ≤ 4 · cols ≤ accb.len()` (asserted); two 8-wide loads.
         unsafe { *aj = [_mm256_loadu_ps(accb.as_ptr().add(base)), _mm256_loadu_ps(accb.as_ptr().add(base + 8))] };
-    }
-    // Lane masks of a border block, made once per tap column.
-    let mut mv = [[_mm256_set1_ps(0.0); 2]; MAX_KW];
-    if let Some(m) = masks {
-        for kx in 0..kw {
-            mv[kx] = [mask_vector(m[kx], false), mask_vector(m[kx], true)];
-        }
     }
     let wp = wb.as_ptr();
     for ky in 0..kh {
@@ -388,21 +358,11 @@ fn taps_block(
             // offs[kx] + c0 + 16 ≤ (s − 1)·half + (kw − 1)/s + cols ≤ s·half = row_len.
             let (xa, xb) = unsafe { (_mm256_loadu_ps(row.add(g.offs[kx])), _mm256_loadu_ps(row.add(g.offs[kx] + 8))) };
             let t = ky * kw + kx;
-            if masks.is_none() {
-                for (j, aj) in a.iter_mut().enumerate() {
-                    // SAFETY: `j·taps + t < 3·taps + kh·kw ≤ wb.len()` (asserted), one f32 to broadcast.
-                    let wv = unsafe { _mm256_broadcast_ss(&*wp.add(j * g.taps + t)) };
-                    aj[0] = _mm256_fmadd_ps(wv, xa, aj[0]);
-                    aj[1] = _mm256_fmadd_ps(wv, xb, aj[1]);
-                }
-            } else {
-                let [ma, mb] = mv[kx];
-                for (j, aj) in a.iter_mut().enumerate() {
-                    // SAFETY: as above.
-                    let wv = unsafe { _mm256_broadcast_ss(&*wp.add(j * g.taps + t)) };
-                    aj[0] = _mm256_blendv_ps(aj[0], _mm256_fmadd_ps(wv, xa, aj[0]), ma);
-                    aj[1] = _mm256_blendv_ps(aj[1], _mm256_fmadd_ps(wv, xb, aj[1]), mb);
-                }
+            for (j, aj) in a.iter_mut().enumerate() {
+                // SAFETY: `j·taps + t < 3·taps + kh·kw ≤ wb.len()` (asserted), one f32 to broadcast.
+                let wv = unsafe { _mm256_broadcast_ss(&*wp.add(j * g.taps + t)) };
+                aj[0] = _mm256_fmadd_ps(wv, xa, aj[0]);
+                aj[1] = _mm256_fmadd_ps(wv, xb, aj[1]);
             }
         }
     }
