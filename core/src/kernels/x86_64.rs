@@ -87,6 +87,7 @@ impl Geometry {
         // Phase index read by column `c`, tap `kx`: `c + kx / s` (< cols + kw).
         let half = cols + kw;
         let fits = (s == 1 || s == 2)
+            && taps > 0
             && kw <= MAX_KW
             && kh <= MAX_KH
             && taps * CO_BLOCK <= W_CAP
