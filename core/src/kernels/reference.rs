@@ -315,16 +315,20 @@ pub fn channel_mean_max(c: usize, hw: usize, x: &[f16], mean: &mut [f16], max: &
     check(c > 0 && x.len() == c * hw, "channel_mean_max input")?;
     check(mean.len() == hw && max.len() == hw, "channel_mean_max outputs")?;
     for i in 0..hw {
-        let (mut s, mut m) = (0.0f32, f32::NEG_INFINITY);
-        for ch in 0..c {
-            let v = x[ch * hw + i].to_f32();
-            s += v;
-            m = if v > m { v } else { m };
-        }
-        mean[i] = f16::from_f32(s / c as f32);
-        max[i] = f16::from_f32(m);
+        (mean[i], max[i]) = mean_max_at(c, hw, x, i);
     }
     Ok(())
+}
+
+/// Mean and maximum over the `c` channels of pixel `i` (see [`channel_mean_max`]).
+pub(crate) fn mean_max_at(c: usize, hw: usize, x: &[f16], i: usize) -> (f16, f16) {
+    let (mut s, mut m) = (0.0f32, f32::NEG_INFINITY);
+    for ch in 0..c {
+        let v = x[ch * hw + i].to_f32();
+        s += v;
+        m = if v > m { v } else { m };
+    }
+    (f16::from_f32(s / c as f32), f16::from_f32(m))
 }
 
 /// Fully connected layer: `y[o] = round(act(b[o] + Σ_i w[o, i]·x[i]))`,

@@ -395,7 +395,7 @@ fn convert(src: &[f16], dst: &mut [f32]) {
 /// Eight f16 values from `seg[k..k + 8]` as f32.
 #[target_feature(enable = "avx2,fma,f16c")]
 #[inline]
-fn load8(seg: &[f16], k: usize) -> __m256 {
+pub(crate) fn load8(seg: &[f16], k: usize) -> __m256 {
     let part = &seg[k..k + 8];
     // SAFETY: `part` holds 8 f16 = 16 bytes, one unaligned 128-bit load.
     _mm256_cvtph_ps(unsafe { _mm_loadu_si128(part.as_ptr() as *const __m128i) })

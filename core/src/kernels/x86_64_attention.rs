@@ -7,23 +7,15 @@
 #![allow(unsafe_code)]
 
 use core::arch::x86_64::{
-    __m128i, __m256, _mm256_add_ps, _mm256_cvtph_ps, _mm256_cvtps_ph, _mm256_div_ps, _mm256_max_ps, _mm256_mul_ps, _mm256_set1_ps,
-    _mm_loadu_si128, _mm_storeu_si128, _MM_FROUND_TO_NEAREST_INT,
+    __m128i, __m256, _mm256_add_ps, _mm256_cvtps_ph, _mm256_div_ps, _mm256_max_ps, _mm256_mul_ps, _mm256_set1_ps, _mm_storeu_si128,
+    _MM_FROUND_TO_NEAREST_INT,
 };
 
 use half::f16;
 
 use super::reference;
+use super::x86_64::load8;
 use crate::error::Result;
-
-/// Eight f16 from `s[k..k + 8]` as f32.
-#[target_feature(enable = "avx2,fma,f16c")]
-#[inline]
-fn load8(s: &[f16], k: usize) -> __m256 {
-    let part = &s[k..k + 8];
-    // SAFETY: `part` holds 8 f16 = 16 bytes, one unaligned 128-bit load.
-    _mm256_cvtph_ps(unsafe { _mm_loadu_si128(part.as_ptr() as *const __m128i) })
-}
 
 /// `d[k..k + 8] = f16(v)`, nearest-even.
 #[target_feature(enable = "avx2,fma,f16c")]
@@ -45,14 +37,7 @@ pub fn channel_mean_max(c: usize, hw: usize, x: &[f16], mean: &mut [f16], max: &
     // enabled for the whole build (`cfg(target_feature)` in `kernels`).
     unsafe { mean_max_vec(c, hw, vec_px, x, mean, max) };
     for i in vec_px..hw {
-        let (mut s, mut m) = (0.0f32, f32::NEG_INFINITY);
-        for ch in 0..c {
-            let v = x[ch * hw + i].to_f32();
-            s += v;
-            m = if v > m { v } else { m };
-        }
-        mean[i] = f16::from_f32(s / c as f32);
-        max[i] = f16::from_f32(m);
+        (mean[i], max[i]) = reference::mean_max_at(c, hw, x, i);
     }
     Ok(())
 }
