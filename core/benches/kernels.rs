@@ -10,7 +10,7 @@ use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use dpvo_core::flash_writer::SplitMix64;
-use dpvo_core::kernels::{self, pool_out_size, Activation, Conv2d, Pool2d, PoolKind, ResizeMode, Upsample};
+use dpvo_core::kernels::{self, Activation, Conv2d, Pool2d, ResizeMode, Upsample};
 use half::f16;
 
 fn random(n: usize, scale: f32, seed: u64) -> Vec<f16> {
@@ -58,21 +58,7 @@ fn pool_upsample(c: &mut Criterion) {
     g.sample_size(20).warm_up_time(Duration::from_millis(300)).measurement_time(Duration::from_secs(1));
     // edge DepthNet max pool: 3×3 stride 2, pads 1, 32 channels 208×64 → 104×32.
     let (c_, ih, iw) = (32u16, 64u16, 208u16);
-    let p = Pool2d {
-        kind: PoolKind::Max,
-        c: c_,
-        in_h: ih,
-        in_w: iw,
-        out_h: pool_out_size(ih, 3, 2, 1, 1, 1, false),
-        out_w: pool_out_size(iw, 3, 2, 1, 1, 1, false),
-        kh: 3,
-        kw: 3,
-        sh: 2,
-        sw: 2,
-        dh: 1,
-        dw: 1,
-        pads: [1, 1, 1, 1],
-    };
+    let p = Pool2d::max_3x3_s2(c_, ih, iw);
     let x = random(c_ as usize * ih as usize * iw as usize, 1.0, 5);
     let mut y = vec![f16::ZERO; p.c as usize * p.out_h as usize * p.out_w as usize];
     g.bench_function("maxpool_3x3s2_32ch_208x64", |bch| bch.iter(|| kernels::pool2d(&p, black_box(&x), &mut y).unwrap()));

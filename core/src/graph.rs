@@ -11,7 +11,7 @@ use core::fmt;
 use heapless::Vec;
 
 use crate::error::{Error, Result};
-use crate::kernels::{Activation, Conv2d, Pool2d, PoolKind, ResizeMode, Upsample};
+use crate::kernels::{Activation, Conv2d, Pool2d, ResizeMode, Upsample};
 use crate::spec::{NetSpec, UpsampleMode};
 
 /// Most ops one program holds.
@@ -390,22 +390,8 @@ impl<'s> Builder<'s> {
     }
 
     fn max_pool(&mut self, x: Feat) -> Result<Feat> {
-        let (out_h, out_w) = ((x.h + 1) / 2, (x.w + 1) / 2);
-        let p = Pool2d {
-            kind: PoolKind::Max,
-            c: x.c,
-            in_h: x.h,
-            in_w: x.w,
-            out_h,
-            out_w,
-            kh: 3,
-            kw: 3,
-            sh: 2,
-            sw: 2,
-            dh: 1,
-            dw: 1,
-            pads: [1, 1, 1, 1],
-        };
+        let p = Pool2d::max_3x3_s2(x.c, x.h, x.w);
+        let (out_h, out_w) = (p.out_h, p.out_w);
         self.read(x.buf);
         let out = self.buffer(x.c as usize * out_h as usize * out_w as usize, self.now())?;
         self.op(Op::Pool { p, src: x.buf, out })?;

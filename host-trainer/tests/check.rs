@@ -12,7 +12,6 @@ use std::sync::OnceLock;
 use dpvo_core::flash_writer::{image_len, write_image};
 use dpvo_core::Intrinsics;
 use dpvo_trainer::check::{check, CheckOptions};
-use dpvo_trainer::data::SceneKind;
 use dpvo_trainer::export::{export_run, ExportOptions};
 
 const FRAMES: usize = 6;
@@ -28,12 +27,8 @@ struct Fixture {
 fn fixture() -> &'static Fixture {
     static F: OnceLock<Fixture> = OnceLock::new();
     F.get_or_init(|| {
-        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("check_test");
-        let _ = std::fs::remove_dir_all(&dir);
-        let root = dir.join("data");
-        train_common::synth(&root, "00", SceneKind::Urban, FRAMES, 5);
-        let (run, other) = (dir.join("run"), dir.join("other-run"));
-        train_common::train_two_steps(&root, &run, 1, 2e-3);
+        let (dir, root, run) = train_common::two_step_fixture("check_test", FRAMES);
+        let other = dir.join("other-run");
         // Other weights: another seed, and a large learning rate so that two
         // steps move the depth head well away from its near-constant start.
         train_common::train_two_steps(&root, &other, 2, 5e-2);

@@ -15,7 +15,6 @@ use dpvo_core::graph::Net;
 use dpvo_core::kernels::KernelSet;
 use dpvo_core::{FlashImage, Frame};
 use dpvo_trainer::data::kitti::Sequence;
-use dpvo_trainer::data::SceneKind;
 use dpvo_trainer::export::{export_run, parse_intrinsics, quantise, to_f16, ExportOptions};
 use dpvo_trainer::model::folded_tensors;
 use dpvo_trainer::train::data::frame_tensor;
@@ -37,12 +36,7 @@ struct Fixture {
 fn fixture() -> &'static Fixture {
     static F: OnceLock<Fixture> = OnceLock::new();
     F.get_or_init(|| {
-        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("export_test");
-        let _ = std::fs::remove_dir_all(&dir);
-        let root = dir.join("data");
-        train_common::synth(&root, "00", SceneKind::Urban, FRAMES, 5);
-        let run = dir.join("run");
-        train_common::train_two_steps(&root, &run, 1, 2e-3);
+        let (dir, root, run) = train_common::two_step_fixture("export_test", FRAMES);
         let out = dir.join("model.dpvo");
         let report = export_run(&run, &out, &ExportOptions::default()).expect("export");
         eprintln!("{}", report.text());

@@ -14,7 +14,6 @@ use dpvo_core::graph::Net;
 use dpvo_core::spec::UpsampleMode;
 use dpvo_trainer::check::rel_err_max_abs;
 use dpvo_trainer::data::kitti::Sequence;
-use dpvo_trainer::data::SceneKind;
 use dpvo_trainer::model::{folded_tensors, DepthNet, PoseNet};
 use dpvo_trainer::onnx_export::{frame_chw, names, onnx_bytes, onnx_model, onnx_paths, TractNet, OPSET};
 use dpvo_trainer::train::data::frame_tensor;
@@ -42,12 +41,7 @@ fn dpvo(args: &[&str]) -> (i32, String, String) {
 fn fixture() -> &'static Fixture {
     static F: OnceLock<Fixture> = OnceLock::new();
     F.get_or_init(|| {
-        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("onnx_test");
-        let _ = std::fs::remove_dir_all(&dir);
-        let root = dir.join("data");
-        train_common::synth(&root, "00", SceneKind::Urban, FRAMES, 5);
-        let run = dir.join("run");
-        train_common::train_two_steps(&root, &run, 1, 2e-3);
+        let (dir, root, run) = train_common::two_step_fixture("onnx_test", FRAMES);
         let out = dir.join("model.dpvo");
         let onnx = dir.join("model.onnx");
         let (code, stdout, stderr) =

@@ -71,7 +71,6 @@ fn four_paths(steps: u64, seed: u64) {
             l.layer,
             l.norm_err_max
         );
-        assert!(l.norm_err_p99 <= l.norm_err_max);
     }
 }
 

@@ -254,6 +254,29 @@ pub struct Pool2d {
 }
 
 /// Output length of a pooling axis (ONNX rule; in ceil mode a last window that
+
+impl Pool2d {
+    /// 3×3 max pooling, stride 2, padding 1 on every side (ResNet's stem
+    /// pool) of `c × in_h × in_w`: output `ceil(in/2)`.
+    pub fn max_3x3_s2(c: u16, in_h: u16, in_w: u16) -> Pool2d {
+        Pool2d {
+            kind: PoolKind::Max,
+            c,
+            in_h,
+            in_w,
+            out_h: pool_out_size(in_h, 3, 2, 1, 1, 1, false),
+            out_w: pool_out_size(in_w, 3, 2, 1, 1, 1, false),
+            kh: 3,
+            kw: 3,
+            sh: 2,
+            sw: 2,
+            dh: 1,
+            dw: 1,
+            pads: [1, 1, 1, 1],
+        }
+    }
+}
+
 /// would start inside the end padding is dropped, as ONNX Runtime and PyTorch do).
 pub fn pool_out_size(n: u16, k: u8, s: u8, d: u8, pad_begin: u8, pad_end: u8, ceil: bool) -> u16 {
     let eff = (k as i32 - 1) * d as i32 + 1;

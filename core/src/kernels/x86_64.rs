@@ -120,14 +120,7 @@ pub(crate) fn conv2d_channels(
 ) {
     let out_plane = p.out_h as usize * p.out_w as usize;
     let Some(g) = Geometry::new(p) else {
-        for (k, co) in cos.clone().enumerate() {
-            for oy in 0..p.out_h as usize {
-                for ox in 0..p.out_w as usize {
-                    y_part[k * out_plane + oy * p.out_w as usize + ox] = conv_point_with(fma_hw, p, x0, x1, w, b, residual, co, oy, ox);
-                }
-            }
-        }
-        return;
+        return reference_channels(p, x0, x1, w, b, residual, cos, y_part);
     };
     // Channels per chunk: as many as the weight and row buffers hold, in whole blocks.
     let fit = (W_CAP / (g.taps * CO_BLOCK)).min(ACC_CAP / (g.cols * CO_BLOCK)) * CO_BLOCK;
@@ -151,6 +144,29 @@ struct Buffers {
     acc: [f32; ACC_CAP],
     /// One input channel's staged rows.
     stage: [f32; STAGE_CAP],
+}
+
+/// Output channels `cos` into `out` (their planes) by the reference's
+/// per-element routine, with the hardware FMA.
+#[allow(clippy::too_many_arguments)]
+fn reference_channels(
+    p: &Conv2d,
+    x0: &[f16],
+    x1: &[f16],
+    w: &[f16],
+    b: &[f16],
+    residual: Option<&[f16]>,
+    cos: Range<usize>,
+    out: &mut [f16],
+) {
+    let (out_h, out_w) = (p.out_h as usize, p.out_w as usize);
+    for (k, co) in cos.enumerate() {
+        for oy in 0..out_h {
+            for ox in 0..out_w {
+                out[(k * out_h + oy) * out_w + ox] = conv_point_with(fma_hw, p, x0, x1, w, b, residual, co, oy, ox);
+            }
+        }
+    }
 }
 
 /// `a · b + c` rounded once: the hardware FMA, the same IEEE operation as `libm::fmaf`.
@@ -190,14 +206,7 @@ fn chunk(
     if !wbuf[..n * g.taps].iter().all(|v| v.is_finite()) {
         // A padded tap adds `w · 0`, which is NaN for a non-finite weight where
         // the reference skips the tap: such a chunk runs the reference routine.
-        for (k, co) in cos.clone().enumerate() {
-            for oy in 0..out_h {
-                for ox in 0..out_w {
-                    out[(k * out_h + oy) * out_w + ox] = conv_point_with(fma_hw, p, x0, x1, w, b, residual, co, oy, ox);
-                }
-            }
-        }
-        return;
+        return reference_channels(p, x0, x1, w, b, residual, cos, out);
     }
     let row_len = g.s * g.half;
     for oy in 0..out_h {

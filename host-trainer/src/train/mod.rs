@@ -103,20 +103,22 @@ pub struct TrainArgs {
     pub config: Option<PathBuf>,
 }
 
-/// Overlays the JSON object `over` on `base`, key by key (nested objects merge).
-fn merge_json(base: &mut serde_json::Value, over: serde_json::Value) {
+/// Overlays the JSON object `over` on `base`, key by key (nested objects
+/// merge); a key `base` does not have is refused, named by its dotted path.
+fn overlay(base: &mut serde_json::Value, over: serde_json::Value, prefix: &str) -> Result<(), String> {
     match (base, over) {
         (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
             for (k, v) in o {
-                match b.get_mut(&k) {
-                    Some(slot) => merge_json(slot, v),
-                    None => {
-                        b.insert(k, v);
-                    }
-                }
+                let path = format!("{prefix}{k}");
+                let slot = b.get_mut(&k).ok_or_else(|| path.clone())?;
+                overlay(slot, v, &format!("{path}."))?;
             }
+            Ok(())
         }
-        (slot, v) => *slot = v,
+        (slot, v) => {
+            *slot = v;
+            Ok(())
+        }
     }
 }
 
@@ -128,23 +130,8 @@ fn apply_config_file(config: TrainConfig, path: &Path) -> CliResult<TrainConfig>
         return Err(CliError::input(path, "expected a JSON object of config keys"));
     }
     let mut base = serde_json::to_value(&config).map_err(internal)?;
-    let known = base.clone();
-    check_known_keys(&known, &over, "").map_err(|k| CliError::input(path, format!("unknown config key {k:?}")))?;
-    merge_json(&mut base, over);
+    overlay(&mut base, over, "").map_err(|k| CliError::input(path, format!("unknown config key {k:?}")))?;
     serde_json::from_value(base).map_err(|e| CliError::input(path, e))
-}
-
-fn check_known_keys(known: &serde_json::Value, over: &serde_json::Value, prefix: &str) -> Result<(), String> {
-    if let (serde_json::Value::Object(k), serde_json::Value::Object(o)) = (known, over) {
-        for (key, v) in o {
-            let path = format!("{prefix}{key}");
-            match k.get(key) {
-                None => return Err(path),
-                Some(sub) => check_known_keys(sub, v, &format!("{path}."))?,
-            }
-        }
-    }
-    Ok(())
 }
 
 /// Makes the compute device named `name` (with autodiff).

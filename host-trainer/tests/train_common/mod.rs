@@ -40,3 +40,16 @@ pub fn train_two_steps(root: &Path, run: &Path, seed: u64, lr: f64) {
     let mut t = Trainer::open(c, run, false, Device::flex().autodiff()).expect("open run");
     t.run(StopRule::Steps(2), false, false).expect("train 2 steps");
 }
+
+/// The trained-run fixture of the export, ONNX and check tests: a fresh
+/// `CARGO_TARGET_TMPDIR/name` holding an urban sequence `00` of `frames`
+/// frames under `data/` and a 2-step run in `run/`. Returns `(dir, root, run)`.
+pub fn two_step_fixture(name: &str, frames: usize) -> (std::path::PathBuf, std::path::PathBuf, std::path::PathBuf) {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    let root = dir.join("data");
+    synth(&root, "00", SceneKind::Urban, frames, 5);
+    let run = dir.join("run");
+    train_two_steps(&root, &run, 1, 2e-3);
+    (dir, root, run)
+}
