@@ -36,7 +36,7 @@ use core::ops::Range;
 
 use half::f16;
 
-use super::reference::{check_conv, conv_point_with};
+use super::reference::{self, check_conv, conv_point_with};
 use super::{Activation, Conv2d};
 use crate::error::Result;
 
@@ -120,7 +120,7 @@ pub(crate) fn conv2d_channels(
 ) {
     let out_plane = p.out_h as usize * p.out_w as usize;
     let Some(g) = Geometry::new(p) else {
-        return reference_channels(p, x0, x1, w, b, residual, cos, y_part);
+        return reference::conv2d_channels(p, x0, x1, w, b, residual, cos, y_part);
     };
     // Channels per chunk: as many as the weight and row buffers hold, in whole blocks.
     let fit = (W_CAP / (g.taps * CO_BLOCK)).min(ACC_CAP / (g.cols * CO_BLOCK)) * CO_BLOCK;
@@ -144,29 +144,6 @@ struct Buffers {
     acc: [f32; ACC_CAP],
     /// One input channel's staged rows.
     stage: [f32; STAGE_CAP],
-}
-
-/// Output channels `cos` into `out` (their planes) by the reference's
-/// per-element routine, with the hardware FMA.
-#[allow(clippy::too_many_arguments)]
-fn reference_channels(
-    p: &Conv2d,
-    x0: &[f16],
-    x1: &[f16],
-    w: &[f16],
-    b: &[f16],
-    residual: Option<&[f16]>,
-    cos: Range<usize>,
-    out: &mut [f16],
-) {
-    let (out_h, out_w) = (p.out_h as usize, p.out_w as usize);
-    for (k, co) in cos.enumerate() {
-        for oy in 0..out_h {
-            for ox in 0..out_w {
-                out[(k * out_h + oy) * out_w + ox] = conv_point_with(fma_hw, p, x0, x1, w, b, residual, co, oy, ox);
-            }
-        }
-    }
 }
 
 /// `a · b + c` rounded once: the hardware FMA, the same IEEE operation as `libm::fmaf`.
@@ -206,7 +183,7 @@ fn chunk(
     if !wbuf[..n * g.taps].iter().all(|v| v.is_finite()) {
         // A padded tap adds `w · 0`, which is NaN for a non-finite weight where
         // the reference skips the tap: such a chunk runs the reference routine.
-        return reference_channels(p, x0, x1, w, b, residual, cos, out);
+        return reference::conv2d_channels(p, x0, x1, w, b, residual, cos, out);
     }
     let row_len = g.s * g.half;
     for oy in 0..out_h {
