@@ -22,6 +22,8 @@ fn config(root: &Path) -> TrainConfig {
     c.lr = 2e-3;
     c.checkpoint_every = 3;
     c.val_every = 0;
+    // Rotation augmentation on, so that resume covers its random draws.
+    c.rotation_deg = 3.0;
     c
 }
 
@@ -137,4 +139,38 @@ fn resume_reproduces_the_uninterrupted_losses() {
         assert_eq!(la, lb, "resumed losses differ");
         assert_eq!(la.lines().count(), 7);
     });
+}
+
+/// Rotation augmentation re-renders only the two source frames (the target
+/// defines the motions), in the loss images and the network inputs alike, and
+/// leaves the snippet order, the flip and the brightness as they were.
+#[test]
+fn rotation_augmentation_turns_only_the_sources() {
+    use dpvo_trainer::train::data::{LoadedSequence, SnippetSet};
+    let dir = tempfile::tempdir().unwrap();
+    dataset(dir.path());
+    let spec = train_common::small_spec();
+    let size = (spec.width as u32, spec.height as u32);
+    let set = |deg: f64| {
+        let seqs = ["00", "01"].iter().map(|n| LoadedSequence::load(dir.path(), n, size).unwrap()).collect();
+        SnippetSet::new(seqs, 1, (size.0 as usize, size.1 as usize), 5, (0.5, 0.2, deg))
+    };
+    let (mut plain, mut turned) = (set(0.0), set(4.0));
+    let device = Device::flex();
+    for step in 0..3u64 {
+        for k in 0..2 {
+            let (a, b) = (plain.sample(step * 2 + k), turned.sample(step * 2 + k));
+            assert_eq!((a.snippet, a.flip, a.brightness), (b.snippet, b.flip, b.brightness));
+            assert!(a.rotations.is_none() && b.rotations.is_some());
+        }
+        let (a, b) = (plain.batch(step, 2, &device), turned.batch(step, 2, &device));
+        let max_diff = |x: Tensor<4>, y: Tensor<4>| -> f32 { (x - y).abs().max().into_scalar() };
+        assert_eq!(max_diff(a.target.clone(), b.target.clone()), 0.0, "the target changed");
+        assert_eq!(max_diff(a.target_in.clone(), b.target_in.clone()), 0.0, "the target input changed");
+        for (x, y, name) in
+            [(a.prev, b.prev, "prev"), (a.next, b.next, "next"), (a.prev_in, b.prev_in, "prev_in"), (a.next_in, b.next_in, "next_in")]
+        {
+            assert!(max_diff(x, y) > 0.01, "{name} was not turned");
+        }
+    }
 }

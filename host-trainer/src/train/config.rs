@@ -235,6 +235,11 @@ pub struct TrainConfig {
     pub flip_prob: f64,
     /// Brightness factor range: network inputs × U(1 − b, 1 + b), clamped to [0, 1].
     pub brightness: f64,
+    /// Rotation augmentation: the largest yaw (degrees) by which each source
+    /// frame's camera is turned (pitch and roll a third of it; 0: off; see
+    /// [`super::rotation_aug`]). Runs saved before this key existed used 0.
+    #[serde(default)]
+    pub rotation_deg: f64,
     /// Losses.
     pub loss: LossConfig,
     /// How the heads start (runs saved before this key existed used
@@ -270,6 +275,7 @@ impl TrainConfig {
             snippet_stride: 1,
             flip_prob: 0.5,
             brightness: 0.2,
+            rotation_deg: 0.0,
             loss: LossConfig::default(),
             init: ModelInit::default(),
             checkpoint_every: 200,

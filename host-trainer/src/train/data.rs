@@ -15,12 +15,16 @@
 //! mirrored images, so nothing else changes. Brightness multiplies the three
 //! network inputs by one factor `U(1 − b, 1 + b)` (clamped to [0, 1]); the
 //! losses compare the un-brightened frames, so the photometric terms see the
-//! real images.
+//! real images. With `rotation_deg > 0` the previous and the next frame are
+//! each re-rendered by a random camera rotation (both the loss images and the
+//! network inputs; [`super::rotation_aug`]), drawn after the flip and the
+//! brightness from the same generator.
 
 use std::path::Path;
 
 use burn::tensor::{Device, Tensor};
 
+use super::rotation_aug::{random_rotation, rotate_view};
 use crate::data::rng::{hash, unit, SplitMix64};
 use crate::data::{DataError, Sequence};
 use crate::warp::{BatchCamera, Camera};
@@ -82,24 +86,20 @@ pub struct SnippetSet {
     seed: u64,
     flip_prob: f64,
     brightness: f64,
+    rotation_deg: f64,
     cached_epoch: Option<(u64, Vec<usize>)>,
 }
 
 impl SnippetSet {
-    /// The snippets of `sequences` with frame distance `stride`.
-    pub fn new(
-        sequences: Vec<LoadedSequence>,
-        stride: usize,
-        size: (usize, usize),
-        seed: u64,
-        flip_prob: f64,
-        brightness: f64,
-    ) -> SnippetSet {
+    /// The snippets of `sequences` with frame distance `stride`; `aug` is
+    /// `(flip_prob, brightness, rotation_deg)`.
+    pub fn new(sequences: Vec<LoadedSequence>, stride: usize, size: (usize, usize), seed: u64, aug: (f64, f64, f64)) -> SnippetSet {
+        let (flip_prob, brightness, rotation_deg) = aug;
         let mut snippets = Vec::new();
         for (k, s) in sequences.iter().enumerate() {
             snippets.extend(s.seq.snippets(stride).into_iter().map(|t| (k, t)));
         }
-        SnippetSet { sequences, snippets, width: size.0, height: size.1, seed, flip_prob, brightness, cached_epoch: None }
+        SnippetSet { sequences, snippets, width: size.0, height: size.1, seed, flip_prob, brightness, rotation_deg, cached_epoch: None }
     }
 
     /// Number of snippets.
@@ -126,14 +126,19 @@ impl SnippetSet {
         &self.cached_epoch.as_ref().expect("just set").1
     }
 
-    /// The snippet index and augmentation `(flip, brightness)` of global sample `k`.
-    pub fn sample(&mut self, k: u64) -> (usize, bool, f32) {
+    /// The snippet index and augmentation of global sample `k`.
+    pub fn sample(&mut self, k: u64) -> Sample {
         let n = self.snippets.len() as u64;
         let idx = self.permutation(k / n)[(k % n) as usize];
         let mut rng = SplitMix64::new(hash(&[self.seed, AUG, k]));
         let flip = unit(rng.next_u64()) < self.flip_prob;
         let bright = 1.0 + (2.0 * unit(rng.next_u64()) - 1.0) * self.brightness;
-        (idx, flip, bright as f32)
+        let rotations = if self.rotation_deg > 0.0 {
+            Some([random_rotation(&mut rng, self.rotation_deg), random_rotation(&mut rng, self.rotation_deg)])
+        } else {
+            None
+        };
+        Sample { snippet: idx, flip, brightness: bright as f32, rotations }
     }
 
     /// The batch of step `step` (`batch` samples).
@@ -144,10 +149,11 @@ impl SnippetSet {
         let mut planes_in: [Vec<f32>; 3] = Default::default();
         let mut cameras = Vec::with_capacity(batch);
         for slot in 0..batch {
-            let (idx, flip, bright) = self.sample(step * batch as u64 + slot as u64);
-            let (s, frames) = self.snippets[idx];
+            let Sample { snippet, flip, brightness: bright, rotations } = self.sample(step * batch as u64 + slot as u64);
+            let (s, frames) = self.snippets[snippet];
             let seq = &self.sequences[s];
-            cameras.push(if flip { seq.camera.flipped(w) } else { seq.camera });
+            let camera = if flip { seq.camera.flipped(w) } else { seq.camera };
+            cameras.push(camera);
             for (f, &fi) in frames.iter().enumerate() {
                 let px = &seq.frames[fi];
                 let base = planes[f].len();
@@ -160,6 +166,11 @@ impl SnippetSet {
                             planes[f][base + c * hw + y * w + x] = p[c] as f32 / 255.0;
                         }
                     }
+                }
+                // Sources only (f = 0 prev, 2 next): the target defines the motions.
+                if let (Some(r), true) = (rotations, f != 1) {
+                    let frame = planes[f][base..].to_vec();
+                    rotate_view(&frame, &mut planes[f][base..], w, h, &camera, r[f / 2]);
                 }
                 planes_in[f].extend(planes[f][base..].iter().map(|v| (v * bright).clamp(0.0, 1.0)));
             }
@@ -178,6 +189,20 @@ impl SnippetSet {
             cameras,
         }
     }
+}
+
+/// One sample's snippet and augmentation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    /// Index into [`SnippetSet::snippets`].
+    pub snippet: usize,
+    /// Flipped horizontally.
+    pub flip: bool,
+    /// Network-input brightness factor.
+    pub brightness: f32,
+    /// Rotation vectors (radians) of the previous and the next frame's
+    /// cameras, when rotation augmentation is on.
+    pub rotations: Option<[[f64; 3]; 2]>,
 }
 
 /// A frame (RGB8 HWC) as a `[1, 3, H, W]` tensor in `[0, 1]`.

@@ -20,6 +20,7 @@
 pub mod config;
 pub mod data;
 pub mod plot;
+pub mod rotation_aug;
 pub mod step;
 pub mod validate;
 
@@ -248,6 +249,9 @@ impl Trainer {
         if config.batch == 0 {
             return Err(CliError::usage("--batch must be at least 1"));
         }
+        if !(0.0..=30.0).contains(&config.rotation_deg) {
+            return Err(CliError::usage(format!("rotation_deg {}: must be between 0 and 30 degrees", config.rotation_deg)));
+        }
         if let Some(k) = config.loss.photometric_blur.iter().find(|&&k| k % 2 == 0 || k >= spec.height.min(spec.width) as usize) {
             return Err(CliError::usage(format!(
                 "loss.photometric_blur: {k} must be odd and smaller than the image ({}x{})",
@@ -265,8 +269,7 @@ impl Trainer {
             config.snippet_stride,
             (size.0 as usize, size.1 as usize),
             config.seed,
-            config.flip_prob,
-            config.brightness,
+            (config.flip_prob, config.brightness, config.rotation_deg),
         );
         if data.is_empty() {
             return Err(CliError::input(
