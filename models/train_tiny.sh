@@ -2,6 +2,7 @@
 # How models/tiny.* were made (the data, the training run, the export).
 # Run from an empty working directory; DPVO defaults to the repository's binary.
 set -euo pipefail
+HERE=$(cd "$(dirname "$0")" && pwd)
 DPVO=${DPVO:-"cargo run --release -q -p dpvo-trainer --"}
 # Training and validation sequences (192x64, the tiny preset's resolution).
 $DPVO synth --scene tunnel --frames 400 --seed 101 --out data --sequence 10
@@ -10,10 +11,13 @@ $DPVO synth --scene urban --frames 400 --seed 201 --movers 3 --out data --sequen
 $DPVO synth --scene urban --frames 400 --seed 202 --movers 3 --out data --sequence 21
 $DPVO synth --scene tunnel --frames 400 --seed 103 --out data --sequence 12
 $DPVO synth --scene urban --frames 400 --seed 203 --movers 3 --out data --sequence 22
-# 90 minutes of wall time on the project's 2-core machine, default config
-# (host-trainer/src/train/config.rs; the run's config is models/tiny.config.json).
+# 88 minutes of wall time on the project's 2-core machine: the default config
+# (host-trainer/src/train/config.rs) without PoseNet's residual field
+# (tiny.recipe.json) and without the geometry-consistency term (the
+# no-geometry ablation); the run's whole config is models/tiny.config.json.
 $DPVO train --data data --sequences 10,11,20,21 --val-sequences 12,22 --preset tiny \
-    --out tiny-run --minutes 90 --val-every 500 --checkpoint-every 250
+    --out tiny-run --minutes 88 --val-every 500 --checkpoint-every 250 \
+    --config "$HERE/tiny.recipe.json" --ablation no-geometry
 $DPVO export --run tiny-run --out tiny.dpvo --onnx tiny.onnx
 # Held-out figures (seeds never seen in training, 300 frames each).
 $DPVO synth --scene tunnel --frames 300 --seed 4242 --out heldout --sequence 30

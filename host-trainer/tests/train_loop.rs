@@ -174,3 +174,40 @@ fn rotation_augmentation_turns_only_the_sources() {
         }
     }
 }
+
+/// Every trainable float parameter of a module, in visiting order (batch
+/// norm's running statistics, visited without gradient tracking, left out).
+fn float_params<M: Module>(m: &M) -> Vec<Vec<f32>> {
+    struct Collect(Vec<Vec<f32>>);
+    impl burn::module::ModuleVisitor for Collect {
+        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+            let v = param.val();
+            if v.is_require_grad() {
+                self.0.push(v.into_data().try_into_vec_as::<f32>().unwrap());
+            }
+        }
+    }
+    let mut c = Collect(Vec::new());
+    m.visit(&mut c);
+    c.0
+}
+
+/// `freeze_depth` trains PoseNet alone: after two steps DepthNet's trainable
+/// parameters are bit for bit what they were, PoseNet's have moved.
+#[test]
+fn freeze_depth_updates_only_posenet() {
+    let dir = tempfile::tempdir().unwrap();
+    dataset(dir.path());
+    let mut c = config(dir.path());
+    c.freeze_depth = true;
+    let mut t = Trainer::open(c, &dir.path().join("run"), false, device()).unwrap();
+    let (depth0, pose0) = (float_params(&t.nets.depth), float_params(&t.nets.pose));
+    t.run(StopRule::Steps(2), false, false).unwrap();
+    let (depth1, pose1) = (float_params(&t.nets.depth), float_params(&t.nets.pose));
+    assert!(!depth0.is_empty() && depth0.len() == depth1.len());
+    let changed: Vec<(usize, usize)> =
+        depth0.iter().zip(&depth1).enumerate().filter(|(_, (a, b))| a != b).map(|(i, (a, _))| (i, a.len())).collect();
+    assert!(changed.is_empty(), "DepthNet parameters changed (index, length): {changed:?}");
+    let moved = pose0.iter().zip(&pose1).filter(|(a, b)| a != b).count();
+    assert!(moved * 2 > pose0.len(), "only {moved} of {} PoseNet parameters moved", pose0.len());
+}

@@ -32,6 +32,12 @@ use crate::model::ModelInit;
 ///   steps (AbsRel 0.631 against 0.576); [5] with the gain took the tunnel's
 ///   validation AbsRel from 0.392 to 0.260 at 500 steps;
 /// - `gain_target` 0.45 (the input normalisation's mean): see the field.
+///
+/// These defaults are the paper's method. The shipped `models/tiny.dpvo` was
+/// trained without the geometry term and without PoseNet's residual field
+/// (`models/tiny.recipe.json` and `--ablation no-geometry`, `models/README.md`
+/// gives the measurements): on the synthetic sequences both cost depth
+/// accuracy at every validation up to 3000 steps.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct LossConfig {
@@ -240,6 +246,13 @@ pub struct TrainConfig {
     /// [`super::rotation_aug`]). Runs saved before this key existed used 0.
     #[serde(default)]
     pub rotation_deg: f64,
+    /// Train PoseNet only: DepthNet's weights stay as they are (its batch-norm
+    /// running statistics still follow the batches). For a second stage that
+    /// teaches an already trained PoseNet something new (rotation
+    /// augmentation) without disturbing a good depth network. Runs saved
+    /// before this key existed used false.
+    #[serde(default)]
+    pub freeze_depth: bool,
     /// Losses.
     pub loss: LossConfig,
     /// How the heads start (runs saved before this key existed used
@@ -276,6 +289,7 @@ impl TrainConfig {
             flip_prob: 0.5,
             brightness: 0.2,
             rotation_deg: 0.0,
+            freeze_depth: false,
             loss: LossConfig::default(),
             init: ModelInit::default(),
             checkpoint_every: 200,

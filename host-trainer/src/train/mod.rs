@@ -338,7 +338,13 @@ impl Trainer {
             return Err(CliError::Internal(anyhow::anyhow!("non-finite loss at step {}: {values:?}", self.step)));
         }
         let grads = terms.total.backward();
-        let grads = GradientsParams::from_grads(grads, &self.nets);
+        // With `freeze_depth` only PoseNet's parameters get gradients, so Adam
+        // leaves DepthNet's weights as they are.
+        let grads = if self.config.freeze_depth {
+            GradientsParams::from_grads(grads, &self.nets.pose)
+        } else {
+            GradientsParams::from_grads(grads, &self.nets)
+        };
         let nets = self.nets.clone();
         self.nets = self.optim.step(self.config.lr, nets, grads);
         if let Some(f) = &mut self.csv {
