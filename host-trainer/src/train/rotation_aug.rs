@@ -160,6 +160,42 @@ mod tests {
         assert!(diff > 0.1, "opposite rotations gave the same view");
     }
 
+    /// The photometric loss of the training warp pulls a rotation estimate
+    /// towards a rotated view's true yaw: at `r = 0` the yaw gradient has the
+    /// opposite sign of the true yaw, for both signs.
+    #[test]
+    fn the_photometric_gradient_points_to_the_true_yaw() {
+        use burn::tensor::{Device, Tensor};
+        let (w, h) = (96, 32);
+        let src = pattern(w, h);
+        for yaw in [0.03f64, -0.03] {
+            let mut rotated = vec![0f32; src.len()];
+            rotate_view(&src, &mut rotated, w, h, &cam(), [0.0, yaw, 0.0]);
+            let device = Device::flex().autodiff();
+            let to3 = |v: &[f32]| {
+                let mut rgb = v.to_vec();
+                rgb.extend_from_slice(&v[..w * h]);
+                Tensor::<1>::from_floats(rgb.as_slice(), &device).reshape([1, 3, h, w])
+            };
+            let (target, source) = (to3(&src), to3(&rotated));
+            let r = Tensor::<2>::zeros([1, 3], &device).require_grad();
+            let warped = crate::warp::inverse_warp(
+                source,
+                Tensor::<4>::full([1, 1, h, w], 3.0, &device),
+                crate::warp::so3_exp(r.clone()),
+                Tensor::zeros([1, 3, 1, 1], &device),
+                &crate::warp::BatchCamera::new(&[cam()], &device),
+            );
+            let pe = crate::loss::photometric_error(target, warped.sampled, 0.85);
+            let loss = crate::loss::masked_mean(pe, warped.in_view);
+            let grads = loss.backward();
+            let g: Vec<f32> = r.grad(&grads).expect("gradient of r").into_data().try_into_vec_as::<f32>().unwrap();
+            println!("yaw {yaw}: dL/dr = {g:?}");
+            assert!(g[1] * (yaw as f32) < 0.0, "yaw {yaw}: dL/dyaw = {} does not point towards it", g[1]);
+            assert!(g[1].abs() > 3.0 * g[0].abs().max(g[2].abs()), "yaw {yaw}: gradient {g:?} is not mostly yaw");
+        }
+    }
+
     #[test]
     fn random_rotations_stay_in_range_and_yaw_dominates() {
         let mut rng = SplitMix64::new(hash(&[7, 8]));
