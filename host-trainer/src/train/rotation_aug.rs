@@ -8,13 +8,16 @@
 //!
 //! Why: in the `dpvo synth` sequences (as on a robot in a mine) the camera
 //! goes straight for long stretches and turns in short bursts of 4–10° per
-//! frame: 90 % of the heading change happens in 10 % of the frames. A PoseNet
-//! trained on those frames alone learns that predicting no rotation is almost
-//! always right, and the trajectories come out straight (measured: predicted
-//! yaw in turns 0.00–0.06° against 4–7° of ground truth). Rotating each source
-//! frame by a random small rotation gives every snippet a rotation to find,
-//! while the photometric loss stays exact: the motion the networks must
-//! predict becomes `T_{t→s'} = R·T_{t→s}`, and nothing else changes.
+//! frame: 90 % of the heading change happens in 10 % of the frames, and the
+//! PoseNets trained on those frames predict no rotation at all (yaw in turns
+//! 0.00–0.06° against 4–7° of ground truth). Rotating each source frame by a
+//! random small rotation gives every snippet a rotation to find, while the
+//! photometric loss stays exact: the motion the networks must predict becomes
+//! `T_{t→s'} = R·T_{t→s}`, and nothing else changes.
+//!
+//! Measured (`models/README.md`): with it PoseNet follows the sign of real
+//! turns (correlation 0.82) but predicts under a tenth of their size, and depth
+//! trains worse, so it is off by default (`TrainConfig::rotation_deg` 0).
 
 use nalgebra::{Rotation3, Vector3};
 
@@ -40,7 +43,7 @@ pub fn random_rotation(rng: &mut SplitMix64, max_deg: f64) -> [f64; 3] {
 pub fn rotate_view(src: &[f32], dst: &mut [f32], w: usize, h: usize, cam: &Camera, r: [f64; 3]) {
     assert_eq!(src.len(), dst.len(), "rotate_view: source and destination sizes differ");
     let hw = w * h;
-    assert!(hw > 0 && src.len() % hw == 0, "rotate_view: {} values are not planes of {w}×{h}", src.len());
+    assert!(hw > 0 && src.len().is_multiple_of(hw), "rotate_view: {} values are not planes of {w}×{h}", src.len());
     // X_old = Rᵀ·X_new: the ray of each new pixel, in the old camera.
     let rt = Rotation3::new(Vector3::new(r[0], r[1], r[2])).inverse();
     let (fx, fy, cx, cy) = (cam.fx as f64, cam.fy as f64, cam.cx as f64, cam.cy as f64);
