@@ -7,7 +7,7 @@ use burn::tensor::{Device, Tensor};
 use dpvo_core::graph::{Net, Program};
 use dpvo_core::spec::Preset;
 use dpvo_core::NetSpec;
-use dpvo_trainer::model::{check_against_program, folded_tensors, DepthNet, PoseNet};
+use dpvo_trainer::model::{check_against_program, folded_tensors, DepthNet, ModelInit, PoseNet};
 
 #[test]
 fn tiny_models_match_the_core_programs() {
@@ -68,4 +68,23 @@ fn folding_batch_norm_and_scales_reproduces_the_inference_output() {
             assert!((head.weight[c * 8 + i] - raw[c * 8 + i] * f).abs() <= 1e-7 * raw[c * 8 + i].abs().max(1.0));
         }
     }
+}
+
+/// `init.rotation_scale` sets the initial r0 scale alone; 0 leaves it at
+/// `motion_scale` like t0's.
+#[test]
+fn rotation_scale_sets_the_initial_rotation_scale_alone() {
+    let device = Device::flex();
+    let spec = NetSpec::preset(Preset::Tiny);
+    let scales = |init: &ModelInit| {
+        let p = PoseNet::with_init(&spec, init, &device);
+        let v = |t: Tensor<1>| -> f32 { t.exp().into_scalar() };
+        (v(p.rot_log_scale.val()), v(p.trans_log_scale.val()))
+    };
+    let default = ModelInit::default();
+    let (r, t) = scales(&default);
+    assert!((r - default.motion_scale).abs() < 1e-6 && (t - default.motion_scale).abs() < 1e-6, "default scales {r}, {t}");
+    let (r, t) = scales(&ModelInit { rotation_scale: 0.03, ..default });
+    assert!((r - 0.03).abs() < 1e-6, "rotation scale {r}");
+    assert!((t - default.motion_scale).abs() < 1e-6, "translation scale {t} moved");
 }

@@ -72,6 +72,14 @@ pub struct ModelInit {
     pub pose_head_std: f64,
     /// Initial value of the learned r0 / t0 / δt output scales.
     pub motion_scale: f32,
+    /// Initial value of the learned r0 scale alone; 0 means `motion_scale`.
+    /// Adam moves the log-scale by at most `lr` per step, so a rotation scale
+    /// that starts 10× too small needs thousands of steps to grow: measured on
+    /// the synthetic turns (4–10°/frame), a run's rotation scale rose at that
+    /// limit (0.0023 → 0.0038 in 500 steps) while predicted turns stayed at
+    /// 0.45° for 5.94°; set to 0.03, the same PoseNet predicted 2.7° after
+    /// 721 more steps (`models/README.md`).
+    pub rotation_scale: f32,
     /// Initial bias of `depth.dec.disp`: the initial depth is
     /// `softplus(bias)·depth_scale + depth_offset`.
     pub depth_bias: f32,
@@ -79,7 +87,7 @@ pub struct ModelInit {
 
 impl Default for ModelInit {
     fn default() -> Self {
-        ModelInit { pose_head_std: 0.0, motion_scale: 0.01, depth_bias: -1.5 }
+        ModelInit { pose_head_std: 0.0, motion_scale: 0.01, rotation_scale: 0.0, depth_bias: -1.5 }
     }
 }
 

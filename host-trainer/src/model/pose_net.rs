@@ -151,7 +151,7 @@ impl PoseNet {
         PoseNet {
             enc,
             head,
-            rot_log_scale: ln(init.motion_scale),
+            rot_log_scale: ln(if init.rotation_scale > 0.0 { init.rotation_scale } else { init.motion_scale }),
             trans_log_scale: ln(init.motion_scale),
             up,
             field,
