@@ -6,9 +6,10 @@ usage: python3 models/turn_yaw.py ESTIMATED_POSES GROUND_TRUTH_POSES [--turn-deg
 Both files are KITTI pose files (12 numbers a line, camera-to-world). For each
 frame pair the relative motion M_k = P_k^-1 P_{k+1} gives a yaw (rotation about
 the camera's y axis, degrees). A frame is in a turn when its ground-truth |yaw|
-exceeds --turn-deg. Prints, for turns, the mean predicted yaw times the sign of
-the true yaw against the mean true |yaw|; the mean predicted |yaw| on
-straights; and the correlation of predicted with true yaw. Needs numpy.
+exceeds --turn-deg. Prints the share of the true heading change that happens
+in turns; for turns, the mean predicted yaw times the sign of the true yaw
+against the mean true |yaw|; the mean predicted |yaw| on straights; and the
+correlation of predicted with true yaw. Needs numpy.
 """
 import argparse
 
@@ -40,6 +41,7 @@ def main():
     yp, yg = yaws_deg(est[:n]), yaws_deg(gt[:n])
     turn = np.abs(yg) > a.turn_deg
     print(f"frames {n}, turn frames {turn.sum()} (|true yaw| > {a.turn_deg}°)")
+    print(f"share of the true heading change in turns: {np.abs(yg[turn]).sum() / max(np.abs(yg).sum(), 1e-12):.2f}")
     if turn.any():
         print(f"turns: predicted yaw × sign(true) {np.mean(yp[turn] * np.sign(yg[turn])):.3f}°, true |yaw| {np.mean(np.abs(yg[turn])):.2f}°")
     if (~turn).any():

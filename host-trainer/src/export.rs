@@ -283,9 +283,24 @@ pub struct ExportReport {
     pub flagged_tensors: Vec<TensorReport>,
     /// The tensor with the largest relative rounding error (normal range).
     pub worst_tensor: Option<String>,
+    /// PoseNet's learned output scales as trained (folded into `pose.head`
+    /// and `pose.dec.field`).
+    pub motion_scales: MotionScales,
     /// The ONNX files, with `--onnx`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub onnx: Option<crate::onnx_export::OnnxReport>,
+}
+
+/// PoseNet's learned output scales (`exp` of its log-scale parameters; they
+/// start at `ModelInit::motion_scale` / `rotation_scale`).
+#[derive(Debug, Clone, Serialize)]
+pub struct MotionScales {
+    /// r0's scale.
+    pub rotation: f32,
+    /// t0's scale.
+    pub translation: f32,
+    /// δt's scale (`None` without the residual field).
+    pub field: Option<f32>,
 }
 
 /// How quantisation problems are handled (fixed; stated in the report).
@@ -463,8 +478,18 @@ pub fn export_run(run: &Path, out: &Path, opts: &ExportOptions) -> CliResult<Exp
         handling: HANDLING,
         flagged_tensors,
         worst_tensor,
+        motion_scales: motion_scales(&nets.pose),
         onnx: None,
     })
+}
+
+fn motion_scales(pose: &crate::model::PoseNet) -> MotionScales {
+    let scale = |p: &burn::module::Param<burn::tensor::Tensor<1>>| -> f32 { p.val().exp().into_scalar() };
+    MotionScales {
+        rotation: scale(&pose.rot_log_scale),
+        translation: scale(&pose.trans_log_scale),
+        field: pose.field.is_some().then(|| scale(&pose.field_log_scale)),
+    }
 }
 
 fn stats_line(s: &QuantStats) -> String {
@@ -498,6 +523,9 @@ impl ExportReport {
             let _ = writeln!(t, "  {name}: {} tensors, {} parameters, arena {} bytes", n.tensors, n.params, n.arena_bytes);
             let _ = writeln!(t, "    f16: {}", stats_line(&n.quantisation));
         }
+        let m = &self.motion_scales;
+        let field = m.field.map_or(String::from("no residual field"), |f| format!("field {f:.5}"));
+        let _ = writeln!(t, "  PoseNet learned output scales: rotation {:.5}, translation {:.5}, {field}", m.rotation, m.translation);
         let q = &self.quantisation;
         let _ =
             writeln!(t, "  quantisation to f16 (round to nearest even) of {} values ({} nonzero): {}", q.values, q.nonzero, stats_line(q));

@@ -332,6 +332,13 @@ fn cli_json_report_and_same_bytes() {
     }
     assert_eq!(v["bytes"].as_u64().unwrap() as usize, f.image.len());
     assert!(std::fs::read(&out).unwrap() == f.image, "the CLI's export differs from the library's");
+    // Two Adam steps at lr 2e-3 move a log-scale by at most 4e-3: the learned
+    // scales are still within 0.5 % of their start, 0.01.
+    for key in ["rotation", "translation"] {
+        let s = v["motion_scales"][key].as_f64().unwrap_or_else(|| panic!("motion_scales.{key} missing: {v}"));
+        assert!((s / 0.01 - 1.0).abs() < 5e-3, "motion_scales.{key} = {s}");
+    }
+    assert!(stderr.contains("PoseNet learned output scales"), "{stderr}");
 }
 
 #[test]

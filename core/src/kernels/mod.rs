@@ -253,8 +253,6 @@ pub struct Pool2d {
     pub pads: [u8; 4],
 }
 
-/// Output length of a pooling axis (ONNX rule; in ceil mode a last window that
-
 impl Pool2d {
     /// 3×3 max pooling, stride 2, padding 1 on every side (ResNet's stem
     /// pool) of `c × in_h × in_w`: output `ceil(in/2)`.
@@ -277,6 +275,7 @@ impl Pool2d {
     }
 }
 
+/// Output length of a pooling axis (ONNX rule; in ceil mode a last window that
 /// would start inside the end padding is dropped, as ONNX Runtime and PyTorch do).
 pub fn pool_out_size(n: u16, k: u8, s: u8, d: u8, pad_begin: u8, pad_end: u8, ceil: bool) -> u16 {
     let eff = (k as i32 - 1) * d as i32 + 1;

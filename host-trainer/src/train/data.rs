@@ -168,7 +168,7 @@ impl SnippetSet {
                     }
                 }
                 // Sources only (f = 0 prev, 2 next): the target defines the motions.
-                if let (Some(r), true) = (rotations, f != 1) {
+                if let Some(r) = rotations.filter(|_| f != 1) {
                     let frame = planes[f][base..].to_vec();
                     rotate_view(&frame, &mut planes[f][base..], w, h, &camera, r[f / 2]);
                 }
