@@ -75,10 +75,9 @@ pub struct ModelInit {
     /// Initial value of the learned r0 scale alone; 0 means `motion_scale`.
     /// Adam moves the log-scale by at most `lr` per step, so a rotation scale
     /// that starts 10× too small needs thousands of steps to grow: measured on
-    /// the synthetic turns (4–10°/frame), a run's rotation scale rose at that
-    /// limit (0.0023 → 0.0038 in 500 steps) while predicted turns stayed at
-    /// 0.45° for 5.94°; set to 0.03, the same PoseNet predicted 2.7° after
-    /// 721 more steps (`models/README.md`).
+    /// the synthetic turns (4–10°/frame), a run's rotation scale rose close to
+    /// that limit (0.0023 → 0.0079 in 1661 steps, as `dpvo export` reports)
+    /// while its turns stayed under half their size (`models/README.md`).
     pub rotation_scale: f32,
     /// Initial bias of `depth.dec.disp`: the initial depth is
     /// `softplus(bias)·depth_scale + depth_offset`.
