@@ -18,8 +18,9 @@ fn random(n: usize, scale: f32, seed: u64) -> Vec<f16> {
     (0..n).map(|_| f16::from_f32(scale * ((r.next_u64() >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0))).collect()
 }
 
-/// (name, layer): the stem, an encoder 3×3 and a decoder 3×3 with a skip input.
-fn conv_shapes() -> [(&'static str, Conv2d); 3] {
+/// (name, layer): the stems, encoder 3×3s and decoder 3×3s with and without a
+/// skip input, from the slowest layers of `dpvo bench --preset edge`.
+fn conv_shapes() -> [(&'static str, Conv2d); 7] {
     [
         // tiny DepthNet stem: 7×7 stride 2 on the RGB frame.
         ("stem_7x7s2_3to16_192x64", Conv2d::same([3, 0], 16, 64, 192, 7, 2, Activation::Relu)),
@@ -27,6 +28,14 @@ fn conv_shapes() -> [(&'static str, Conv2d); 3] {
         ("enc_3x3s1_64to64_52x16", Conv2d::same([64, 0], 64, 16, 52, 3, 1, Activation::Relu)),
         // edge decoder: 3×3 on [upsampled ; skip] = 32 + 32 → 32 at 52×16, ELU.
         ("dec_3x3s1_32+32to32_52x16", Conv2d::same([32, 32], 32, 16, 52, 3, 1, Activation::Elu(1.0))),
+        // edge DepthNet stem: 7×7 stride 2, 3 → 32 at 416×128.
+        ("stem_7x7s2_3to32_416x128", Conv2d::same([3, 0], 32, 128, 416, 7, 2, Activation::Relu)),
+        // edge encoder stage 4: 256 → 256 at 13×4.
+        ("enc_3x3s1_256to256_13x4", Conv2d::same([256, 0], 256, 4, 13, 3, 1, Activation::Relu)),
+        // edge DepthNet full-resolution decoder: 16 → 16 at 416×128, ELU.
+        ("dec_3x3s1_16to16_416x128", Conv2d::same([16, 0], 16, 128, 416, 3, 1, Activation::Elu(1.0))),
+        // edge PoseNet full-resolution decoder: 8 → 8 at 416×128, ELU.
+        ("dec_3x3s1_8to8_416x128", Conv2d::same([8, 0], 8, 128, 416, 3, 1, Activation::Elu(1.0))),
     ]
 }
 
@@ -39,12 +48,13 @@ fn conv2d(c: &mut Criterion) {
         let fan_in = (p.cin_total() * p.kh as usize * p.kw as usize) as f32;
         let w = random(p.weight_len(), (6.0 / fan_in).sqrt(), 3);
         let b = random(p.cout as usize, 0.05, 4);
+        let mut want = vec![f16::ZERO; p.out_len()];
+        kernels::reference::conv2d(&p, &x0, &x1, &w, &b, None, &mut want).unwrap();
         let mut y = vec![f16::ZERO; p.out_len()];
         g.throughput(Throughput::Elements(2 * p.macs()));
         g.bench_function(BenchmarkId::new("reference", name), |bch| {
             bch.iter(|| kernels::reference::conv2d(&p, black_box(&x0), &x1, &w, &b, None, &mut y).unwrap())
         });
-        let want = y.clone();
         g.bench_function(BenchmarkId::new("optimized", name), |bch| {
             bch.iter(|| kernels::conv2d_optimized(&p, black_box(&x0), &x1, &w, &b, None, &mut y).unwrap())
         });

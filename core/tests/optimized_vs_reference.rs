@@ -50,6 +50,35 @@ fn conv2d_optimized_is_bit_identical_on_random_shapes() {
     assert!(vector_cases > 20, "too few cases reach the vector path: {vector_cases}");
 }
 
+/// Shapes chosen to reach every register-block shape (1 to 13 output
+/// channels, narrow and wide rows), input channels staged in several groups
+/// (wide rows with many channels), weight chunks (many taps per channel) and
+/// the reference fallback (more taps than a chunk holds).
+#[test]
+fn conv2d_optimized_is_bit_identical_on_blocking_edge_cases() {
+    let mut rng = SplitMix64(99);
+    let mut shapes = Vec::new();
+    for cout in 1..=13 {
+        shapes.push(Conv2d::same([3, 2], cout, 5, 70, 3, 1, Activation::Elu(1.0)));
+        shapes.push(Conv2d::same([2, 0], cout, 4, 13, 5, 2, Activation::Relu));
+    }
+    shapes.push(Conv2d::same([40, 8], 7, 4, 200, 3, 1, Activation::None));
+    shapes.push(Conv2d::same([300, 0], 30, 3, 9, 3, 1, Activation::Relu));
+    shapes.push(Conv2d::same([700, 0], 7, 2, 17, 3, 1, Activation::Sigmoid));
+    for p in shapes {
+        let x0 = rand_vec(&mut rng, p.in_len(0), 2.0);
+        let x1 = rand_vec(&mut rng, p.in_len(1), 2.0);
+        let wt = rand_vec(&mut rng, p.weight_len(), 0.3);
+        let b = rand_vec(&mut rng, p.cout as usize, 0.5);
+        let res = (p.cout % 2 == 0).then(|| rand_vec(&mut rng, p.out_len(), 1.0));
+        let mut y_ref = vec![f16::ZERO; p.out_len()];
+        let mut y_opt = vec![f16::ONE; p.out_len()];
+        kernels::conv2d(&p, &x0, &x1, &wt, &b, res.as_deref(), &mut y_ref).unwrap();
+        kernels::conv2d_optimized(&p, &x0, &x1, &wt, &b, res.as_deref(), &mut y_opt).unwrap();
+        assert!(bits(&y_ref) == bits(&y_opt), "{p:?}");
+    }
+}
+
 /// The cases where a padded tap could change a result: a `−0` sum (bias −0,
 /// inputs −0, positive weights, so every product is −0) in identity and ELU
 /// layers, with and without a −0 residual; and non-finite weights, whose
@@ -172,4 +201,52 @@ fn whole_networks_are_bit_identical_with_either_kernel_set_and_any_split() {
         assert_eq!(r.1, serial.1, "{what} ({} parts): motions differ", par.parts());
         assert!(r.2 == serial.2, "{what} ({} parts): residual field differs", par.parts());
     }
+}
+
+/// The vector ELU against the scalar one: every 61st negative bit pattern
+/// (35 million values, all exponents), 512 patterns around each of libm's
+/// branch points, both zeros, infinities, NaN and positive values.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
+#[test]
+fn elu_vector_is_bit_identical_to_the_scalar_activation() {
+    let mut xs: Vec<f32> = (0x8000_0000u32..=0xff80_0000).step_by(61).map(f32::from_bits).collect();
+    for edge in [0x4195_b844u32, 0x3eb1_7218, 0x3f85_1592, 0x3300_0000, 0x0080_0000, 0x42b1_7217] {
+        xs.extend((edge - 256..edge + 256).flat_map(|b| [f32::from_bits(b | 0x8000_0000), f32::from_bits(b)]));
+    }
+    xs.extend([0.0, -0.0, f32::INFINITY, f32::NEG_INFINITY, f32::NAN, -f32::NAN, 1.0, 3.5e-8, f32::MAX, f32::MIN]);
+    for alpha in [1.0f32, 0.3] {
+        let mut got = xs.clone();
+        kernels::x86_64_elu::elu_in_place(alpha, &mut got);
+        for (x, g) in xs.iter().zip(&got) {
+            let want = Activation::Elu(alpha).apply(*x);
+            assert!(want.to_bits() == g.to_bits(), "alpha {alpha}, x {x:e} ({:#010x}): {want:e} vs {g:e}", x.to_bits());
+        }
+    }
+}
+
+/// Upsampling, both modes, random shapes and factors, with infinities and
+/// NaNs in the input; bad shapes give the reference's error.
+#[test]
+fn upsample_optimized_is_bit_identical() {
+    use dpvo_core::kernels::{ResizeMode, Upsample};
+    let mut rng = SplitMix64(31);
+    for case in 0..60 {
+        let r = |rng: &mut SplitMix64, n: u64| 1 + (rng.next_u64() % n) as u16;
+        let mode = [ResizeMode::Nearest, ResizeMode::BilinearHalfPixel, ResizeMode::BilinearAlignCorners][case % 3];
+        let p = Upsample { mode, c: r(&mut rng, 5), in_h: r(&mut rng, 9), in_w: r(&mut rng, 40), fy: r(&mut rng, 3) as u8, fx: r(&mut rng, 3) as u8 };
+        let mut x = rand_vec(&mut rng, p.c as usize * p.in_h as usize * p.in_w as usize, 4.0);
+        for (k, v) in [f16::INFINITY, f16::NEG_INFINITY, f16::NAN, f16::from_bits(0x7c01)].into_iter().enumerate() {
+            let i = (k * 7 + case) % x.len();
+            x[i] = v;
+        }
+        let n = p.c as usize * p.out_h() as usize * p.out_w() as usize;
+        let (mut y_ref, mut y_opt) = (vec![f16::ZERO; n], vec![f16::ONE; n]);
+        kernels::upsample(&p, &x, &mut y_ref).unwrap();
+        kernels::upsample_optimized(&p, &x, &mut y_opt).unwrap();
+        assert!(bits(&y_ref) == bits(&y_opt), "case {case}: {p:?}");
+    }
+    let p = Upsample { mode: ResizeMode::Nearest, c: 2, in_h: 3, in_w: 4, fy: 2, fx: 2 };
+    let mut y = vec![f16::ZERO; 96];
+    assert_eq!(kernels::upsample_optimized(&p, &[f16::ZERO; 23], &mut y), kernels::upsample(&p, &[f16::ZERO; 23], &mut y));
+    assert!(kernels::upsample_optimized(&p, &[f16::ZERO; 23], &mut y).is_err());
 }

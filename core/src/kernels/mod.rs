@@ -9,10 +9,13 @@
 //! same fused multiply-add (`libm::fmaf`, a single rounding) bit for bit.
 
 pub mod reference;
+pub mod upsample_nearest;
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
 pub mod x86_64;
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
 pub mod x86_64_attention;
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
+pub mod x86_64_elu;
 
 /// The fastest DE-module pixel kernels this build has (here: the reference).
 #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]
@@ -344,3 +347,5 @@ pub use reference::{
     scale_channels, scale_pixels, unary, upsample,
 };
 pub(crate) use reference::{check_conv, conv2d_channels};
+/// The fastest upsampling this build has (portable, bit-identical).
+pub use upsample_nearest::upsample as upsample_optimized;

@@ -1,13 +1,16 @@
 //! AVX2 + FMA + F16C convolution, bit-identical to [`super::reference::conv2d`].
 //!
-//! Work is done one output row at a time, for a chunk of output channels:
-//! - the chunk's weights are converted to f32 once (`wbuf[channel·taps + tap]`);
-//! - for each input channel, its `kh` input rows are staged once as f32 with
-//!   zeros in the padding (at stride 2 split into even and odd columns, so
-//!   that 8 output columns read 8 consecutive values);
-//! - register blocks of 4 channels × 16 columns (8 `__m256` accumulators)
-//!   load their partial sums from an f32 row buffer, add this input
-//!   channel's `kh·kw` taps with one fused multiply-add each, and store them.
+//! An implicit GEMM with the reduction `(ci, ky, kx)` kept in registers:
+//! - a chunk of output channels has its weights converted to f32 once
+//!   (`wbuf[channel·taps + tap]`, eight at a time);
+//! - for each output row, the `kh` input rows of as many input channels as
+//!   the stage buffer holds (usually all) are staged as f32 with zeros in the
+//!   padding (at stride 2 split into even and odd columns, so that 8 output
+//!   columns read 8 consecutive values);
+//! - a register block of `CO` channels × `8·V` columns (`CO·V` `__m256`
+//!   accumulators) loads its partial sums once, adds every staged channel's
+//!   taps with one fused multiply-add each, and stores them. The block shape
+//!   (6×16, 4×16, 2×32 or 1×64) is chosen per layer for the least padded work.
 //!
 //! Every output element therefore accumulates `bias`, then `ci`, `ky`, `kx`
 //! ascending with one FMA per tap (`vfmadd` rounds once, like `libm::fmaf`),
@@ -21,15 +24,18 @@
 //! padding are skipped, as in the reference. The residual add, ReLU, ELU's
 //! positive side and the f16 rounding run eight lanes at a time (the same
 //! IEEE operations); other activation values go through the reference's
-//! scalar code. Layers whose buffers would exceed the stack caps below use
-//! the reference routine.
+//! scalar code. Layers whose one-channel buffers would exceed the stack caps
+//! below use the reference routine.
+//!
+//! The buffers live on the stack (about 200 KiB per call): this module is
+//! built for x86-64 hosts only, where threads have megabytes of stack.
 
 #![allow(unsafe_code)]
 
 use core::arch::x86_64::{
-    __m128i, __m256, _mm256_add_ps, _mm256_broadcast_ss, _mm256_castpd_ps, _mm256_castps_pd, _mm256_cmp_ps, _mm256_cvtph_ps,
-    _mm256_cvtps_ph, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_max_ps, _mm256_movemask_ps, _mm256_permute4x64_pd, _mm256_set1_ps,
-    _mm256_shuffle_ps, _mm256_storeu_ps, _mm_cvtss_f32, _mm_fmadd_ss, _mm_loadu_si128, _mm_set_ss, _mm_storeu_si128, _CMP_GT_OQ,
+    __m128i, __m256, __m256i, _mm256_and_si256, _mm256_cmpeq_epi16, _mm256_loadu_si256, _mm256_movemask_epi8, _mm256_set1_epi16, _mm256_setzero_si256, _mm256_add_ps, _mm256_andnot_ps, _mm256_broadcast_ss, _mm256_castpd_ps, _mm256_castps_pd, _mm256_cmp_ps, _mm256_cvtph_ps,
+    _mm256_cvtps_ph, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_max_ps, _mm256_movemask_ps, _mm256_or_ps, _mm256_permute4x64_pd, _mm256_set1_ps,
+    _mm256_shuffle_ps, _mm256_storeu_ps, _mm_cvtss_f32, _mm_fmadd_ss, _mm_loadu_si128, _mm_set_ss, _mm_storeu_si128, _CMP_NLT_UQ,
     _MM_FROUND_TO_NEAREST_INT,
 };
 use core::ops::Range;
@@ -37,70 +43,127 @@ use core::ops::Range;
 use half::f16;
 
 use super::reference::{self, check_conv, conv_point_with};
+use super::x86_64_elu::elu8;
 use super::{Activation, Conv2d};
 use crate::error::Result;
 
-/// Output channels per register block.
-const CO_BLOCK: usize = 4;
-/// Output columns per register block (two vectors of 8).
-const PX_BLOCK: usize = 16;
-/// f32 weights of one channel chunk (the chunk shrinks to fit; 72 KiB).
-const W_CAP: usize = 18432;
+/// f32 weights of one channel chunk (the chunk shrinks to fit; 144 KiB).
+const W_CAP: usize = 36864;
 /// f32 partial sums of one output row of a channel chunk (32 KiB).
 const ACC_CAP: usize = 8192;
-/// f32 values of one input channel's staged rows (16 KiB).
-const STAGE_CAP: usize = 4096;
+/// f32 staged rows of a group of input channels (64 KiB).
+const STAGE_CAP: usize = 16384;
 /// Widest kernel (the per-tap offset table).
 const MAX_KW: usize = 11;
-/// Tallest kernel.
-const MAX_KH: usize = 16;
 
-/// 2-D convolution, same contract and bits as the reference.
-pub fn conv2d(p: &Conv2d, x0: &[f16], x1: &[f16], w: &[f16], b: &[f16], residual: Option<&[f16]>, y: &mut [f16]) -> Result<()> {
-    check_conv(p, x0, x1, w, b, residual, y)?;
-    conv2d_channels(p, x0, x1, w, b, residual, 0..p.cout as usize, y);
-    Ok(())
+/// Register-block shape: output channels × 8-wide column vectors. Each
+/// keeps its accumulators, one tap's input vectors and one broadcast weight
+/// in the 16 `ymm` registers (a 13th accumulator would spill).
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Block {
+    /// 6 channels × 16 columns: 12 accumulators, 8 loads per 12 FMAs.
+    C6x2,
+    /// 4 channels × 16 columns: 8 accumulators, for few-channel layers.
+    C4x2,
+    /// 2 channels × 32 columns: 8 accumulators, for two-channel remainders.
+    C2x4,
+    /// 1 channel × 64 columns: 8 accumulators, inputs as FMA memory operands
+    /// (one-channel heads and the DE modules' spatial attention).
+    C1x8,
+}
+
+impl Block {
+    /// Candidates, with their throughput relative to [`Block::C6x2`]
+    /// (8 accumulators barely cover two FMA pipes' latency; estimated).
+    const ALL: [(Block, usize); 4] = [(Block::C6x2, 100), (Block::C4x2, 85), (Block::C2x4, 85), (Block::C1x8, 80)];
+
+    /// Output channels per block.
+    fn co(self) -> usize {
+        match self {
+            Block::C6x2 => 6,
+            Block::C4x2 => 4,
+            Block::C2x4 => 2,
+            Block::C1x8 => 1,
+        }
+    }
+
+    /// Output columns per block.
+    fn px(self) -> usize {
+        match self {
+            Block::C6x2 | Block::C4x2 => 16,
+            Block::C2x4 => 32,
+            Block::C1x8 => 64,
+        }
+    }
+
+    /// The shape with the least padded work per throughput for `n` channels
+    /// of `out_w` columns.
+    fn best(n: usize, out_w: usize) -> Block {
+        let cost = |(b, speed): (Block, usize)| n.div_ceil(b.co()) * b.co() * out_w.div_ceil(b.px()) * b.px() * 100 / speed;
+        let mut best = Block::ALL[0];
+        for b in Block::ALL {
+            if cost(b) < cost(best) {
+                best = b;
+            }
+        }
+        best.0
+    }
 }
 
 /// Row geometry of a vectorisable convolution.
 #[derive(Clone, Copy)]
 struct Geometry {
+    /// Register-block shape.
+    block: Block,
     /// Horizontal stride (1 or 2).
     s: usize,
-    /// Output columns rounded up to [`PX_BLOCK`].
+    /// Output columns rounded up to the block's columns.
     cols: usize,
     /// Staged values per phase of a row (`s` phases per row).
     half: usize,
     /// `cin · kh · kw`.
     taps: usize,
+    /// Input channels staged at once.
+    group: usize,
     /// Per tap column `kx`: where column 0 reads it in a staged row, phase
     /// `kx % s` then index `kx / s` (precomputed: no division per tap).
     offs: [usize; MAX_KW],
 }
 
 impl Geometry {
-    fn new(p: &Conv2d) -> Option<Geometry> {
+    /// The geometry for output channels `n` of `p`, or `None` where the
+    /// reference routine must run.
+    fn new(p: &Conv2d, n: usize) -> Option<Geometry> {
         let (kh, kw) = (p.kh as usize, p.kw as usize);
         let s = p.sw as usize;
+        let block = Block::best(n, p.out_w as usize);
         let taps = p.cin_total() * kh * kw;
-        let cols = (p.out_w as usize).div_ceil(PX_BLOCK) * PX_BLOCK;
+        let cols = (p.out_w as usize).div_ceil(block.px()) * block.px();
         // Phase index read by column `c`, tap `kx`: `c + kx / s` (< cols + kw).
         let half = cols + kw;
+        let channel = kh * s * half;
         let fits = (s == 1 || s == 2)
             && taps > 0
             && kw <= MAX_KW
-            && kh <= MAX_KH
-            && taps * CO_BLOCK <= W_CAP
-            && cols * CO_BLOCK <= ACC_CAP
-            && kh * s * half <= STAGE_CAP
+            && taps * block.co() <= W_CAP
+            && cols * block.co() <= ACC_CAP
+            && channel <= STAGE_CAP
             && p.out_w > 0
             && p.out_h > 0;
         let mut offs = [0; MAX_KW];
         for (kx, o) in offs.iter_mut().enumerate().take(kw.min(MAX_KW)) {
             *o = (kx % s.max(1)) * half + kx / s.max(1);
         }
-        fits.then_some(Geometry { s, cols, half, taps, offs })
+        let group = (STAGE_CAP / channel.max(1)).min(p.cin_total());
+        fits.then_some(Geometry { block, s, cols, half, taps, group, offs })
     }
+}
+
+/// 2-D convolution, same contract and bits as the reference.
+pub fn conv2d(p: &Conv2d, x0: &[f16], x1: &[f16], w: &[f16], b: &[f16], residual: Option<&[f16]>, y: &mut [f16]) -> Result<()> {
+    check_conv(p, x0, x1, w, b, residual, y)?;
+    conv2d_channels(p, x0, x1, w, b, residual, 0..p.cout as usize, y);
+    Ok(())
 }
 
 /// Output channels `cos` of the convolution into `y_part` (those channels'
@@ -119,11 +182,12 @@ pub(crate) fn conv2d_channels(
     y_part: &mut [f16],
 ) {
     let out_plane = p.out_h as usize * p.out_w as usize;
-    let Some(g) = Geometry::new(p) else {
+    let Some(g) = Geometry::new(p, cos.len()) else {
         return reference::conv2d_channels(p, x0, x1, w, b, residual, cos, y_part);
     };
+    let co_blk = g.block.co();
     // Channels per chunk: as many as the weight and row buffers hold, in whole blocks.
-    let fit = (W_CAP / (g.taps * CO_BLOCK)).min(ACC_CAP / (g.cols * CO_BLOCK)) * CO_BLOCK;
+    let fit = (W_CAP / (g.taps * co_blk)).min(ACC_CAP / (g.cols * co_blk)) * co_blk;
     let mut bufs = Buffers { w: [0.0; W_CAP], acc: [0.0; ACC_CAP], stage: [0.0; STAGE_CAP] };
     let mut co = cos.start;
     while co < cos.end {
@@ -140,9 +204,9 @@ pub(crate) fn conv2d_channels(
 struct Buffers {
     /// f32 weights of a chunk.
     w: [f32; W_CAP],
-    /// Partial sums of a chunk's output row.
+    /// Partial sums of a chunk's output row (`acc[k·cols + c]`).
     acc: [f32; ACC_CAP],
-    /// One input channel's staged rows.
+    /// A group of input channels' staged rows.
     stage: [f32; STAGE_CAP],
 }
 
@@ -172,45 +236,58 @@ fn chunk(
     let (in_h, in_w) = (p.in_h as usize, p.in_w as usize);
     let (out_h, out_w) = (p.out_h as usize, p.out_w as usize);
     let plane = in_h * in_w;
+    let cin = p.cin_total();
+    let cin0 = p.cin[0] as usize;
     let n = cos.len();
-    let blocks = n.div_ceil(CO_BLOCK);
-    let ktaps = kh * kw;
+    let co_blk = g.block.co();
+    let blocks = n.div_ceil(co_blk);
+    let Buffers { w: wbuf, acc, stage } = bufs;
     // Weights as f32, channel after channel (`wbuf[k·taps + t]`); a short last
     // block's missing channels are zero (their lanes are never stored).
-    let Buffers { w: wbuf, acc, stage } = bufs;
-    convert(&w[cos.start * g.taps..cos.end * g.taps], &mut wbuf[..n * g.taps]);
-    wbuf[n * g.taps..blocks * CO_BLOCK * g.taps].fill(0.0);
-    if !wbuf[..n * g.taps].iter().all(|v| v.is_finite()) {
+    let finite = convert(&w[cos.start * g.taps..cos.end * g.taps], &mut wbuf[..n * g.taps]);
+    wbuf[n * g.taps..blocks * co_blk * g.taps].fill(0.0);
+    if !finite {
         // A padded tap adds `w · 0`, which is NaN for a non-finite weight where
         // the reference skips the tap: such a chunk runs the reference routine.
         return reference::conv2d_channels(p, x0, x1, w, b, residual, cos, out);
     }
     let row_len = g.s * g.half;
+    let channel = kh * row_len;
     for oy in 0..out_h {
-        for k in 0..blocks * CO_BLOCK {
+        for k in 0..blocks * co_blk {
             let bias = if k < n { b[cos.start + k].to_f32() } else { 0.0 };
             acc[k * g.cols..(k + 1) * g.cols].fill(bias);
         }
-        let cin0 = p.cin[0] as usize;
-        for ci in 0..p.cin_total() {
-            let xc = if ci < cin0 { &x0[ci * plane..(ci + 1) * plane] } else { &x1[(ci - cin0) * plane..(ci - cin0 + 1) * plane] };
-            // Rows of this output row inside the image (the reference skips the others).
-            let mut live = [false; MAX_KH];
-            for ky in 0..kh {
-                let iy = (oy * p.sh as usize + ky) as isize - p.pad_top as isize;
-                if iy >= 0 && (iy as usize) < in_h {
-                    live[ky] = true;
-                    let row = &xc[iy as usize * in_w..(iy as usize + 1) * in_w];
-                    stage_row(row, p.pad_left as usize, g, &mut stage[ky * row_len..(ky + 1) * row_len]);
+        // Rows of this output row inside the image (the reference skips the others).
+        let top = oy * p.sh as usize;
+        let ky0 = (p.pad_top as usize).saturating_sub(top).min(kh);
+        let ky1 = (in_h + p.pad_top as usize).saturating_sub(top).clamp(ky0, kh);
+        let mut ci0 = 0;
+        while ci0 < cin {
+            let gn = g.group.min(cin - ci0);
+            for c in 0..gn {
+                let ci = ci0 + c;
+                let xc = if ci < cin0 { &x0[ci * plane..(ci + 1) * plane] } else { &x1[(ci - cin0) * plane..(ci - cin0 + 1) * plane] };
+                for ky in ky0..ky1 {
+                    let iy = top + ky - p.pad_top as usize;
+                    let dst = &mut stage[c * channel + ky * row_len..c * channel + (ky + 1) * row_len];
+                    stage_row(&xc[iy * in_w..(iy + 1) * in_w], p.pad_left as usize, g, dst);
                 }
             }
-            for blk in 0..blocks {
-                let wb = &wbuf[blk * CO_BLOCK * g.taps + ci * ktaps..];
-                let accb = &mut acc[blk * CO_BLOCK * g.cols..(blk + 1) * CO_BLOCK * g.cols];
-                for c0 in (0..g.cols).step_by(PX_BLOCK) {
-                    taps_block(g, kh, kw, &live, &stage[..], wb, accb, c0);
+            let k = Reduction { ci0, gn, ky: ky0..ky1, kh, kw };
+            for c0 in (0..g.cols).step_by(g.block.px()) {
+                for blk in 0..blocks {
+                    let wb = &wbuf[blk * co_blk * g.taps..(blk + 1) * co_blk * g.taps];
+                    let accb = &mut acc[blk * co_blk * g.cols..(blk + 1) * co_blk * g.cols];
+                    match g.block {
+                        Block::C6x2 => block_taps::<6, 2>(g, &k, &stage[..], wb, accb, c0),
+                        Block::C4x2 => block_taps::<4, 2>(g, &k, &stage[..], wb, accb, c0),
+                        Block::C2x4 => block_taps::<2, 4>(g, &k, &stage[..], wb, accb, c0),
+                        Block::C1x8 => block_taps::<1, 8>(g, &k, &stage[..], wb, accb, c0),
+                    }
                 }
             }
+            ci0 += gn;
         }
         for k in 0..n {
             let co = cos.start + k;
@@ -221,9 +298,9 @@ fn chunk(
             // at most in the sign of a zero, which only an identity or ELU
             // output keeps. Those zero outputs are recomputed exactly.
             if matches!(p.act, Activation::None | Activation::Elu(_)) {
-                for (ox, v) in row.iter_mut().enumerate() {
-                    if v.to_bits() & 0x7fff == 0 {
-                        *v = conv_point_with(fma_hw, p, x0, x1, w, b, residual, co, oy, ox);
+                for (i, part) in row.chunks_mut(16).enumerate().filter(|(_, c)| any_zero(c)) {
+                    for (j, v) in part.iter_mut().enumerate().filter(|(_, v)| v.to_bits() & 0x7fff == 0) {
+                        *v = conv_point_with(fma_hw, p, x0, x1, w, b, residual, co, oy, 16 * i + j);
                     }
                 }
             }
@@ -231,9 +308,107 @@ fn chunk(
     }
 }
 
+/// Whether `c` (at most 16 values) holds a `±0`.
+fn any_zero(c: &[f16]) -> bool {
+    if c.len() < 16 {
+        return c.iter().any(|v| v.to_bits() & 0x7fff == 0);
+    }
+    // SAFETY: avx2 is enabled for the whole build (`cfg(target_feature)` in
+    // `kernels`); `c` holds 16 f16 = 32 bytes for the unaligned load.
+    unsafe {
+        let v = _mm256_and_si256(_mm256_loadu_si256(c.as_ptr() as *const __m256i), _mm256_set1_epi16(0x7fff));
+        _mm256_movemask_epi8(_mm256_cmpeq_epi16(v, _mm256_setzero_si256())) != 0
+    }
+}
+
+/// The part of the reduction one pass of [`block_taps`] adds: staged
+/// channels `ci0 .. ci0 + gn` (stage slots `0 .. gn`), kernel rows `ky`.
+struct Reduction {
+    ci0: usize,
+    gn: usize,
+    ky: Range<usize>,
+    kh: usize,
+    kw: usize,
+}
+
+/// `dst[i] = src[i]` as f32, eight at a time with `vcvtph2ps`; returns
+/// whether every value is finite.
+#[target_feature(enable = "avx2,fma,f16c")]
+fn convert(src: &[f16], dst: &mut [f32]) -> bool {
+    let n = src.len().min(dst.len());
+    let inf = _mm256_set1_ps(f32::INFINITY);
+    // |v| < ∞ is false for ±∞ and NaN; `bad` collects such lanes.
+    let mut bad = _mm256_set1_ps(0.0);
+    let mut i = 0;
+    while i + 8 <= n {
+        let v = load8(src, i);
+        bad = _mm256_or_ps(bad, _mm256_cmp_ps::<_CMP_NLT_UQ>(_mm256_andnot_ps(_mm256_set1_ps(-0.0), v), inf));
+        // SAFETY: `dst[i..i + 8]` is in bounds (i + 8 ≤ n ≤ dst.len()).
+        unsafe { _mm256_storeu_ps(dst.as_mut_ptr().add(i), v) };
+        i += 8;
+    }
+    let mut finite = _mm256_movemask_ps(bad) == 0;
+    for (d, s) in dst[i..n].iter_mut().zip(&src[i..n]) {
+        *d = s.to_f32();
+        finite &= d.is_finite();
+    }
+    finite
+}
+
+/// One register block: `CO` channels × `8·V` columns from `c0`, the staged
+/// channels' taps added to the partial sums in `accb` (`CO × cols`).
+#[target_feature(enable = "avx2,fma,f16c")]
+#[inline]
+fn block_taps<const CO: usize, const V: usize>(g: &Geometry, k: &Reduction, stage: &[f32], wb: &[f32], accb: &mut [f32], c0: usize) {
+    let row_len = g.s * g.half;
+    let channel = k.kh * row_len;
+    let ktaps = k.kh * k.kw;
+    assert!(k.kw <= MAX_KW && k.ky.end <= k.kh && k.gn * channel <= stage.len());
+    assert!((CO - 1) * g.taps + (k.ci0 + k.gn) * ktaps <= wb.len());
+    assert!(c0 + 8 * V <= g.cols && accb.len() >= CO * g.cols);
+    let mut a = [[_mm256_set1_ps(0.0); V]; CO];
+    for (j, aj) in a.iter_mut().enumerate() {
+        for (v, av) in aj.iter_mut().enumerate() {
+            // SAFETY: `j·cols + c0 + 8v + 8 ≤ CO·cols ≤ accb.len()` (asserted).
+            *av = unsafe { _mm256_loadu_ps(accb.as_ptr().add(j * g.cols + c0 + 8 * v)) };
+        }
+    }
+    for c in 0..k.gn {
+        // SAFETY (both): in bounds by the asserts: `c < gn` and `ci0 + c < ci0 + gn`.
+        let xs = unsafe { stage.as_ptr().add(c * channel + c0) };
+        let wc = unsafe { wb.as_ptr().add((k.ci0 + c) * ktaps) };
+        for ky in k.ky.clone() {
+            // SAFETY: `ky < kh`, so row `ky` of slot `c` lies inside the stage.
+            let row = unsafe { xs.add(ky * row_len) };
+            for kx in 0..k.kw {
+                let mut x = [_mm256_set1_ps(0.0); V];
+                for (v, xv) in x.iter_mut().enumerate() {
+                    // SAFETY: staged values `c0 + offs[kx] + 8v .. + 8` lie inside row `ky`:
+                    // offs[kx] + c0 + 8V ≤ (s − 1)·half + (kw − 1)/s + cols ≤ s·half = row_len.
+                    *xv = unsafe { _mm256_loadu_ps(row.add(g.offs[kx] + 8 * v)) };
+                }
+                let t = ky * k.kw + kx;
+                for (j, aj) in a.iter_mut().enumerate() {
+                    // SAFETY: `j·taps + (ci0 + c)·ktaps + t < (CO − 1)·taps + (ci0 + gn)·ktaps ≤ wb.len()`.
+                    let wv = unsafe { _mm256_broadcast_ss(&*wc.add(j * g.taps + t)) };
+                    for (av, xv) in aj.iter_mut().zip(&x) {
+                        *av = _mm256_fmadd_ps(wv, *xv, *av);
+                    }
+                }
+            }
+        }
+    }
+    for (j, aj) in a.iter().enumerate() {
+        for (v, av) in aj.iter().enumerate() {
+            // SAFETY: as for the loads.
+            unsafe { _mm256_storeu_ps(accb.as_mut_ptr().add(j * g.cols + c0 + 8 * v), *av) };
+        }
+    }
+}
+
 /// One output row: `f16(act(acc + residual))`, the reference's operations.
 /// Eight lanes at a time: the residual add, ReLU (`max(v, 0)` is `v > 0 ? v :
-/// 0`, NaN included) and ELU's positive lanes in vector code, every other
+/// 0`, NaN included) and ELU ([`elu8`]) in vector code, every other
 /// activation lane with the reference's scalar `apply`; f16 rounding with
 /// `vcvtps2ph` (nearest-even, what `f16::from_f32` computes).
 #[target_feature(enable = "avx2,fma,f16c")]
@@ -250,7 +425,7 @@ fn epilogue(act: Activation, acc: &[f32], residual: Option<&[f16]>, out: &mut [f
         v = match act {
             Activation::None => v,
             Activation::Relu => _mm256_max_ps(v, zero),
-            Activation::Elu(_) if _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(v, zero)) == 0xff => v,
+            Activation::Elu(alpha) => elu8(alpha, v),
             _ => {
                 let mut lanes = [0f32; 8];
                 // SAFETY: `lanes` holds 8 f32.
@@ -315,66 +490,6 @@ fn stage_row(row: &[f16], pl: usize, g: &Geometry, dst: &mut [f32]) {
                 i += 1;
             }
         }
-    }
-}
-
-/// One register block: 4 channels × 16 columns from `c0`, this input
-/// channel's taps added to the partial sums in `accb` (`4 × cols`).
-#[allow(clippy::too_many_arguments)]
-#[target_feature(enable = "avx2,fma,f16c")]
-#[inline]
-fn taps_block(g: &Geometry, kh: usize, kw: usize, live: &[bool; MAX_KH], stage: &[f32], wb: &[f32], accb: &mut [f32], c0: usize) {
-    let row_len = g.s * g.half;
-    assert!(kh <= MAX_KH && kw <= MAX_KW && stage.len() >= kh * row_len && wb.len() >= (CO_BLOCK - 1) * g.taps + kh * kw);
-    assert!(c0 + PX_BLOCK <= g.cols && accb.len() >= CO_BLOCK * g.cols);
-    let mut a = [[_mm256_set1_ps(0.0); 2]; CO_BLOCK];
-    for (j, aj) in a.iter_mut().enumerate() {
-        let base = j * g.cols + c0;
-        // SAFETY: `base + 16 ≤ 4 · cols ≤ accb.len()` (asserted); two 8-wide loads.
-        unsafe { *aj = [_mm256_loadu_ps(accb.as_ptr().add(base)), _mm256_loadu_ps(accb.as_ptr().add(base + 8))] };
-    }
-    let wp = wb.as_ptr();
-    for ky in 0..kh {
-        if !live[ky] {
-            continue;
-        }
-        // SAFETY: `ky · row_len + c0 < stage.len()` (asserted above and c0 < cols ≤ half).
-        let row = unsafe { stage.as_ptr().add(ky * row_len + c0) };
-        for kx in 0..kw {
-            // SAFETY: staged values `c0 + offs[kx] .. + 16` lie inside row `ky`:
-            // offs[kx] + c0 + 16 ≤ (s − 1)·half + (kw − 1)/s + cols ≤ s·half = row_len.
-            let (xa, xb) = unsafe { (_mm256_loadu_ps(row.add(g.offs[kx])), _mm256_loadu_ps(row.add(g.offs[kx] + 8))) };
-            let t = ky * kw + kx;
-            for (j, aj) in a.iter_mut().enumerate() {
-                // SAFETY: `j·taps + t < 3·taps + kh·kw ≤ wb.len()` (asserted), one f32 to broadcast.
-                let wv = unsafe { _mm256_broadcast_ss(&*wp.add(j * g.taps + t)) };
-                aj[0] = _mm256_fmadd_ps(wv, xa, aj[0]);
-                aj[1] = _mm256_fmadd_ps(wv, xb, aj[1]);
-            }
-        }
-    }
-    for (j, aj) in a.iter().enumerate() {
-        let base = j * g.cols + c0;
-        // SAFETY: as for the loads.
-        unsafe {
-            _mm256_storeu_ps(accb.as_mut_ptr().add(base), aj[0]);
-            _mm256_storeu_ps(accb.as_mut_ptr().add(base + 8), aj[1]);
-        }
-    }
-}
-
-/// `dst[i] = src[i]` as f32, eight at a time with `vcvtph2ps`.
-#[target_feature(enable = "avx2,fma,f16c")]
-fn convert(src: &[f16], dst: &mut [f32]) {
-    let n = src.len().min(dst.len());
-    let mut i = 0;
-    while i + 8 <= n {
-        // SAFETY: `dst[i..i + 8]` is in bounds (i + 8 ≤ n ≤ dst.len()).
-        unsafe { _mm256_storeu_ps(dst.as_mut_ptr().add(i), load8(src, i)) };
-        i += 8;
-    }
-    for (d, s) in dst[i..n].iter_mut().zip(&src[i..n]) {
-        *d = s.to_f32();
     }
 }
 

@@ -102,7 +102,10 @@ fn run_op(op: &Op, plan: &Plan, w: &[&[f16]], arena: &mut [f16], set: KernelSet,
         }
         Op::Upsample { p, src, out } => {
             let (s, y) = split(arena, plan.region(out))?;
-            kernels::upsample(&p, s.get(plan.region(src))?, y)
+            match set {
+                KernelSet::Reference => kernels::upsample(&p, s.get(plan.region(src))?, y),
+                KernelSet::Optimized => kernels::upsample_optimized(&p, s.get(plan.region(src))?, y),
+            }
         }
         Op::De { c, h, w: width, hid, feat, scratch, first_tensor, .. } => {
             let (f, s) = two_mut(arena, plan.region(feat), plan.region(scratch))?;

@@ -23,29 +23,63 @@ pub(crate) fn normalise_into(spec: &NetSpec, frame: Frame<'_>, dst: &mut [f16]) 
         return Err(Error::BadLength("input channels"));
     }
     let (mean, std) = (spec.input_mean, spec.input_std);
-    let norm = |v: u8| f16::from_f32((v as f32 / 255.0 - mean) / std);
+    // Every byte's value once (two divisions each), then one lookup per sample.
+    let mut table = [f16::ZERO; 256];
+    for (v, t) in table.iter_mut().enumerate() {
+        *t = f16::from_f32((v as f32 / 255.0 - mean) / std);
+    }
+    let norm = |v: u8| table[v as usize];
     match frame {
         Frame::Rgb(px) => {
             if px.len() != 3 * hw {
                 return Err(Error::BadLength("RGB frame"));
             }
-            for (i, p) in px.chunks_exact(3).enumerate() {
-                for c in 0..3 {
-                    dst[c * hw + i] = norm(p[c]);
-                }
+            let (r, gb) = dst.split_at_mut(hw);
+            let (g, b) = gb.split_at_mut(hw);
+            for (((p, r), g), b) in px.chunks_exact(3).zip(r).zip(g).zip(b) {
+                (*r, *g, *b) = (norm(p[0]), norm(p[1]), norm(p[2]));
             }
         }
         Frame::Gray(px) => {
             if px.len() != hw {
                 return Err(Error::BadLength("gray frame"));
             }
-            for (i, &p) in px.iter().enumerate() {
+            let (r, gb) = dst.split_at_mut(hw);
+            let (g, b) = gb.split_at_mut(hw);
+            for (((&p, r), g), b) in px.iter().zip(r).zip(g).zip(b) {
                 let v = norm(p);
-                for c in 0..3 {
-                    dst[c * hw + i] = v;
-                }
+                (*r, *g, *b) = (v, v, v);
             }
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::spec::Preset;
+
+    /// Every byte value at every channel lands in its CHW plane as
+    /// `f16((v / 255 − mean) / std)`; a gray frame fills all three planes.
+    #[test]
+    fn frames_normalise_to_chw_planes_with_the_formula() {
+        let spec = NetSpec::preset(Preset::Tiny).with_size(32, 8);
+        let hw = 32 * 8;
+        let rgb: [u8; 768] = core::array::from_fn(|i| (i * 7 % 256) as u8);
+        let want = |v: u8| f16::from_f32((v as f32 / 255.0 - spec.input_mean) / spec.input_std);
+        let mut dst = [f16::ZERO; 768];
+        normalise_into(&spec, Frame::Rgb(&rgb), &mut dst).unwrap();
+        for i in 0..hw {
+            for c in 0..3 {
+                assert_eq!(dst[c * hw + i].to_bits(), want(rgb[3 * i + c]).to_bits(), "pixel {i} channel {c}");
+            }
+        }
+        let gray: [u8; 256] = core::array::from_fn(|i| i as u8);
+        normalise_into(&spec, Frame::Gray(&gray), &mut dst).unwrap();
+        for (i, &g) in gray.iter().enumerate() {
+            assert!((0..3).all(|c| dst[c * hw + i].to_bits() == want(g).to_bits()), "gray pixel {i}");
+        }
+        assert_eq!(normalise_into(&spec, Frame::Gray(&gray[..255]), &mut dst), Err(Error::BadLength("gray frame")));
+    }
 }
