@@ -105,6 +105,42 @@ fn pose_net_gives_finite_motions_and_field_the_same_bits_twice() {
     assert_eq!(net.run(f, None).unwrap(), a);
 }
 
+/// The field output is `t0 + σ(m)·δt` of the decoder's last buffer (δt in
+/// channels `3s .. 3s + 3`, the mask logit m in channel `6 + s` for source
+/// `s`), with t0 the motion's translation, in f32 with the core's sigmoid.
+#[test]
+fn pose_field_is_t0_plus_sigmoid_mask_times_delta() {
+    let spec = spec();
+    let bytes = common::random_image(&spec, 46);
+    let img = FlashImage::new_checked(&bytes).unwrap();
+    let frames = [common::frame(96, 64, 7), common::frame(96, 64, 8), common::frame(96, 64, 9)];
+    let hw = 96 * 64;
+    let mut arena = vec![0u8; PoseNet::arena_bytes(&img)];
+    let mut net = PoseNet::new(&img, &mut arena).unwrap();
+    let mut field = vec![0f32; 6 * hw];
+    let mut decoder = Vec::new();
+    let f = [Frame::Rgb(&frames[0]), Frame::Rgb(&frames[1]), Frame::Rgb(&frames[2])];
+    let out = net
+        .run_observed(f, Some(&mut field), |op, arena, plan, prog| {
+            if op + 1 == prog.ops.len() {
+                let r = plan.region(prog.pose.and_then(|p| p.field).unwrap());
+                decoder = arena[r.start..r.start + r.len].to_vec();
+            }
+        })
+        .unwrap();
+    assert_eq!(decoder.len(), 8 * hw);
+    for (s, m) in [out.prev, out.next].iter().enumerate() {
+        for axis in 0..3 {
+            for i in 0..hw {
+                let g = dpvo_core::kernels::sigmoid(decoder[(6 + s) * hw + i].to_f32());
+                let want = m.translation[axis] + g * decoder[(3 * s + axis) * hw + i].to_f32();
+                let got = field[(3 * s + axis) * hw + i];
+                assert!(got.to_bits() == want.to_bits(), "source {s} axis {axis} pixel {i}: {got} vs {want}");
+            }
+        }
+    }
+}
+
 #[test]
 fn arena_of_reported_size_works_one_byte_less_is_refused() {
     let spec = spec();

@@ -122,7 +122,7 @@ fn conv2d_optimized_matches_signed_zeros_and_non_finite_weights() {
 #[test]
 fn de_pixel_kernels_optimized_are_bit_identical() {
     let mut rng = SplitMix64(77);
-    for case in 0..40 {
+    for case in 0..80 {
         let c = 1 + (rng.next_u64() % 20) as usize;
         let hw = 1 + (rng.next_u64() % 70) as usize;
         let x = rand_vec(&mut rng, c * hw, 4.0);
@@ -131,6 +131,16 @@ fn de_pixel_kernels_optimized_are_bit_identical() {
         kernels::channel_mean_max(c, hw, &x, &mut m_ref, &mut x_ref).unwrap();
         kernels::channel_mean_max_optimized(c, hw, &x, &mut m_opt, &mut x_opt).unwrap();
         assert!(bits(&m_ref) == bits(&m_opt) && bits(&x_ref) == bits(&x_opt), "channel_mean_max case {case}: c {c}, hw {hw}");
+        let mut xg = x.clone();
+        if case % 5 == 0 {
+            let i = case % xg.len();
+            xg[i] = [f16::NAN, f16::INFINITY, f16::NEG_INFINITY][case % 3];
+        }
+        let (mut a_ref, mut g_ref) = (vec![f16::ZERO; c], vec![f16::ZERO; c]);
+        let (mut a_opt, mut g_opt) = (vec![f16::ONE; c], vec![f16::ONE; c]);
+        kernels::global_avg_max_pool(c, hw, &xg, &mut a_ref, &mut g_ref).unwrap();
+        kernels::global_avg_max_pool_optimized(c, hw, &xg, &mut a_opt, &mut g_opt).unwrap();
+        assert!(bits(&a_ref) == bits(&a_opt) && bits(&g_ref) == bits(&g_opt), "global_avg_max_pool case {case}: c {c}, hw {hw}");
         let sc = rand_vec(&mut rng, c, 2.0);
         let (mut a, mut b) = (x.clone(), x.clone());
         kernels::scale_channels(hw, &sc, &mut a).unwrap();
@@ -249,4 +259,55 @@ fn upsample_optimized_is_bit_identical() {
     let mut y = vec![f16::ZERO; 96];
     assert_eq!(kernels::upsample_optimized(&p, &[f16::ZERO; 23], &mut y), kernels::upsample(&p, &[f16::ZERO; 23], &mut y));
     assert!(kernels::upsample_optimized(&p, &[f16::ZERO; 23], &mut y).is_err());
+}
+
+/// Pooling, max and average, random windows, strides, dilations and pads
+/// (windows wider than the input included), with `±0`, infinities and NaNs.
+#[test]
+fn pool2d_optimized_is_bit_identical() {
+    use dpvo_core::kernels::{Pool2d, PoolKind};
+    let mut rng = SplitMix64(41);
+    let mut interior_cases = 0;
+    for case in 0..120 {
+        let r = |rng: &mut SplitMix64, n: u64| (rng.next_u64() % n) as u16;
+        let (kh, kw) = (1 + r(&mut rng, 4) as u8, 1 + r(&mut rng, 4) as u8);
+        let (sh, sw, dh, dw) = (1 + r(&mut rng, 3) as u8, 1 + r(&mut rng, 3) as u8, 1 + r(&mut rng, 2) as u8, 1 + r(&mut rng, 2) as u8);
+        let pads = [r(&mut rng, 3) as u8, r(&mut rng, 3) as u8, r(&mut rng, 3) as u8, r(&mut rng, 3) as u8];
+        let (in_h, in_w) = (1 + r(&mut rng, 12), 1 + r(&mut rng, 40));
+        let out = |n: u16, k: u8, s: u8, d: u8, a: u8, b: u8| {
+            let span = (k as i32 - 1) * d as i32 + 1;
+            ((n as i32 + a as i32 + b as i32 - span) / s as i32 + 1).max(1) as u16
+        };
+        let kind = if case % 4 == 3 { PoolKind::Avg { count_include_pad: case % 8 == 7 } } else { PoolKind::Max };
+        let p = Pool2d {
+            kind,
+            c: 1 + r(&mut rng, 4),
+            in_h,
+            in_w,
+            out_h: out(in_h, kh, sh, dh, pads[0], pads[2]),
+            out_w: out(in_w, kw, sw, dw, pads[1], pads[3]),
+            kh,
+            kw,
+            sh,
+            sw,
+            dh,
+            dw,
+            pads,
+        };
+        if p.out_w > 2 && p.out_h > 2 {
+            interior_cases += 1;
+        }
+        let mut x = rand_vec(&mut rng, p.c as usize * in_h as usize * in_w as usize, 3.0);
+        let specials = [f16::NAN, f16::INFINITY, f16::NEG_INFINITY, f16::ZERO, f16::from_f32(-0.0)];
+        for k in 0..x.len() / 3 {
+            let i = (k * 13 + case) % x.len();
+            x[i] = specials[(k + case) % specials.len()];
+        }
+        let n = p.c as usize * p.out_h as usize * p.out_w as usize;
+        let (mut y_ref, mut y_opt) = (vec![f16::ZERO; n], vec![f16::ONE; n]);
+        kernels::pool2d(&p, &x, &mut y_ref).unwrap();
+        kernels::pool2d_optimized(&p, &x, &mut y_opt).unwrap();
+        assert!(bits(&y_ref) == bits(&y_opt), "case {case}: {p:?}");
+    }
+    assert!(interior_cases > 30, "too few cases with an interior: {interior_cases}");
 }

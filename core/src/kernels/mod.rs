@@ -8,6 +8,7 @@
 //! accumulation order; an optimized kernel must reproduce that order and the
 //! same fused multiply-add (`libm::fmaf`, a single rounding) bit for bit.
 
+pub mod pool_max;
 pub mod reference;
 pub mod upsample_nearest;
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
@@ -20,13 +21,13 @@ pub mod x86_64_elu;
 /// The fastest DE-module pixel kernels this build has (here: the reference).
 #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]
 pub use reference::{
-    channel_mean_max as channel_mean_max_optimized, scale_channels as scale_channels_optimized, scale_pixels as scale_pixels_optimized,
+    channel_mean_max as channel_mean_max_optimized, global_avg_max_pool as global_avg_max_pool_optimized, scale_channels as scale_channels_optimized, scale_pixels as scale_pixels_optimized,
 };
 /// The fastest DE-module pixel kernels this build has: AVX2/F16C on x86-64
 /// built with those features. Bit-identical to the reference either way.
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
 pub use x86_64_attention::{
-    channel_mean_max as channel_mean_max_optimized, scale_channels as scale_channels_optimized, scale_pixels as scale_pixels_optimized,
+    channel_mean_max as channel_mean_max_optimized, global_avg_max_pool as global_avg_max_pool_optimized, scale_channels as scale_channels_optimized, scale_pixels as scale_pixels_optimized,
 };
 
 /// The fastest convolution this build has (here: the reference).
@@ -347,5 +348,7 @@ pub use reference::{
     scale_channels, scale_pixels, unary, upsample,
 };
 pub(crate) use reference::{check_conv, conv2d_channels};
+/// The fastest pooling this build has (portable, bit-identical).
+pub use pool_max::pool2d as pool2d_optimized;
 /// The fastest upsampling this build has (portable, bit-identical).
 pub use upsample_nearest::upsample as upsample_optimized;

@@ -143,45 +143,50 @@ pub fn pool2d(p: &Pool2d, x: &[f16], y: &mut [f16]) -> Result<()> {
     check(x.len() == p.c as usize * plane, "pool2d input")?;
     check(y.len() == p.c as usize * out_plane, "pool2d output")?;
     check(p.sh > 0 && p.sw > 0 && p.dh > 0 && p.dw > 0, "pool2d stride/dilation")?;
-    let [pt, pl, pb, pr] = p.pads.map(|v| v as isize);
-    let (in_h, in_w) = (p.in_h as isize, p.in_w as isize);
     for c in 0..p.c as usize {
         let xc = &x[c * plane..(c + 1) * plane];
         for oy in 0..p.out_h as usize {
             for ox in 0..p.out_w as usize {
-                let mut max = f32::NEG_INFINITY;
-                let mut sum = 0.0f32;
-                let (mut inside, mut padded) = (0u32, 0u32);
-                for ky in 0..p.kh as isize {
-                    let iy = oy as isize * p.sh as isize + ky * p.dh as isize - pt;
-                    for kx in 0..p.kw as isize {
-                        let ix = ox as isize * p.sw as isize + kx * p.dw as isize - pl;
-                        if iy >= 0 && iy < in_h && ix >= 0 && ix < in_w {
-                            let v = xc[iy as usize * p.in_w as usize + ix as usize].to_f32();
-                            max = if v > max { v } else { max };
-                            sum += v;
-                            inside += 1;
-                        } else if iy >= -pt && iy < in_h + pb && ix >= -pl && ix < in_w + pr {
-                            padded += 1;
-                        }
-                    }
-                }
-                let v = match p.kind {
-                    PoolKind::Max => max,
-                    PoolKind::Avg { count_include_pad } => {
-                        let n = if count_include_pad { inside + padded } else { inside };
-                        if n == 0 {
-                            0.0
-                        } else {
-                            sum / n as f32
-                        }
-                    }
-                };
-                y[c * out_plane + oy * p.out_w as usize + ox] = f16::from_f32(v);
+                y[c * out_plane + oy * p.out_w as usize + ox] = pool_point(p, xc, oy, ox);
             }
         }
     }
     Ok(())
+}
+
+/// One output element of [`pool2d`] from one channel's plane `xc`.
+pub(crate) fn pool_point(p: &Pool2d, xc: &[f16], oy: usize, ox: usize) -> f16 {
+    let [pt, pl, pb, pr] = p.pads.map(|v| v as isize);
+    let (in_h, in_w) = (p.in_h as isize, p.in_w as isize);
+    let mut max = f32::NEG_INFINITY;
+    let mut sum = 0.0f32;
+    let (mut inside, mut padded) = (0u32, 0u32);
+    for ky in 0..p.kh as isize {
+        let iy = oy as isize * p.sh as isize + ky * p.dh as isize - pt;
+        for kx in 0..p.kw as isize {
+            let ix = ox as isize * p.sw as isize + kx * p.dw as isize - pl;
+            if iy >= 0 && iy < in_h && ix >= 0 && ix < in_w {
+                let v = xc[iy as usize * p.in_w as usize + ix as usize].to_f32();
+                max = if v > max { v } else { max };
+                sum += v;
+                inside += 1;
+            } else if iy >= -pt && iy < in_h + pb && ix >= -pl && ix < in_w + pr {
+                padded += 1;
+            }
+        }
+    }
+    let v = match p.kind {
+        PoolKind::Max => max,
+        PoolKind::Avg { count_include_pad } => {
+            let n = if count_include_pad { inside + padded } else { inside };
+            if n == 0 {
+                0.0
+            } else {
+                sum / n as f32
+            }
+        }
+    };
+    f16::from_f32(v)
 }
 
 /// Upsampling by integer factors (see [`Upsample`]).

@@ -374,8 +374,9 @@ fn block_taps<const CO: usize, const V: usize>(g: &Geometry, k: &Reduction, stag
         }
     }
     for c in 0..k.gn {
-        // SAFETY (both): in bounds by the asserts: `c < gn` and `ci0 + c < ci0 + gn`.
+        // SAFETY: `c < gn`, so `c·channel + c0 < gn·channel ≤ stage.len()` (asserted).
         let xs = unsafe { stage.as_ptr().add(c * channel + c0) };
+        // SAFETY: `(ci0 + c)·ktaps < (ci0 + gn)·ktaps ≤ wb.len()` (asserted).
         let wc = unsafe { wb.as_ptr().add((k.ci0 + c) * ktaps) };
         for ky in k.ky.clone() {
             // SAFETY: `ky < kh`, so row `ky` of slot `c` lies inside the stage.

@@ -7,7 +7,8 @@
 #![allow(unsafe_code)]
 
 use core::arch::x86_64::{
-    __m128i, __m256, _mm256_add_ps, _mm256_cvtps_ph, _mm256_div_ps, _mm256_max_ps, _mm256_mul_ps, _mm256_set1_ps, _mm_storeu_si128,
+    __m128i, __m256, _mm256_add_ps, _mm256_cvtps_ph, _mm256_div_ps, _mm256_max_ps, _mm256_mul_ps, _mm256_permute2f128_ps, _mm256_set1_ps, _mm256_shuffle_ps, _mm256_storeu_ps,
+    _mm256_unpackhi_ps, _mm256_unpacklo_ps, _mm_storeu_si128,
     _MM_FROUND_TO_NEAREST_INT,
 };
 
@@ -55,6 +56,91 @@ fn mean_max_vec(c: usize, hw: usize, vec_px: usize, x: &[f16], mean: &mut [f16],
         store8(mean, i, _mm256_div_ps(s, div));
         store8(max, i, m);
     }
+}
+
+/// [`reference::global_avg_max_pool`], same contract and bits. Eight
+/// channels at a time, one per lane: an 8×8 transpose turns eight pixels of
+/// eight channels into eight vectors, added (and maxed) into the lanes in
+/// pixel order, so every channel's sum runs in the reference's order; the
+/// reference's one dependent add per pixel becomes one per eight channels.
+pub fn global_avg_max_pool(c: usize, hw: usize, x: &[f16], avg: &mut [f16], max: &mut [f16]) -> Result<()> {
+    if hw == 0 || x.len() != c * hw || avg.len() != c || max.len() != c {
+        return reference::global_avg_max_pool(c, hw, x, avg, max);
+    }
+    let groups = c / 8;
+    for g in 0..groups {
+        let planes = &x[8 * g * hw..8 * (g + 1) * hw];
+        // SAFETY: as in `channel_mean_max`.
+        let (sums, maxes) = unsafe { pool8(hw, planes) };
+        for k in 0..8 {
+            let (mut s, mut m) = (sums[k], maxes[k]);
+            for &v in &planes[k * hw + hw / 8 * 8..(k + 1) * hw] {
+                let v = v.to_f32();
+                s += v;
+                m = if v > m { v } else { m };
+            }
+            avg[8 * g + k] = f16::from_f32(s / hw as f32);
+            max[8 * g + k] = f16::from_f32(m);
+        }
+    }
+    let done = 8 * groups;
+    reference::global_avg_max_pool(c - done, hw, &x[done * hw..], &mut avg[done..], &mut max[done..])
+}
+
+/// Sums and maxima of pixels `0 .. hw/8·8` of the eight planes in `planes`.
+#[target_feature(enable = "avx2,fma,f16c")]
+fn pool8(hw: usize, planes: &[f16]) -> ([f32; 8], [f32; 8]) {
+    let (mut s, mut m) = (_mm256_set1_ps(0.0), _mm256_set1_ps(f32::NEG_INFINITY));
+    for i in (0..hw / 8 * 8).step_by(8) {
+        let rows: [__m256; 8] = core::array::from_fn(|k| load8(planes, k * hw + i));
+        for v in transpose8(rows) {
+            s = _mm256_add_ps(s, v);
+            m = _mm256_max_ps(v, m);
+        }
+    }
+    let (mut sums, mut maxes) = ([0f32; 8], [0f32; 8]);
+    // SAFETY: both arrays hold 8 f32.
+    unsafe {
+        _mm256_storeu_ps(sums.as_mut_ptr(), s);
+        _mm256_storeu_ps(maxes.as_mut_ptr(), m);
+    }
+    (sums, maxes)
+}
+
+/// `out[j][k] = rows[k][j]`.
+#[target_feature(enable = "avx2,fma,f16c")]
+#[inline]
+fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
+    let a = [
+        _mm256_unpacklo_ps(r[0], r[1]),
+        _mm256_unpackhi_ps(r[0], r[1]),
+        _mm256_unpacklo_ps(r[2], r[3]),
+        _mm256_unpackhi_ps(r[2], r[3]),
+        _mm256_unpacklo_ps(r[4], r[5]),
+        _mm256_unpackhi_ps(r[4], r[5]),
+        _mm256_unpacklo_ps(r[6], r[7]),
+        _mm256_unpackhi_ps(r[6], r[7]),
+    ];
+    let b = [
+        _mm256_shuffle_ps::<0b01_00_01_00>(a[0], a[2]),
+        _mm256_shuffle_ps::<0b11_10_11_10>(a[0], a[2]),
+        _mm256_shuffle_ps::<0b01_00_01_00>(a[1], a[3]),
+        _mm256_shuffle_ps::<0b11_10_11_10>(a[1], a[3]),
+        _mm256_shuffle_ps::<0b01_00_01_00>(a[4], a[6]),
+        _mm256_shuffle_ps::<0b11_10_11_10>(a[4], a[6]),
+        _mm256_shuffle_ps::<0b01_00_01_00>(a[5], a[7]),
+        _mm256_shuffle_ps::<0b11_10_11_10>(a[5], a[7]),
+    ];
+    [
+        _mm256_permute2f128_ps::<0x20>(b[0], b[4]),
+        _mm256_permute2f128_ps::<0x20>(b[1], b[5]),
+        _mm256_permute2f128_ps::<0x20>(b[2], b[6]),
+        _mm256_permute2f128_ps::<0x20>(b[3], b[7]),
+        _mm256_permute2f128_ps::<0x31>(b[0], b[4]),
+        _mm256_permute2f128_ps::<0x31>(b[1], b[5]),
+        _mm256_permute2f128_ps::<0x31>(b[2], b[6]),
+        _mm256_permute2f128_ps::<0x31>(b[3], b[7]),
+    ]
 }
 
 /// [`reference::scale_channels`], same contract and bits.

@@ -39,7 +39,10 @@ pub(crate) fn run(s: &DeShape, tensors: &[&[f16]], feat: &mut [f16], scratch: &m
     let (hidden, rest) = rest.split_at_mut(2 * s.hid);
     let (a_c, rest) = rest.split_at_mut(s.c);
     let (mean_max, a_s) = rest.split_at_mut(2 * hw);
-    kernels::global_avg_max_pool(s.c, hw, feat, avg, max)?;
+    match set {
+        KernelSet::Reference => kernels::global_avg_max_pool(s.c, hw, feat, avg, max)?,
+        KernelSet::Optimized => kernels::global_avg_max_pool_optimized(s.c, hw, feat, avg, max)?,
+    }
     kernels::channel_attention(avg, max, tensors[0], tensors[1], tensors[2], tensors[3], hidden, a_c)?;
     let (mean, maxmap) = mean_max.split_at_mut(hw);
     let conv = Conv2d::same([2, 0], 1, s.h as u16, s.w as u16, 7, 1, Activation::Sigmoid);

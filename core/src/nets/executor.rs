@@ -98,7 +98,10 @@ fn run_op(op: &Op, plan: &Plan, w: &[&[f16]], arena: &mut [f16], set: KernelSet,
         }
         Op::Pool { p, src, out } => {
             let (s, y) = split(arena, plan.region(out))?;
-            kernels::pool2d(&p, s.get(plan.region(src))?, y)
+            match set {
+                KernelSet::Reference => kernels::pool2d(&p, s.get(plan.region(src))?, y),
+                KernelSet::Optimized => kernels::pool2d_optimized(&p, s.get(plan.region(src))?, y),
+            }
         }
         Op::Upsample { p, src, out } => {
             let (s, y) = split(arena, plan.region(out))?;

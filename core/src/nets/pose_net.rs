@@ -130,13 +130,21 @@ impl<'a> PoseNet<'a> {
             let f = self.net.buffer(fb);
             for (s, mo) in [out.prev, out.next].iter().enumerate() {
                 let mask = &f[(6 + s) * hw..(7 + s) * hw];
-                for axis in 0..3 {
+                // σ(m) once per pixel, kept in the z plane until z is written last.
+                let (xy, z) = dst[3 * s * hw..(3 * s + 3) * hw].split_at_mut(2 * hw);
+                for (g, &ml) in z.iter_mut().zip(mask) {
+                    *g = sigmoid(ml.to_f32());
+                }
+                for (axis, o) in xy.chunks_exact_mut(hw).enumerate() {
                     let delta = &f[(3 * s + axis) * hw..(3 * s + axis + 1) * hw];
                     let t0 = mo.translation[axis];
-                    let o = &mut dst[(3 * s + axis) * hw..(3 * s + axis + 1) * hw];
-                    for ((d, &dt), &ml) in o.iter_mut().zip(delta).zip(mask) {
-                        *d = t0 + sigmoid(ml.to_f32()) * dt.to_f32();
+                    for ((d, &dt), &g) in o.iter_mut().zip(delta).zip(z.iter()) {
+                        *d = t0 + g * dt.to_f32();
                     }
+                }
+                let delta = &f[(3 * s + 2) * hw..(3 * s + 3) * hw];
+                for (g, &dt) in z.iter_mut().zip(delta) {
+                    *g = mo.translation[2] + *g * dt.to_f32();
                 }
             }
         }
