@@ -243,7 +243,14 @@ fn upsample_optimized_is_bit_identical() {
     for case in 0..60 {
         let r = |rng: &mut SplitMix64, n: u64| 1 + (rng.next_u64() % n) as u16;
         let mode = [ResizeMode::Nearest, ResizeMode::BilinearHalfPixel, ResizeMode::BilinearAlignCorners][case % 3];
-        let p = Upsample { mode, c: r(&mut rng, 5), in_h: r(&mut rng, 9), in_w: r(&mut rng, 40), fy: r(&mut rng, 3) as u8, fx: r(&mut rng, 3) as u8 };
+        let p = Upsample {
+            mode,
+            c: r(&mut rng, 5),
+            in_h: r(&mut rng, 9),
+            in_w: r(&mut rng, 40),
+            fy: r(&mut rng, 3) as u8,
+            fx: r(&mut rng, 3) as u8,
+        };
         let mut x = rand_vec(&mut rng, p.c as usize * p.in_h as usize * p.in_w as usize, 4.0);
         for (k, v) in [f16::INFINITY, f16::NEG_INFINITY, f16::NAN, f16::from_bits(0x7c01)].into_iter().enumerate() {
             let i = (k * 7 + case) % x.len();

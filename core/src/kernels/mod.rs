@@ -21,13 +21,15 @@ pub mod x86_64_elu;
 /// The fastest DE-module pixel kernels this build has (here: the reference).
 #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]
 pub use reference::{
-    channel_mean_max as channel_mean_max_optimized, global_avg_max_pool as global_avg_max_pool_optimized, scale_channels as scale_channels_optimized, scale_pixels as scale_pixels_optimized,
+    channel_mean_max as channel_mean_max_optimized, global_avg_max_pool as global_avg_max_pool_optimized,
+    scale_channels as scale_channels_optimized, scale_pixels as scale_pixels_optimized,
 };
 /// The fastest DE-module pixel kernels this build has: AVX2/F16C on x86-64
 /// built with those features. Bit-identical to the reference either way.
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
 pub use x86_64_attention::{
-    channel_mean_max as channel_mean_max_optimized, global_avg_max_pool as global_avg_max_pool_optimized, scale_channels as scale_channels_optimized, scale_pixels as scale_pixels_optimized,
+    channel_mean_max as channel_mean_max_optimized, global_avg_max_pool as global_avg_max_pool_optimized,
+    scale_channels as scale_channels_optimized, scale_pixels as scale_pixels_optimized,
 };
 
 /// The fastest convolution this build has (here: the reference).
@@ -343,12 +345,12 @@ pub enum BinaryOp {
     Mul,
 }
 
+/// The fastest pooling this build has (portable, bit-identical).
+pub use pool_max::pool2d as pool2d_optimized;
 pub use reference::{
     binary, binary_broadcast_inner, channel_attention, channel_mean_max, concat, conv2d, global_avg_max_pool, linear, pool2d,
     scale_channels, scale_pixels, unary, upsample,
 };
 pub(crate) use reference::{check_conv, conv2d_channels};
-/// The fastest pooling this build has (portable, bit-identical).
-pub use pool_max::pool2d as pool2d_optimized;
 /// The fastest upsampling this build has (portable, bit-identical).
 pub use upsample_nearest::upsample as upsample_optimized;

@@ -21,22 +21,23 @@
 //! both zeros to the same value; for an identity or ELU layer the kernel
 //! recomputes every zero output with the reference routine. A chunk with a
 //! non-finite weight (`∞ · 0 = NaN`) runs the reference routine. Rows in the
-//! padding are skipped, as in the reference. The residual add, ReLU, ELU's
-//! positive side and the f16 rounding run eight lanes at a time (the same
-//! IEEE operations); other activation values go through the reference's
-//! scalar code. Layers whose one-channel buffers would exceed the stack caps
+//! padding are skipped, as in the reference. The residual add, ReLU, ELU
+//! ([`super::x86_64_elu`]) and the f16 rounding run eight lanes at a time
+//! (the same IEEE operations); sigmoid and softplus go through the
+//! reference's scalar code. Layers whose one-channel buffers would exceed the stack caps
 //! below use the reference routine.
 //!
-//! The buffers live on the stack (about 200 KiB per call): this module is
+//! The buffers live on the stack (240 KiB per call): this module is
 //! built for x86-64 hosts only, where threads have megabytes of stack.
 
 #![allow(unsafe_code)]
 
 use core::arch::x86_64::{
-    __m128i, __m256, __m256i, _mm256_and_si256, _mm256_cmpeq_epi16, _mm256_loadu_si256, _mm256_movemask_epi8, _mm256_set1_epi16, _mm256_setzero_si256, _mm256_add_ps, _mm256_andnot_ps, _mm256_broadcast_ss, _mm256_castpd_ps, _mm256_castps_pd, _mm256_cmp_ps, _mm256_cvtph_ps,
-    _mm256_cvtps_ph, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_max_ps, _mm256_movemask_ps, _mm256_or_ps, _mm256_permute4x64_pd, _mm256_set1_ps,
-    _mm256_shuffle_ps, _mm256_storeu_ps, _mm_cvtss_f32, _mm_fmadd_ss, _mm_loadu_si128, _mm_set_ss, _mm_storeu_si128, _CMP_NLT_UQ,
-    _MM_FROUND_TO_NEAREST_INT,
+    __m128i, __m256, __m256i, _mm256_add_ps, _mm256_and_si256, _mm256_andnot_ps, _mm256_broadcast_ss, _mm256_castpd_ps, _mm256_castps_pd,
+    _mm256_cmp_ps, _mm256_cmpeq_epi16, _mm256_cvtph_ps, _mm256_cvtps_ph, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_loadu_si256,
+    _mm256_max_ps, _mm256_movemask_epi8, _mm256_movemask_ps, _mm256_or_ps, _mm256_permute4x64_pd, _mm256_set1_epi16, _mm256_set1_ps,
+    _mm256_setzero_si256, _mm256_shuffle_ps, _mm256_storeu_ps, _mm_cvtss_f32, _mm_fmadd_ss, _mm_loadu_si128, _mm_set_ss, _mm_storeu_si128,
+    _CMP_NLT_UQ, _MM_FROUND_TO_NEAREST_INT,
 };
 use core::ops::Range;
 

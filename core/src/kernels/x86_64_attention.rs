@@ -7,9 +7,8 @@
 #![allow(unsafe_code)]
 
 use core::arch::x86_64::{
-    __m128i, __m256, _mm256_add_ps, _mm256_cvtps_ph, _mm256_div_ps, _mm256_max_ps, _mm256_mul_ps, _mm256_permute2f128_ps, _mm256_set1_ps, _mm256_shuffle_ps, _mm256_storeu_ps,
-    _mm256_unpackhi_ps, _mm256_unpacklo_ps, _mm_storeu_si128,
-    _MM_FROUND_TO_NEAREST_INT,
+    __m128i, __m256, _mm256_add_ps, _mm256_cvtps_ph, _mm256_div_ps, _mm256_max_ps, _mm256_mul_ps, _mm256_permute2f128_ps, _mm256_set1_ps,
+    _mm256_shuffle_ps, _mm256_storeu_ps, _mm256_unpackhi_ps, _mm256_unpacklo_ps, _mm_storeu_si128, _MM_FROUND_TO_NEAREST_INT,
 };
 
 use half::f16;
