@@ -100,7 +100,7 @@ impl Block {
     /// The shape with the least padded work per throughput for `n` channels
     /// of `out_w` columns.
     fn best(n: usize, out_w: usize) -> Block {
-        let cost = |(b, speed): (Block, usize)| n.div_ceil(b.co()) * b.co() * out_w.div_ceil(b.px()) * b.px() * 100 / speed;
+        let cost = |(b, speed): (Block, usize)| n.div_ceil(b.co()) * b.co() * out_w.div_ceil(8) * 8 * 100 / speed;
         let mut best = Block::ALL[0];
         for b in Block::ALL {
             if cost(b) < cost(best) {
@@ -118,7 +118,7 @@ struct Geometry {
     block: Block,
     /// Horizontal stride (1 or 2).
     s: usize,
-    /// Output columns rounded up to the block's columns.
+    /// Output columns rounded up to 8.
     cols: usize,
     /// Staged values per phase of a row (`s` phases per row).
     half: usize,
@@ -139,7 +139,8 @@ impl Geometry {
         let s = p.sw as usize;
         let block = Block::best(n, p.out_w as usize);
         let taps = p.cin_total() * kh * kw;
-        let cols = (p.out_w as usize).div_ceil(block.px()) * block.px();
+        // Whole blocks, then 8-column vectors (see `block`).
+        let cols = (p.out_w as usize).div_ceil(8) * 8;
         // Phase index read by column `c`, tap `kx`: `c + kx / s` (< cols + kw).
         let half = cols + kw;
         let channel = kh * s * half;
@@ -277,14 +278,17 @@ fn chunk(
             }
             let k = Reduction { ci0, gn, ky: ky0..ky1, kh, kw };
             for c0 in (0..g.cols).step_by(g.block.px()) {
+                // A last block narrower than the shape runs 8 columns at a time.
+                let narrow = c0 + g.block.px() > g.cols;
                 for blk in 0..blocks {
                     let wb = &wbuf[blk * co_blk * g.taps..(blk + 1) * co_blk * g.taps];
                     let accb = &mut acc[blk * co_blk * g.cols..(blk + 1) * co_blk * g.cols];
-                    match g.block {
-                        Block::C6x2 => block_taps::<6, 2>(g, &k, &stage[..], wb, accb, c0),
-                        Block::C4x2 => block_taps::<4, 2>(g, &k, &stage[..], wb, accb, c0),
-                        Block::C2x4 => block_taps::<2, 4>(g, &k, &stage[..], wb, accb, c0),
-                        Block::C1x8 => block_taps::<1, 8>(g, &k, &stage[..], wb, accb, c0),
+                    if narrow {
+                        for c in (c0..g.cols).step_by(8) {
+                            block(g, &k, true, &stage[..], wb, accb, c);
+                        }
+                    } else {
+                        block(g, &k, false, &stage[..], wb, accb, c0);
                     }
                 }
             }
@@ -319,6 +323,33 @@ fn any_zero(c: &[f16]) -> bool {
     unsafe {
         let v = _mm256_and_si256(_mm256_loadu_si256(c.as_ptr() as *const __m256i), _mm256_set1_epi16(0x7fff));
         _mm256_movemask_epi8(_mm256_cmpeq_epi16(v, _mm256_setzero_si256())) != 0
+    }
+}
+
+/// [`block_taps`] at the layer's shape, or 8 columns wide (`narrow`), with
+/// the kernel width as a constant where it is 3.
+fn block(g: &Geometry, k: &Reduction, narrow: bool, stage: &[f32], wb: &[f32], accb: &mut [f32], c0: usize) {
+    // SAFETY: this module is compiled only where avx2, fma and f16c are
+    // enabled for the whole build (`cfg(target_feature)` in `kernels`).
+    unsafe {
+        match (g.block, narrow, k.kw == 3) {
+            (Block::C6x2, false, true) => block_taps::<6, 2, 3>(g, k, stage, wb, accb, c0),
+            (Block::C4x2, false, true) => block_taps::<4, 2, 3>(g, k, stage, wb, accb, c0),
+            (Block::C2x4, false, true) => block_taps::<2, 4, 3>(g, k, stage, wb, accb, c0),
+            (Block::C1x8, false, true) => block_taps::<1, 8, 3>(g, k, stage, wb, accb, c0),
+            (Block::C6x2, false, false) => block_taps::<6, 2, 0>(g, k, stage, wb, accb, c0),
+            (Block::C4x2, false, false) => block_taps::<4, 2, 0>(g, k, stage, wb, accb, c0),
+            (Block::C2x4, false, false) => block_taps::<2, 4, 0>(g, k, stage, wb, accb, c0),
+            (Block::C1x8, false, false) => block_taps::<1, 8, 0>(g, k, stage, wb, accb, c0),
+            (Block::C6x2, true, true) => block_taps::<6, 1, 3>(g, k, stage, wb, accb, c0),
+            (Block::C4x2, true, true) => block_taps::<4, 1, 3>(g, k, stage, wb, accb, c0),
+            (Block::C2x4, true, true) => block_taps::<2, 1, 3>(g, k, stage, wb, accb, c0),
+            (Block::C1x8, true, true) => block_taps::<1, 1, 3>(g, k, stage, wb, accb, c0),
+            (Block::C6x2, true, false) => block_taps::<6, 1, 0>(g, k, stage, wb, accb, c0),
+            (Block::C4x2, true, false) => block_taps::<4, 1, 0>(g, k, stage, wb, accb, c0),
+            (Block::C2x4, true, false) => block_taps::<2, 1, 0>(g, k, stage, wb, accb, c0),
+            (Block::C1x8, true, false) => block_taps::<1, 1, 0>(g, k, stage, wb, accb, c0),
+        }
     }
 }
 
@@ -360,11 +391,20 @@ fn convert(src: &[f16], dst: &mut [f32]) -> bool {
 /// channels' taps added to the partial sums in `accb` (`CO × cols`).
 #[target_feature(enable = "avx2,fma,f16c")]
 #[inline]
-fn block_taps<const CO: usize, const V: usize>(g: &Geometry, k: &Reduction, stage: &[f32], wb: &[f32], accb: &mut [f32], c0: usize) {
+fn block_taps<const CO: usize, const V: usize, const KW: usize>(
+    g: &Geometry,
+    k: &Reduction,
+    stage: &[f32],
+    wb: &[f32],
+    accb: &mut [f32],
+    c0: usize,
+) {
+    // `KW` > 0: the kernel width known at compile time (the kx loop unrolls).
+    let kw = if KW > 0 { KW } else { k.kw };
     let row_len = g.s * g.half;
     let channel = k.kh * row_len;
-    let ktaps = k.kh * k.kw;
-    assert!(k.kw <= MAX_KW && k.ky.end <= k.kh && k.gn * channel <= stage.len());
+    let ktaps = k.kh * kw;
+    assert!(kw == k.kw && kw <= MAX_KW && k.ky.end <= k.kh && k.gn * channel <= stage.len());
     assert!((CO - 1) * g.taps + (k.ci0 + k.gn) * ktaps <= wb.len());
     assert!(c0 + 8 * V <= g.cols && accb.len() >= CO * g.cols);
     let mut a = [[_mm256_set1_ps(0.0); V]; CO];
@@ -382,14 +422,14 @@ fn block_taps<const CO: usize, const V: usize>(g: &Geometry, k: &Reduction, stag
         for ky in k.ky.clone() {
             // SAFETY: `ky < kh`, so row `ky` of slot `c` lies inside the stage.
             let row = unsafe { xs.add(ky * row_len) };
-            for kx in 0..k.kw {
+            for kx in 0..kw {
                 let mut x = [_mm256_set1_ps(0.0); V];
                 for (v, xv) in x.iter_mut().enumerate() {
                     // SAFETY: staged values `c0 + offs[kx] + 8v .. + 8` lie inside row `ky`:
                     // offs[kx] + c0 + 8V ≤ (s − 1)·half + (kw − 1)/s + cols ≤ s·half = row_len.
                     *xv = unsafe { _mm256_loadu_ps(row.add(g.offs[kx] + 8 * v)) };
                 }
-                let t = ky * k.kw + kx;
+                let t = ky * kw + kx;
                 for (j, aj) in a.iter_mut().enumerate() {
                     // SAFETY: `j·taps + (ci0 + c)·ktaps + t < (CO − 1)·taps + (ci0 + gn)·ktaps ≤ wb.len()`.
                     let wv = unsafe { _mm256_broadcast_ss(&*wc.add(j * g.taps + t)) };
