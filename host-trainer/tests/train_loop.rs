@@ -211,3 +211,49 @@ fn freeze_depth_updates_only_posenet() {
     let moved = pose0.iter().zip(&pose1).filter(|(a, b)| a != b).count();
     assert!(moved * 2 > pose0.len(), "only {moved} of {} PoseNet parameters moved", pose0.len());
 }
+
+/// `--continue-from`: the new run starts at the source's step with its
+/// weights and logs, runs with the patched config (here PoseNet alone), and
+/// leaves the source run as it was; a patch with an unknown key, an `--out`
+/// that holds a run, and a source without a checkpoint are refused with
+/// nothing written.
+#[test]
+fn continue_from_starts_a_patched_stage_and_leaves_the_source() {
+    use dpvo_trainer::train::continuation::{self, Data};
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    pool.install(|| {
+        let dir = tempfile::tempdir().unwrap();
+        dataset(dir.path());
+        let src = dir.path().join("src");
+        let cfg = config(dir.path());
+        let data = Data { root: cfg.data.clone(), sequences: cfg.sequences.clone(), val_sequences: Vec::new() };
+        let mut first = Trainer::open(cfg.clone(), &src, false, device()).unwrap();
+        first.run(StopRule::Steps(2), false, false).unwrap();
+        drop(first);
+        let snapshot = |d: &Path| ["config.json", "checkpoint.bin", "losses.csv"].map(|f| std::fs::read(d.join(f)).unwrap());
+        let before = snapshot(&src);
+
+        let bad = dir.path().join("bad.json");
+        std::fs::write(&bad, r#"{"freeze_depth": true, "no_such_key": 1}"#).unwrap();
+        let e = continuation::prepare(&src, &dir.path().join("never"), Some(&bad), &data).unwrap_err();
+        assert!(e.to_string().contains("no_such_key"), "{e}");
+        assert!(!dir.path().join("never").exists(), "a refused continuation wrote files");
+        assert!(continuation::prepare(&dir.path().join("none"), &dir.path().join("never"), None, &data).is_err());
+
+        let patch = dir.path().join("stage2.json");
+        std::fs::write(&patch, r#"{"freeze_depth": true, "loss": {"cycle_rotation": 0.0}}"#).unwrap();
+        let out = dir.path().join("stage2");
+        let new = continuation::prepare(&src, &out, Some(&patch), &data).unwrap();
+        assert!(new.freeze_depth && new.loss.cycle_rotation == 0.0);
+        assert!(continuation::prepare(&src, &out, Some(&patch), &data).is_err(), "a second prepare overwrote the new run");
+        let mut stage = Trainer::open(cfg, &out, true, device()).unwrap();
+        assert_eq!(stage.step, 2);
+        assert!(stage.config.freeze_depth);
+        let depth_before = float_params(&stage.nets.depth);
+        stage.run(StopRule::Steps(4), false, false).unwrap();
+        assert!(float_params(&stage.nets.depth) == depth_before, "DepthNet moved in a freeze_depth stage");
+        let losses = std::fs::read_to_string(out.join("losses.csv")).unwrap();
+        assert_eq!(losses.lines().count(), 5, "steps 0-3 after the header:\n{losses}");
+        assert!(snapshot(&src) == before, "the source run changed");
+    });
+}

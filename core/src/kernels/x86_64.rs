@@ -10,7 +10,9 @@
 //! - a register block of `CO` channels × `8·V` columns (`CO·V` `__m256`
 //!   accumulators) loads its partial sums once, adds every staged channel's
 //!   taps with one fused multiply-add each, and stores them. The block shape
-//!   (6×16, 4×16, 2×32 or 1×64) is chosen per layer for the least padded work.
+//!   (6×16, 4×16, 2×32 or 1×64) is chosen per layer for the least padded work;
+//!   rows are padded to 8 columns only, a last partial block running 8
+//!   columns at a time.
 //!
 //! Every output element therefore accumulates `bias`, then `ci`, `ky`, `kx`
 //! ascending with one FMA per tap (`vfmadd` rounds once, like `libm::fmaf`),

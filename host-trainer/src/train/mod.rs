@@ -18,6 +18,7 @@
 //! Ctrl-C stops after the current step, saves a checkpoint and exits cleanly.
 
 pub mod config;
+pub mod continuation;
 pub mod data;
 pub mod plot;
 pub mod rotation_aug;
@@ -72,9 +73,17 @@ pub struct TrainArgs {
     /// Train for this many minutes of wall time (this invocation).
     #[arg(long)]
     pub minutes: Option<f64>,
-    /// Continue the run in --out from its last checkpoint.
+    /// Continue the run in --out from its last checkpoint (with its own
+    /// config: the flags that set training options are ignored).
     #[arg(long)]
     pub resume: bool,
+    /// Start --out as a copy of run RUN at its last checkpoint (weights,
+    /// Adam's state, step, logs) and continue it there, with --config's keys
+    /// laid over RUN's config and --data, --sequences and --val-sequences
+    /// replacing RUN's (the other flags are ignored): a second training
+    /// stage, e.g. PoseNet alone. RUN is not modified.
+    #[arg(long, value_name = "RUN", conflicts_with = "resume")]
+    pub continue_from: Option<PathBuf>,
     /// Snippets per step (default 4).
     #[arg(long)]
     pub batch: Option<usize>,
@@ -106,7 +115,7 @@ pub struct TrainArgs {
 
 /// Overlays the JSON object `over` on `base`, key by key (nested objects
 /// merge); a key `base` does not have is refused, named by its dotted path.
-fn overlay(base: &mut serde_json::Value, over: serde_json::Value, prefix: &str) -> Result<(), String> {
+pub(crate) fn overlay(base: &mut serde_json::Value, over: serde_json::Value, prefix: &str) -> Result<(), String> {
     match (base, over) {
         (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
             for (k, v) in o {
@@ -608,7 +617,7 @@ pub fn run(args: &TrainArgs) -> CliResult {
     let mut config = TrainConfig::new(&spec, data.clone(), args.sequences.clone());
     if let Some(path) = &args.config {
         config = apply_config_file(config, path)?;
-        config.data = data;
+        config.data = data.clone();
         config.sequences = args.sequences.clone();
     }
     if !args.val_sequences.is_empty() || args.config.is_none() {
@@ -637,7 +646,17 @@ pub fn run(args: &TrainArgs) -> CliResult {
     }
     config.device = args.device.clone();
     let device = make_device(&args.device)?;
-    let mut trainer = Trainer::open(config, &args.out, args.resume, device)?;
+    let resume = match &args.continue_from {
+        Some(src) => {
+            let data =
+                continuation::Data { root: data.clone(), sequences: args.sequences.clone(), val_sequences: args.val_sequences.clone() };
+            continuation::prepare(src, &args.out, args.config.as_deref(), &data)?;
+            eprintln!("dpvo train: {} continues {} from its last checkpoint", args.out.display(), src.display());
+            true
+        }
+        None => args.resume,
+    };
+    let mut trainer = Trainer::open(config, &args.out, resume, device)?;
     let stop = match (args.steps, args.minutes) {
         (_, Some(m)) if !(m.is_finite() && m > 0.0) => return Err(CliError::usage(format!("--minutes {m}: must be positive"))),
         (_, Some(m)) => StopRule::Seconds(m * 60.0),
