@@ -178,22 +178,29 @@ fn rotation_augmentation_turns_only_the_sources() {
 /// Every trainable float parameter of a module, in visiting order (batch
 /// norm's running statistics, visited without gradient tracking, left out).
 fn float_params<M: Module>(m: &M) -> Vec<Vec<f32>> {
-    struct Collect(Vec<Vec<f32>>);
+    floats(m, true)
+}
+
+/// The float tensors a module visits, trainable ones only or all of them
+/// (batch norm's running statistics included).
+fn floats<M: Module>(m: &M, trainable_only: bool) -> Vec<Vec<f32>> {
+    struct Collect(Vec<Vec<f32>>, bool);
     impl burn::module::ModuleVisitor for Collect {
         fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
             let v = param.val();
-            if v.is_require_grad() {
+            if !self.1 || v.is_require_grad() {
                 self.0.push(v.into_data().try_into_vec_as::<f32>().unwrap());
             }
         }
     }
-    let mut c = Collect(Vec::new());
+    let mut c = Collect(Vec::new(), trainable_only);
     m.visit(&mut c);
     c.0
 }
 
-/// `freeze_depth` trains PoseNet alone: after two steps DepthNet's trainable
-/// parameters are bit for bit what they were, PoseNet's have moved.
+/// `freeze_depth` trains PoseNet alone: after two steps DepthNet's
+/// parameters and batch-norm running statistics are bit for bit what they
+/// were, PoseNet's parameters have moved.
 #[test]
 fn freeze_depth_updates_only_posenet() {
     let dir = tempfile::tempdir().unwrap();
@@ -201,9 +208,9 @@ fn freeze_depth_updates_only_posenet() {
     let mut c = config(dir.path());
     c.freeze_depth = true;
     let mut t = Trainer::open(c, &dir.path().join("run"), false, device()).unwrap();
-    let (depth0, pose0) = (float_params(&t.nets.depth), float_params(&t.nets.pose));
+    let (depth0, pose0) = (floats(&t.nets.depth, false), float_params(&t.nets.pose));
     t.run(StopRule::Steps(2), false, false).unwrap();
-    let (depth1, pose1) = (float_params(&t.nets.depth), float_params(&t.nets.pose));
+    let (depth1, pose1) = (floats(&t.nets.depth, false), float_params(&t.nets.pose));
     assert!(!depth0.is_empty() && depth0.len() == depth1.len());
     let changed: Vec<(usize, usize)> =
         depth0.iter().zip(&depth1).enumerate().filter(|(_, (a, b))| a != b).map(|(i, (a, _))| (i, a.len())).collect();
@@ -249,9 +256,9 @@ fn continue_from_starts_a_patched_stage_and_leaves_the_source() {
         let mut stage = Trainer::open(cfg, &out, true, device()).unwrap();
         assert_eq!(stage.step, 2);
         assert!(stage.config.freeze_depth);
-        let depth_before = float_params(&stage.nets.depth);
+        let depth_before = floats(&stage.nets.depth, false);
         stage.run(StopRule::Steps(4), false, false).unwrap();
-        assert!(float_params(&stage.nets.depth) == depth_before, "DepthNet moved in a freeze_depth stage");
+        assert!(floats(&stage.nets.depth, false) == depth_before, "DepthNet moved in a freeze_depth stage");
         let losses = std::fs::read_to_string(out.join("losses.csv")).unwrap();
         assert_eq!(losses.lines().count(), 5, "steps 0-3 after the header:\n{losses}");
         assert!(snapshot(&src) == before, "the source run changed");

@@ -246,8 +246,9 @@ pub struct TrainConfig {
     /// [`super::rotation_aug`]). Runs saved before this key existed used 0.
     #[serde(default)]
     pub rotation_deg: f64,
-    /// Train PoseNet only: DepthNet's weights stay as they are (its batch-norm
-    /// running statistics still follow the batches). For a second stage that
+    /// Train PoseNet only: DepthNet is frozen (`Module::freeze`: its weights
+    /// and its batch-norm running statistics stay as they are, and batch norm
+    /// normalises with the running statistics). For a second stage that
     /// teaches an already trained PoseNet something new (rotation
     /// augmentation) without disturbing a good depth network. Runs saved
     /// before this key existed used false.

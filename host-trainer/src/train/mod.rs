@@ -308,6 +308,10 @@ impl Trainer {
             write_atomic(&run.join("losses.csv"), header.as_bytes())?;
             let _ = fs::remove_file(run.join("val.csv"));
         }
+        // `Module::freeze` also stops batch norm's running statistics, which a
+        // plain gradient filter would leave following the batches. Unfreezing
+        // otherwise undoes a frozen stage restored from its checkpoint.
+        nets.depth = if config.freeze_depth { nets.depth.freeze() } else { nets.depth.unfreeze() };
         let csv = fs::OpenOptions::new()
             .append(true)
             .open(run.join("losses.csv"))
