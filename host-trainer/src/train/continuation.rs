@@ -3,9 +3,11 @@
 //!
 //! The new run starts as a copy of `RUN` — its checkpoint (weights, Adam's
 //! state, the step counter), `losses.csv` and `val.csv` — with the keys of
-//! `--config FILE` laid over `RUN/config.json`, and then resumes. `RUN` is
-//! left as it was. Used for PoseNet-only stages (`freeze_depth`,
-//! `rotation_deg`) after a joint run; see `models/train_tiny.sh`.
+//! `--config FILE` laid over `RUN/config.json`, and then resumes. `--data`,
+//! `--sequences` and (when given) `--val-sequences` replace the source's, so
+//! a stage may train on other footage. `RUN` is left as it was. Used for
+//! PoseNet-only stages (`freeze_depth`, `rotation_deg`) after a joint run;
+//! see `models/README.md`.
 
 use std::fs;
 use std::path::{Path, PathBuf};
