@@ -1,5 +1,6 @@
-//! Per-kernel benches: conv2d reference vs optimized on three representative
-//! layer shapes, max pooling and upsampling.
+//! Per-kernel benches: conv2d reference vs optimized on representative layer
+//! shapes, max pooling and upsampling (reference vs optimized), and ELU
+//! (scalar vs vector).
 //!
 //! `cargo bench -p dpvo-core --bench kernels` (add `-- conv2d` to filter).
 //! Criterion reports time per call and, for conv2d, FLOP/s (throughput in
@@ -20,7 +21,7 @@ fn random(n: usize, scale: f32, seed: u64) -> Vec<f16> {
 
 /// (name, layer): the stems, encoder 3×3s and decoder 3×3s with and without a
 /// skip input, from the slowest layers of `dpvo bench --preset edge`.
-fn conv_shapes() -> [(&'static str, Conv2d); 7] {
+fn conv_shapes() -> [(&'static str, Conv2d); 8] {
     [
         // tiny DepthNet stem: 7×7 stride 2 on the RGB frame.
         ("stem_7x7s2_3to16_192x64", Conv2d::same([3, 0], 16, 64, 192, 7, 2, Activation::Relu)),
@@ -34,6 +35,8 @@ fn conv_shapes() -> [(&'static str, Conv2d); 7] {
         ("enc_3x3s1_256to256_13x4", Conv2d::same([256, 0], 256, 4, 13, 3, 1, Activation::Relu)),
         // edge DepthNet full-resolution decoder: 16 → 16 at 416×128, ELU.
         ("dec_3x3s1_16to16_416x128", Conv2d::same([16, 0], 16, 128, 416, 3, 1, Activation::Elu(1.0))),
+        // The same with ReLU: the difference is ELU's cost.
+        ("dec_3x3s1_16to16_416x128_relu", Conv2d::same([16, 0], 16, 128, 416, 3, 1, Activation::Relu)),
         // edge PoseNet full-resolution decoder: 8 → 8 at 416×128, ELU.
         ("dec_3x3s1_8to8_416x128", Conv2d::same([8, 0], 8, 128, 416, 3, 1, Activation::Elu(1.0))),
     ]
@@ -50,7 +53,9 @@ fn conv2d(c: &mut Criterion) {
         let b = random(p.cout as usize, 0.05, 4);
         let mut want = vec![f16::ZERO; p.out_len()];
         kernels::reference::conv2d(&p, &x0, &x1, &w, &b, None, &mut want).unwrap();
-        let mut y = vec![f16::ZERO; p.out_len()];
+        let mut y = vec![f16::ONE; p.out_len()];
+        kernels::conv2d_optimized(&p, &x0, &x1, &w, &b, None, &mut y).unwrap();
+        assert!(want.iter().zip(&y).all(|(a, b)| a.to_bits() == b.to_bits()), "{name}: optimized differs from the reference");
         g.throughput(Throughput::Elements(2 * p.macs()));
         g.bench_function(BenchmarkId::new("reference", name), |bch| {
             bch.iter(|| kernels::reference::conv2d(&p, black_box(&x0), &x1, &w, &b, None, &mut y).unwrap())
@@ -58,7 +63,6 @@ fn conv2d(c: &mut Criterion) {
         g.bench_function(BenchmarkId::new("optimized", name), |bch| {
             bch.iter(|| kernels::conv2d_optimized(&p, black_box(&x0), &x1, &w, &b, None, &mut y).unwrap())
         });
-        assert!(want.iter().zip(&y).all(|(a, b)| a.to_bits() == b.to_bits()), "{name}: optimized differs from the reference");
     }
     g.finish();
 }
@@ -71,7 +75,10 @@ fn pool_upsample(c: &mut Criterion) {
     let p = Pool2d::max_3x3_s2(c_, ih, iw);
     let x = random(c_ as usize * ih as usize * iw as usize, 1.0, 5);
     let mut y = vec![f16::ZERO; p.c as usize * p.out_h as usize * p.out_w as usize];
-    g.bench_function("maxpool_3x3s2_32ch_208x64", |bch| bch.iter(|| kernels::pool2d(&p, black_box(&x), &mut y).unwrap()));
+    g.bench_function("maxpool_3x3s2_32ch_208x64/reference", |bch| bch.iter(|| kernels::pool2d(&p, black_box(&x), &mut y).unwrap()));
+    g.bench_function("maxpool_3x3s2_32ch_208x64/optimized", |bch| {
+        bch.iter(|| kernels::pool2d_optimized(&p, black_box(&x), &mut y).unwrap())
+    });
     // edge decoder upsampling: 2× on 64 channels 52×16, nearest and bilinear.
     for (name, mode) in
         [("upsample2x_nearest_64ch_52x16", ResizeMode::Nearest), ("upsample2x_bilinear_64ch_52x16", ResizeMode::BilinearHalfPixel)]
@@ -79,10 +86,41 @@ fn pool_upsample(c: &mut Criterion) {
         let u = Upsample { mode, c: 64, in_h: 16, in_w: 52, fy: 2, fx: 2 };
         let x = random(64 * 16 * 52, 1.0, 6);
         let mut y = vec![f16::ZERO; 64 * u.out_h() as usize * u.out_w() as usize];
-        g.bench_function(name, |bch| bch.iter(|| kernels::upsample(&u, black_box(&x), &mut y).unwrap()));
+        g.bench_function(format!("{name}/reference"), |bch| bch.iter(|| kernels::upsample(&u, black_box(&x), &mut y).unwrap()));
+        g.bench_function(format!("{name}/optimized"), |bch| bch.iter(|| kernels::upsample_optimized(&u, black_box(&x), &mut y).unwrap()));
     }
     g.finish();
 }
 
-criterion_group!(benches, conv2d, pool_upsample);
+/// ELU on one full-resolution 16-channel layer's outputs (16 × 416 × 128
+/// values, half of them negative): the scalar activation against the vector
+/// one the optimized convolution's epilogue uses.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
+fn elu(c: &mut Criterion) {
+    let mut g = c.benchmark_group("elu");
+    g.sample_size(20).warm_up_time(Duration::from_millis(300)).measurement_time(Duration::from_secs(1));
+    let x: Vec<f32> = random(16 * 416 * 128, 2.0, 7).iter().map(|v| v.to_f32()).collect();
+    let mut y = x.clone();
+    g.throughput(Throughput::Elements(x.len() as u64));
+    g.bench_function("scalar_852k", |bch| {
+        bch.iter(|| {
+            for (o, &v) in y.iter_mut().zip(black_box(&x)) {
+                *o = Activation::Elu(1.0).apply(v);
+            }
+        })
+    });
+    g.bench_function("vector_852k", |bch| {
+        bch.iter(|| {
+            y.copy_from_slice(black_box(&x));
+            kernels::x86_64_elu::elu_in_place(1.0, &mut y);
+        })
+    });
+    g.finish();
+}
+
+/// No vector ELU in this build.
+#[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]
+fn elu(_: &mut Criterion) {}
+
+criterion_group!(benches, conv2d, pool_upsample, elu);
 criterion_main!(benches);

@@ -52,8 +52,9 @@ fn conv2d_optimized_is_bit_identical_on_random_shapes() {
 
 /// Shapes chosen to reach every register-block shape (1 to 13 output
 /// channels, narrow and wide rows), input channels staged in several groups
-/// (wide rows with many channels), weight chunks (many taps per channel) and
-/// the reference fallback (more taps than a chunk holds).
+/// (wide rows with many channels), weight chunks (many taps per channel), a
+/// one-channel block over 6300 taps, and the reference fallback (a 7×7
+/// stride-2 row too wide for one channel's stage).
 #[test]
 fn conv2d_optimized_is_bit_identical_on_blocking_edge_cases() {
     let mut rng = SplitMix64(99);
@@ -65,6 +66,7 @@ fn conv2d_optimized_is_bit_identical_on_blocking_edge_cases() {
     shapes.push(Conv2d::same([40, 8], 7, 4, 200, 3, 1, Activation::None));
     shapes.push(Conv2d::same([300, 0], 30, 3, 9, 3, 1, Activation::Relu));
     shapes.push(Conv2d::same([700, 0], 7, 2, 17, 3, 1, Activation::Sigmoid));
+    shapes.push(Conv2d::same([1, 0], 3, 3, 2400, 7, 2, Activation::Elu(1.0)));
     for p in shapes {
         let x0 = rand_vec(&mut rng, p.in_len(0), 2.0);
         let x1 = rand_vec(&mut rng, p.in_len(1), 2.0);

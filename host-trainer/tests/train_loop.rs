@@ -175,14 +175,8 @@ fn rotation_augmentation_turns_only_the_sources() {
     }
 }
 
-/// Every trainable float parameter of a module, in visiting order (batch
-/// norm's running statistics, visited without gradient tracking, left out).
-fn float_params<M: Module>(m: &M) -> Vec<Vec<f32>> {
-    floats(m, true)
-}
-
-/// The float tensors a module visits, trainable ones only or all of them
-/// (batch norm's running statistics included).
+/// The float tensors a module visits, in visiting order: the trainable ones
+/// only, or all of them (batch norm's running statistics included).
 fn floats<M: Module>(m: &M, trainable_only: bool) -> Vec<Vec<f32>> {
     struct Collect(Vec<Vec<f32>>, bool);
     impl burn::module::ModuleVisitor for Collect {
@@ -208,9 +202,9 @@ fn freeze_depth_updates_only_posenet() {
     let mut c = config(dir.path());
     c.freeze_depth = true;
     let mut t = Trainer::open(c, &dir.path().join("run"), false, device()).unwrap();
-    let (depth0, pose0) = (floats(&t.nets.depth, false), float_params(&t.nets.pose));
+    let (depth0, pose0) = (floats(&t.nets.depth, false), floats(&t.nets.pose, true));
     t.run(StopRule::Steps(2), false, false).unwrap();
-    let (depth1, pose1) = (floats(&t.nets.depth, false), float_params(&t.nets.pose));
+    let (depth1, pose1) = (floats(&t.nets.depth, false), floats(&t.nets.pose, true));
     assert!(!depth0.is_empty() && depth0.len() == depth1.len());
     let changed: Vec<(usize, usize)> =
         depth0.iter().zip(&depth1).enumerate().filter(|(_, (a, b))| a != b).map(|(i, (a, _))| (i, a.len())).collect();

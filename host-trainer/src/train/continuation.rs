@@ -12,7 +12,7 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use super::{overlay, TrainConfig};
+use super::{apply_config_file, TrainConfig};
 use crate::atomic_write::write_atomic;
 use crate::cli_error::{CliError, CliResult};
 
@@ -31,9 +31,10 @@ pub struct Data {
 const COPIED: [&str; 3] = ["checkpoint.bin", "losses.csv", "val.csv"];
 
 /// Prepares `out` as the continuation of run `src`, its config overlaid by
-/// the JSON object in `patch` and given `data` (see the module doc). Fails, with nothing written, if `out` already
-/// holds a run, `src` is not a run with a checkpoint, or the patch names a
-/// key the config does not have. Returns the new config.
+/// the JSON object in `patch` and given `data` (see the module doc). Fails,
+/// with nothing written, if `out` already holds a run, `src` is not a run
+/// with a checkpoint, or the patch names a key the config does not have.
+/// Returns the new config.
 pub fn prepare(src: &Path, out: &Path, patch: Option<&Path>, data: &Data) -> CliResult<TrainConfig> {
     if out.join("checkpoint.bin").exists() {
         return Err(CliError::input(out, "already holds a run (checkpoint.bin); choose another --out"));
@@ -44,20 +45,13 @@ pub fn prepare(src: &Path, out: &Path, patch: Option<&Path>, data: &Data) -> Cli
     let cfg_path = src.join("config.json");
     let text = fs::read_to_string(&cfg_path)
         .map_err(|e| CliError::input(&cfg_path, format!("cannot read the run's config ({e}); is this a run directory?")))?;
-    let mut config: serde_json::Value = serde_json::from_str(&text).map_err(|e| CliError::input(&cfg_path, e))?;
-    // A config written before a key existed lacks it: complete it with the
-    // defaults first, so that the patch may set any current key.
-    let parsed: TrainConfig = serde_json::from_value(config.clone()).map_err(|e| CliError::input(&cfg_path, e))?;
-    config = serde_json::to_value(&parsed).map_err(|e| CliError::Internal(e.into()))?;
-    if let Some(p) = patch {
-        let text = fs::read_to_string(p).map_err(|e| CliError::input(p, format!("cannot read the config file: {e}")))?;
-        let over: serde_json::Value = serde_json::from_str(&text).map_err(|e| CliError::input(p, e))?;
-        if !over.is_object() {
-            return Err(CliError::input(p, "expected a JSON object of config keys"));
-        }
-        overlay(&mut config, over, "").map_err(|k| CliError::input(p, format!("unknown config key {k:?}")))?;
-    }
-    let mut new: TrainConfig = serde_json::from_value(config).map_err(|e| CliError::input(patch.unwrap_or(&cfg_path), e))?;
+    // A config written before a key existed lacks it: parsing completes it
+    // with the defaults, so that the patch may set any current key.
+    let parsed: TrainConfig = serde_json::from_str(&text).map_err(|e| CliError::input(&cfg_path, e))?;
+    let mut new = match patch {
+        Some(p) => apply_config_file(parsed, p)?,
+        None => parsed,
+    };
     new.data = data.root.clone();
     new.sequences = data.sequences.clone();
     if !data.val_sequences.is_empty() {

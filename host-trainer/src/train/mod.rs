@@ -115,7 +115,7 @@ pub struct TrainArgs {
 
 /// Overlays the JSON object `over` on `base`, key by key (nested objects
 /// merge); a key `base` does not have is refused, named by its dotted path.
-pub(crate) fn overlay(base: &mut serde_json::Value, over: serde_json::Value, prefix: &str) -> Result<(), String> {
+fn overlay(base: &mut serde_json::Value, over: serde_json::Value, prefix: &str) -> Result<(), String> {
     match (base, over) {
         (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
             for (k, v) in o {
@@ -133,7 +133,7 @@ pub(crate) fn overlay(base: &mut serde_json::Value, over: serde_json::Value, pre
 }
 
 /// `config` with the overrides of the JSON file `path` (unknown keys refused).
-fn apply_config_file(config: TrainConfig, path: &Path) -> CliResult<TrainConfig> {
+pub(crate) fn apply_config_file(config: TrainConfig, path: &Path) -> CliResult<TrainConfig> {
     let text = fs::read_to_string(path).map_err(|e| CliError::input(path, format!("cannot read the config file: {e}")))?;
     let over: serde_json::Value = serde_json::from_str(&text).map_err(|e| CliError::input(path, e))?;
     if !over.is_object() {
@@ -351,13 +351,9 @@ impl Trainer {
             return Err(CliError::Internal(anyhow::anyhow!("non-finite loss at step {}: {values:?}", self.step)));
         }
         let grads = terms.total.backward();
-        // With `freeze_depth` only PoseNet's parameters get gradients, so Adam
-        // leaves DepthNet's weights as they are.
-        let grads = if self.config.freeze_depth {
-            GradientsParams::from_grads(grads, &self.nets.pose)
-        } else {
-            GradientsParams::from_grads(grads, &self.nets)
-        };
+        // A frozen DepthNet (`freeze_depth`, see `open`) has no gradients, so
+        // Adam leaves it as it is.
+        let grads = GradientsParams::from_grads(grads, &self.nets);
         let nets = self.nets.clone();
         self.nets = self.optim.step(self.config.lr, nets, grads);
         if let Some(f) = &mut self.csv {
