@@ -17,6 +17,7 @@ use crate::atomic_write::write_atomic;
 use crate::cli_error::{CliError, CliResult};
 
 /// The training data named on the command line.
+#[derive(Debug, Clone)]
 pub struct Data {
     /// Dataset root (absolute).
     pub root: PathBuf,
