@@ -51,10 +51,12 @@ fn conv2d_optimized_is_bit_identical_on_random_shapes() {
 }
 
 /// Shapes chosen to reach every register-block shape (1 to 13 output
-/// channels, narrow and wide rows), input channels staged in several groups
-/// (wide rows with many channels), weight chunks (many taps per channel), a
-/// one-channel block over 6300 taps, and the reference fallback (a 7×7
-/// stride-2 row too wide for one channel's stage).
+/// channels, narrow and wide rows), rows kept staged from one output row to
+/// the next (every shape with all channels in one group, at stride 1 and 2),
+/// input channels staged in several groups (wide rows with many channels),
+/// weight chunks (many taps per channel), a one-channel block over 6300
+/// taps, and the reference fallback (a 7×7 stride-2 row too wide for one
+/// channel's stage).
 #[test]
 fn conv2d_optimized_is_bit_identical_on_blocking_edge_cases() {
     let mut rng = SplitMix64(99);
@@ -63,10 +65,10 @@ fn conv2d_optimized_is_bit_identical_on_blocking_edge_cases() {
         shapes.push(Conv2d::same([3, 2], cout, 5, 70, 3, 1, Activation::Elu(1.0)));
         shapes.push(Conv2d::same([2, 0], cout, 4, 13, 5, 2, Activation::Relu));
     }
-    shapes.push(Conv2d::same([40, 8], 7, 4, 200, 3, 1, Activation::None));
+    shapes.push(Conv2d::same([80, 16], 7, 4, 200, 3, 1, Activation::None));
     shapes.push(Conv2d::same([300, 0], 30, 3, 9, 3, 1, Activation::Relu));
     shapes.push(Conv2d::same([700, 0], 7, 2, 17, 3, 1, Activation::Sigmoid));
-    shapes.push(Conv2d::same([1, 0], 3, 3, 2400, 7, 2, Activation::Elu(1.0)));
+    shapes.push(Conv2d::same([1, 0], 3, 3, 4800, 7, 2, Activation::Elu(1.0)));
     for p in shapes {
         let x0 = rand_vec(&mut rng, p.in_len(0), 2.0);
         let x1 = rand_vec(&mut rng, p.in_len(1), 2.0);

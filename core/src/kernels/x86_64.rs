@@ -6,7 +6,10 @@
 //! - for each output row, the `kh` input rows of as many input channels as
 //!   the stage buffer holds (usually all) are staged as f32 with zeros in the
 //!   padding (at stride 2 split into even and odd columns, so that 8 output
-//!   columns read 8 consecutive values);
+//!   columns read 8 consecutive values). Input row `iy` goes to slot
+//!   `iy % kh` of its channel, so where all channels fit, only the rows not
+//!   staged for the previous output row are converted (one of three for a
+//!   3×3 stride-1 layer);
 //! - a register block of `CO` channels × `8·V` columns (`CO·V` `__m256`
 //!   accumulators) loads its partial sums once, adds every staged channel's
 //!   taps with one fused multiply-add each, and stores them. The block shape
@@ -29,7 +32,7 @@
 //! reference's scalar code. Layers whose one-channel buffers would exceed the stack caps
 //! below use the reference routine.
 //!
-//! The buffers live on the stack (240 KiB per call): this module is
+//! The buffers live on the stack (304 KiB per call): this module is
 //! built for x86-64 hosts only, where threads have megabytes of stack.
 
 #![allow(unsafe_code)]
@@ -54,10 +57,10 @@ use crate::error::Result;
 const W_CAP: usize = 36864;
 /// f32 partial sums of one output row of a channel chunk (32 KiB).
 const ACC_CAP: usize = 8192;
-/// f32 staged rows of a group of input channels (64 KiB).
-const STAGE_CAP: usize = 16384;
-/// Widest kernel (the per-tap offset table).
-const MAX_KW: usize = 11;
+/// f32 staged rows of a group of input channels (128 KiB).
+const STAGE_CAP: usize = 32768;
+/// Widest and tallest kernel (the per-tap column and per-row tables).
+const MAX_K: usize = 11;
 
 /// Register-block shape: output channels × 8-wide column vectors. Each
 /// keeps its accumulators, one tap's input vectors and one broadcast weight
@@ -130,7 +133,7 @@ struct Geometry {
     group: usize,
     /// Per tap column `kx`: where column 0 reads it in a staged row, phase
     /// `kx % s` then index `kx / s` (precomputed: no division per tap).
-    offs: [usize; MAX_KW],
+    offs: [usize; MAX_K],
 }
 
 impl Geometry {
@@ -148,14 +151,15 @@ impl Geometry {
         let channel = kh * s * half;
         let fits = (s == 1 || s == 2)
             && taps > 0
-            && kw <= MAX_KW
+            && kw <= MAX_K
+            && kh <= MAX_K
             && taps * block.co() <= W_CAP
             && cols * block.co() <= ACC_CAP
             && channel <= STAGE_CAP
             && p.out_w > 0
             && p.out_h > 0;
-        let mut offs = [0; MAX_KW];
-        for (kx, o) in offs.iter_mut().enumerate().take(kw.min(MAX_KW)) {
+        let mut offs = [0; MAX_K];
+        for (kx, o) in offs.iter_mut().enumerate().take(kw.min(MAX_K)) {
             *o = (kx % s.max(1)) * half + kx / s.max(1);
         }
         let group = (STAGE_CAP / channel.max(1)).min(p.cin_total());
@@ -257,6 +261,10 @@ fn chunk(
     }
     let row_len = g.s * g.half;
     let channel = kh * row_len;
+    // Input row `iy` is staged in slot `iy % kh` of its channel, so the rows
+    // shared with the previous output row stay staged when every channel fits
+    // the stage at once (`staged`: the input rows held; else nothing is kept).
+    let mut staged = 0..0;
     for oy in 0..out_h {
         for k in 0..blocks * co_blk {
             let bias = if k < n { b[cos.start + k].to_f32() } else { 0.0 };
@@ -266,19 +274,26 @@ fn chunk(
         let top = oy * p.sh as usize;
         let ky0 = (p.pad_top as usize).saturating_sub(top).min(kh);
         let ky1 = (in_h + p.pad_top as usize).saturating_sub(top).clamp(ky0, kh);
+        // Input rows `iy0 .. iy1` feed this output row; kernel row `ky` reads `iy0 + ky − ky0`.
+        let (iy0, iy1) = ((top + ky0).saturating_sub(p.pad_top as usize), (top + ky1).saturating_sub(p.pad_top as usize));
+        let mut rows = [0; MAX_K];
+        for (ky, r) in rows.iter_mut().enumerate().take(ky1).skip(ky0) {
+            *r = ((iy0 + ky - ky0) % kh) * row_len;
+        }
+        let single = g.group >= cin;
+        let fresh = if single && staged.start <= iy0 && iy0 <= staged.end { staged.end.max(iy0)..iy1 } else { iy0..iy1 };
         let mut ci0 = 0;
         while ci0 < cin {
             let gn = g.group.min(cin - ci0);
             for c in 0..gn {
                 let ci = ci0 + c;
                 let xc = if ci < cin0 { &x0[ci * plane..(ci + 1) * plane] } else { &x1[(ci - cin0) * plane..(ci - cin0 + 1) * plane] };
-                for ky in ky0..ky1 {
-                    let iy = top + ky - p.pad_top as usize;
-                    let dst = &mut stage[c * channel + ky * row_len..c * channel + (ky + 1) * row_len];
-                    stage_row(&xc[iy * in_w..(iy + 1) * in_w], p.pad_left as usize, g, dst);
+                for iy in fresh.clone() {
+                    let at = c * channel + (iy % kh) * row_len;
+                    stage_row(&xc[iy * in_w..(iy + 1) * in_w], p.pad_left as usize, g, &mut stage[at..at + row_len]);
                 }
             }
-            let k = Reduction { ci0, gn, ky: ky0..ky1, kh, kw };
+            let k = Reduction { ci0, gn, ky: ky0..ky1, rows, kh, kw };
             for c0 in (0..g.cols).step_by(g.block.px()) {
                 // A last block narrower than the shape runs 8 columns at a time.
                 let narrow = c0 + g.block.px() > g.cols;
@@ -296,6 +311,7 @@ fn chunk(
             }
             ci0 += gn;
         }
+        staged = if single { iy0..iy1 } else { 0..0 };
         for k in 0..n {
             let co = cos.start + k;
             let res = residual.map(|r| &r[(co * out_h + oy) * out_w..(co * out_h + oy + 1) * out_w]);
@@ -356,11 +372,13 @@ fn block(g: &Geometry, k: &Reduction, narrow: bool, stage: &[f32], wb: &[f32], a
 }
 
 /// The part of the reduction one pass of [`block_taps`] adds: staged
-/// channels `ci0 .. ci0 + gn` (stage slots `0 .. gn`), kernel rows `ky`.
+/// channels `ci0 .. ci0 + gn` (stage slots `0 .. gn`), kernel rows `ky`,
+/// kernel row `ky` staged at `rows[ky]` (< `kh · row_len`) in its channel's slot.
 struct Reduction {
     ci0: usize,
     gn: usize,
     ky: Range<usize>,
+    rows: [usize; MAX_K],
     kh: usize,
     kw: usize,
 }
@@ -406,7 +424,8 @@ fn block_taps<const CO: usize, const V: usize, const KW: usize>(
     let row_len = g.s * g.half;
     let channel = k.kh * row_len;
     let ktaps = k.kh * kw;
-    assert!(kw == k.kw && kw <= MAX_KW && k.ky.end <= k.kh && k.gn * channel <= stage.len());
+    assert!(kw == k.kw && kw <= MAX_K && k.ky.end <= k.kh.min(MAX_K) && k.gn * channel <= stage.len());
+    assert!(k.ky.clone().all(|ky| k.rows[ky] + row_len <= channel));
     assert!((CO - 1) * g.taps + (k.ci0 + k.gn) * ktaps <= wb.len());
     assert!(c0 + 8 * V <= g.cols && accb.len() >= CO * g.cols);
     let mut a = [[_mm256_set1_ps(0.0); V]; CO];
@@ -422,8 +441,8 @@ fn block_taps<const CO: usize, const V: usize, const KW: usize>(
         // SAFETY: `(ci0 + c)·ktaps < (ci0 + gn)·ktaps ≤ wb.len()` (asserted).
         let wc = unsafe { wb.as_ptr().add((k.ci0 + c) * ktaps) };
         for ky in k.ky.clone() {
-            // SAFETY: `ky < kh`, so row `ky` of slot `c` lies inside the stage.
-            let row = unsafe { xs.add(ky * row_len) };
+            // SAFETY: `rows[ky] + row_len ≤ channel` (asserted): the row lies inside slot `c`.
+            let row = unsafe { xs.add(k.rows[ky]) };
             for kx in 0..kw {
                 let mut x = [_mm256_set1_ps(0.0); V];
                 for (v, xv) in x.iter_mut().enumerate() {
