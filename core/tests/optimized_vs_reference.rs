@@ -238,6 +238,48 @@ fn elu_vector_is_bit_identical_to_the_scalar_activation() {
     }
 }
 
+/// The vector sigmoid and softplus (libm's `expf` and `log1pf` repeated in
+/// eight lanes) against the scalar activations: every 97th f32 bit pattern
+/// of either sign, 512 patterns around each of `expf`'s and `log1pf`'s branch
+/// points and softplus's cut at 20, both zeros, infinities and NaN.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
+#[test]
+fn sigmoid_and_softplus_vectors_are_bit_identical_to_the_scalar_activations() {
+    let mut xs: Vec<f32> = (0u32..=u32::MAX).step_by(97).map(f32::from_bits).collect();
+    let edges = [
+        0x42ae_ac50u32,
+        0x42b1_7218,
+        0x42cf_f1b5,
+        0x3eb1_7218,
+        0x3f85_1592,
+        0x3900_0000, // expf
+        0x3ed4_13d0,
+        0x3380_0000,
+        0x3f35_04f3,
+        0x4b80_0000,
+        0x4000_0000, // log1pf
+        0x41a0_0000,
+        0x3f80_0000,
+        0x0080_0000,
+        0x4190_0000, // 20, 1, smallest normal, expf(x) near 2^25
+    ];
+    for edge in edges {
+        xs.extend((edge - 256..edge + 256).flat_map(|b| [f32::from_bits(b | 0x8000_0000), f32::from_bits(b)]));
+    }
+    xs.extend([0.0, -0.0, f32::INFINITY, f32::NEG_INFINITY, f32::NAN, -f32::NAN, f32::MAX, f32::MIN]);
+    for act in [Activation::Sigmoid, Activation::Softplus { scale: 1.0, offset: 0.0 }, Activation::Softplus { scale: 0.37, offset: 0.01 }] {
+        let mut got = xs.clone();
+        kernels::x86_64_exp::activate_in_place(act, &mut got);
+        for (x, g) in xs.iter().zip(&got) {
+            let want = act.apply(*x);
+            assert!(want.to_bits() == g.to_bits(), "{act:?}, x {x:e} ({:#010x}): {want:e} vs {g:e}", x.to_bits());
+        }
+    }
+    let mut sig = xs.clone();
+    kernels::x86_64_exp::sigmoid_in_place(&mut sig);
+    assert!(xs.iter().zip(&sig).all(|(x, g)| kernels::sigmoid(*x).to_bits() == g.to_bits()), "sigmoid_in_place");
+}
+
 /// Upsampling, both modes, random shapes and factors, with infinities and
 /// NaNs in the input; bad shapes give the reference's error.
 #[test]

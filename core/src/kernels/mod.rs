@@ -17,6 +17,8 @@ pub mod x86_64;
 pub mod x86_64_attention;
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
 pub mod x86_64_elu;
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
+pub mod x86_64_exp;
 
 /// The fastest DE-module pixel kernels this build has (here: the reference).
 #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]
@@ -31,6 +33,14 @@ pub use x86_64_attention::{
     channel_mean_max as channel_mean_max_optimized, global_avg_max_pool as global_avg_max_pool_optimized,
     scale_channels as scale_channels_optimized, scale_pixels as scale_pixels_optimized,
 };
+
+/// The fastest f16 → sigmoid plane kernel this build has (here: the reference).
+#[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]
+pub use reference::sigmoid_f16_into as sigmoid_f16_into_optimized;
+/// The fastest f16 → sigmoid plane kernel this build has: AVX2 on x86-64
+/// built with it. Bit-identical to the reference either way.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
+pub use x86_64_exp::sigmoid_f16_into as sigmoid_f16_into_optimized;
 
 /// The fastest convolution this build has (here: the reference).
 #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]
@@ -349,7 +359,7 @@ pub enum BinaryOp {
 pub use pool_max::pool2d as pool2d_optimized;
 pub use reference::{
     binary, binary_broadcast_inner, channel_attention, channel_mean_max, concat, conv2d, global_avg_max_pool, linear, pool2d,
-    scale_channels, scale_pixels, unary, upsample,
+    scale_channels, scale_pixels, sigmoid_f16_into, unary, upsample,
 };
 pub(crate) use reference::{check_conv, conv2d_channels};
 /// The fastest upsampling this build has (portable, bit-identical).

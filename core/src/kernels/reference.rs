@@ -412,3 +412,11 @@ pub fn scale_pixels(s: &[f16], x: &mut [f16]) -> Result<()> {
     }
     Ok(())
 }
+
+/// `dst[i] = sigmoid(src[i])` as f32 (PoseNet's mask plane); `dst` and `src`
+/// of equal length (extra values of either are left alone).
+pub fn sigmoid_f16_into(src: &[f16], dst: &mut [f32]) {
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d = super::sigmoid(s.to_f32());
+    }
+}

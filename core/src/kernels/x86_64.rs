@@ -26,11 +26,11 @@
 //! both zeros to the same value; for an identity or ELU layer the kernel
 //! recomputes every zero output with the reference routine. A chunk with a
 //! non-finite weight (`∞ · 0 = NaN`) runs the reference routine. Rows in the
-//! padding are skipped, as in the reference. The residual add, ReLU, ELU
-//! ([`super::x86_64_elu`]) and the f16 rounding run eight lanes at a time
-//! (the same IEEE operations); sigmoid and softplus go through the
-//! reference's scalar code. Layers whose one-channel buffers would exceed the stack caps
-//! below use the reference routine.
+//! padding are skipped, as in the reference. The residual add, the
+//! activations (ELU: [`super::x86_64_elu`]; sigmoid and softplus:
+//! [`super::x86_64_exp`]) and the f16 rounding run eight lanes at a time
+//! (the same IEEE operations). Layers whose one-channel buffers would exceed
+//! the stack caps below use the reference routine.
 //!
 //! The buffers live on the stack (304 KiB per call): this module is
 //! built for x86-64 hosts only, where threads have megabytes of stack.
@@ -50,6 +50,7 @@ use half::f16;
 
 use super::reference::{self, check_conv, conv_point_with};
 use super::x86_64_elu::elu8;
+use super::x86_64_exp::activate8;
 use super::{Activation, Conv2d};
 use crate::error::Result;
 
@@ -471,9 +472,9 @@ fn block_taps<const CO: usize, const V: usize, const KW: usize>(
 
 /// One output row: `f16(act(acc + residual))`, the reference's operations.
 /// Eight lanes at a time: the residual add, ReLU (`max(v, 0)` is `v > 0 ? v :
-/// 0`, NaN included) and ELU ([`elu8`]) in vector code, every other
-/// activation lane with the reference's scalar `apply`; f16 rounding with
-/// `vcvtps2ph` (nearest-even, what `f16::from_f32` computes).
+/// 0`, NaN included), ELU ([`elu8`]), sigmoid and softplus ([`activate8`]);
+/// f16 rounding with `vcvtps2ph` (nearest-even, what `f16::from_f32`
+/// computes). The last `n % 8` values use the scalar `apply`.
 #[target_feature(enable = "avx2,fma,f16c")]
 fn epilogue(act: Activation, acc: &[f32], residual: Option<&[f16]>, out: &mut [f16]) {
     let n = out.len();
@@ -489,16 +490,7 @@ fn epilogue(act: Activation, acc: &[f32], residual: Option<&[f16]>, out: &mut [f
             Activation::None => v,
             Activation::Relu => _mm256_max_ps(v, zero),
             Activation::Elu(alpha) => elu8(alpha, v),
-            _ => {
-                let mut lanes = [0f32; 8];
-                // SAFETY: `lanes` holds 8 f32.
-                unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), v) };
-                for l in &mut lanes {
-                    *l = act.apply(*l);
-                }
-                // SAFETY: as above.
-                unsafe { _mm256_loadu_ps(lanes.as_ptr()) }
-            }
+            Activation::Sigmoid | Activation::Softplus { .. } => activate8(act, v),
         };
         let h = _mm256_cvtps_ph::<_MM_FROUND_TO_NEAREST_INT>(v);
         // SAFETY: `out[ox..ox + 8]` is 8 f16 = 16 bytes in bounds.

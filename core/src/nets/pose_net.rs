@@ -8,8 +8,7 @@ use crate::arena::Plan;
 use crate::error::{Error, Result};
 use crate::flash_image::FlashImage;
 use crate::graph::{Net, PoseOutputs, Program};
-use crate::kernels::sigmoid;
-use crate::kernels::KernelSet;
+use crate::kernels::{self, KernelSet};
 use crate::nets::executor::Planned;
 use crate::nets::frame::{normalise_into, Frame};
 use crate::nets::parallel::Parallelism;
@@ -132,8 +131,9 @@ impl<'a> PoseNet<'a> {
                 let mask = &f[(6 + s) * hw..(7 + s) * hw];
                 // σ(m) once per pixel, kept in the z plane until z is written last.
                 let (xy, z) = dst[3 * s * hw..(3 * s + 3) * hw].split_at_mut(2 * hw);
-                for (g, &ml) in z.iter_mut().zip(mask) {
-                    *g = sigmoid(ml.to_f32());
+                match self.net.kernels {
+                    KernelSet::Reference => kernels::sigmoid_f16_into(mask, z),
+                    KernelSet::Optimized => kernels::sigmoid_f16_into_optimized(mask, z),
                 }
                 for (axis, o) in xy.chunks_exact_mut(hw).enumerate() {
                     let delta = &f[(3 * s + axis) * hw..(3 * s + axis + 1) * hw];
