@@ -308,6 +308,17 @@ fn upsample_optimized_is_bit_identical() {
         kernels::upsample_optimized(&p, &x, &mut y_opt).unwrap();
         assert!(bits(&y_ref) == bits(&y_opt), "case {case}: {p:?}");
     }
+    // Rows wider than the optimized kernel's 256-value conversion chunk.
+    for (in_w, fy, fx) in [(300u16, 2u8, 2u8), (517, 1, 3), (256, 3, 1)] {
+        let p = Upsample { mode: ResizeMode::Nearest, c: 2, in_h: 3, in_w, fy, fx };
+        let mut x = rand_vec(&mut rng, 6 * in_w as usize, 4.0);
+        x[280] = f16::from_bits(0x7c01);
+        let n = p.c as usize * p.out_h() as usize * p.out_w() as usize;
+        let (mut y_ref, mut y_opt) = (vec![f16::ZERO; n], vec![f16::ONE; n]);
+        kernels::upsample(&p, &x, &mut y_ref).unwrap();
+        kernels::upsample_optimized(&p, &x, &mut y_opt).unwrap();
+        assert!(bits(&y_ref) == bits(&y_opt), "{p:?}");
+    }
     let p = Upsample { mode: ResizeMode::Nearest, c: 2, in_h: 3, in_w: 4, fy: 2, fx: 2 };
     let mut y = vec![f16::ZERO; 96];
     assert_eq!(kernels::upsample_optimized(&p, &[f16::ZERO; 23], &mut y), kernels::upsample(&p, &[f16::ZERO; 23], &mut y));
@@ -326,7 +337,8 @@ fn pool2d_optimized_is_bit_identical() {
         let (kh, kw) = (1 + r(&mut rng, 4) as u8, 1 + r(&mut rng, 4) as u8);
         let (sh, sw, dh, dw) = (1 + r(&mut rng, 3) as u8, 1 + r(&mut rng, 3) as u8, 1 + r(&mut rng, 2) as u8, 1 + r(&mut rng, 2) as u8);
         let pads = [r(&mut rng, 3) as u8, r(&mut rng, 3) as u8, r(&mut rng, 3) as u8, r(&mut rng, 3) as u8];
-        let (in_h, in_w) = (1 + r(&mut rng, 12), 1 + r(&mut rng, 40));
+        // Every tenth case has rows wider than the buffered interior's 1024 values.
+        let (in_h, in_w) = (1 + r(&mut rng, 12), if case % 10 == 9 { 1020 + r(&mut rng, 40) } else { 1 + r(&mut rng, 40) });
         let out = |n: u16, k: u8, s: u8, d: u8, a: u8, b: u8| {
             let span = (k as i32 - 1) * d as i32 + 1;
             ((n as i32 + a as i32 + b as i32 - span) / s as i32 + 1).max(1) as u16

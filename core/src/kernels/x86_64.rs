@@ -82,7 +82,7 @@ enum Block {
 impl Block {
     /// Candidates, with their throughput relative to [`Block::C6x2`]
     /// (8 accumulators barely cover two FMA pipes' latency; estimated).
-    const ALL: [(Block, usize); 4] = [(Block::C6x2, 100), (Block::C4x2, 85), (Block::C2x4, 85), (Block::C1x8, 80)];
+    const ALL: [(Block, usize); 4] = [(Block::C6x2, 100), (Block::C4x2, 100), (Block::C2x4, 85), (Block::C1x8, 80)];
 
     /// Output channels per block.
     fn co(self) -> usize {
