@@ -1,4 +1,5 @@
-//! AVX2 + FMA + F16C convolution, bit-identical to [`super::reference::conv2d`].
+//! AVX2 + FMA + F16C convolution (AVX-512F register blocks where the build
+//! enables it), bit-identical to [`super::reference::conv2d`].
 //!
 //! An implicit GEMM with the reduction `(ci, ky, kx)` kept in registers:
 //! - a chunk of output channels has its weights converted to f32 once
@@ -10,12 +11,11 @@
 //!   `iy % kh` of its channel, so where all channels fit, only the rows not
 //!   staged for the previous output row are converted (one of three for a
 //!   3×3 stride-1 layer);
-//! - a register block of `CO` channels × `8·V` columns (`CO·V` `__m256`
-//!   accumulators) loads its partial sums once, adds every staged channel's
-//!   taps with one fused multiply-add each, and stores them. The block shape
-//!   (6×16, 4×16, 2×32 or 1×64) is chosen per layer for the least padded work;
-//!   rows are padded to 8 columns only, a last partial block running 8
-//!   columns at a time.
+//! - a register block ([`super::x86_64_block`]) of `CO` channels × `V`
+//!   vectors of columns loads its partial sums once, adds every staged
+//!   channel's taps with one fused multiply-add each, and stores them. The
+//!   block shape is chosen per layer for the least padded work; rows are
+//!   padded to 8 columns only, a last partial block running narrower.
 //!
 //! Every output element therefore accumulates `bias`, then `ci`, `ky`, `kx`
 //! ascending with one FMA per tap (`vfmadd` rounds once, like `libm::fmaf`),
@@ -38,17 +38,17 @@
 #![allow(unsafe_code)]
 
 use core::arch::x86_64::{
-    __m128i, __m256, __m256i, _mm256_add_ps, _mm256_and_si256, _mm256_andnot_ps, _mm256_broadcast_ss, _mm256_castpd_ps, _mm256_castps_pd,
-    _mm256_cmp_ps, _mm256_cmpeq_epi16, _mm256_cvtph_ps, _mm256_cvtps_ph, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_loadu_si256,
-    _mm256_max_ps, _mm256_movemask_epi8, _mm256_movemask_ps, _mm256_or_ps, _mm256_permute4x64_pd, _mm256_set1_epi16, _mm256_set1_ps,
-    _mm256_setzero_si256, _mm256_shuffle_ps, _mm256_storeu_ps, _mm_cvtss_f32, _mm_fmadd_ss, _mm_loadu_si128, _mm_set_ss, _mm_storeu_si128,
-    _CMP_NLT_UQ, _MM_FROUND_TO_NEAREST_INT,
+    __m128i, __m256, __m256i, _mm256_add_ps, _mm256_and_si256, _mm256_andnot_ps, _mm256_castpd_ps, _mm256_castps_pd, _mm256_cmp_ps,
+    _mm256_cmpeq_epi16, _mm256_cvtph_ps, _mm256_cvtps_ph, _mm256_loadu_ps, _mm256_loadu_si256, _mm256_max_ps, _mm256_movemask_epi8,
+    _mm256_movemask_ps, _mm256_or_ps, _mm256_permute4x64_pd, _mm256_set1_epi16, _mm256_set1_ps, _mm256_setzero_si256, _mm256_shuffle_ps,
+    _mm256_storeu_ps, _mm_cvtss_f32, _mm_fmadd_ss, _mm_loadu_si128, _mm_set_ss, _mm_storeu_si128, _CMP_NLT_UQ, _MM_FROUND_TO_NEAREST_INT,
 };
 use core::ops::Range;
 
 use half::f16;
 
 use super::reference::{self, check_conv, conv_point_with};
+use super::x86_64_block::{add_block, Layout, Reduction, Shape, MAX_K};
 use super::x86_64_elu::elu8;
 use super::x86_64_exp::activate8;
 use super::{Activation, Conv2d};
@@ -60,81 +60,20 @@ const W_CAP: usize = 36864;
 const ACC_CAP: usize = 8192;
 /// f32 staged rows of a group of input channels (128 KiB).
 const STAGE_CAP: usize = 32768;
-/// Widest and tallest kernel (the per-tap column and per-row tables).
-const MAX_K: usize = 11;
-
-/// Register-block shape: output channels × 8-wide column vectors. Each
-/// keeps its accumulators, one tap's input vectors and one broadcast weight
-/// in the 16 `ymm` registers (a 13th accumulator would spill).
-#[derive(Clone, Copy, PartialEq, Eq, Debug)]
-enum Block {
-    /// 6 channels × 16 columns: 12 accumulators, 8 loads per 12 FMAs.
-    C6x2,
-    /// 4 channels × 16 columns: 8 accumulators, for few-channel layers.
-    C4x2,
-    /// 2 channels × 32 columns: 8 accumulators, for two-channel remainders.
-    C2x4,
-    /// 1 channel × 64 columns: 8 accumulators, inputs as FMA memory operands
-    /// (one-channel heads and the DE modules' spatial attention).
-    C1x8,
-}
-
-impl Block {
-    /// Candidates, with their throughput relative to [`Block::C6x2`]
-    /// (8 accumulators barely cover two FMA pipes' latency; estimated).
-    const ALL: [(Block, usize); 4] = [(Block::C6x2, 100), (Block::C4x2, 100), (Block::C2x4, 85), (Block::C1x8, 80)];
-
-    /// Output channels per block.
-    fn co(self) -> usize {
-        match self {
-            Block::C6x2 => 6,
-            Block::C4x2 => 4,
-            Block::C2x4 => 2,
-            Block::C1x8 => 1,
-        }
-    }
-
-    /// Output columns per block.
-    fn px(self) -> usize {
-        match self {
-            Block::C6x2 | Block::C4x2 => 16,
-            Block::C2x4 => 32,
-            Block::C1x8 => 64,
-        }
-    }
-
-    /// The shape with the least padded work per throughput for `n` channels
-    /// of `out_w` columns.
-    fn best(n: usize, out_w: usize) -> Block {
-        let cost = |(b, speed): (Block, usize)| n.div_ceil(b.co()) * b.co() * out_w.div_ceil(8) * 8 * 100 / speed;
-        let mut best = Block::ALL[0];
-        for b in Block::ALL {
-            if cost(b) < cost(best) {
-                best = b;
-            }
-        }
-        best.0
-    }
-}
 
 /// Row geometry of a vectorisable convolution.
 #[derive(Clone, Copy)]
 struct Geometry {
     /// Register-block shape.
-    block: Block,
+    shape: Shape,
+    /// What the register blocks read and write.
+    l: Layout,
     /// Horizontal stride (1 or 2).
     s: usize,
-    /// Output columns rounded up to 8.
-    cols: usize,
     /// Staged values per phase of a row (`s` phases per row).
     half: usize,
-    /// `cin · kh · kw`.
-    taps: usize,
     /// Input channels staged at once.
     group: usize,
-    /// Per tap column `kx`: where column 0 reads it in a staged row, phase
-    /// `kx % s` then index `kx / s` (precomputed: no division per tap).
-    offs: [usize; MAX_K],
 }
 
 impl Geometry {
@@ -143,10 +82,10 @@ impl Geometry {
     fn new(p: &Conv2d, n: usize) -> Option<Geometry> {
         let (kh, kw) = (p.kh as usize, p.kw as usize);
         let s = p.sw as usize;
-        let block = Block::best(n, p.out_w as usize);
         let taps = p.cin_total() * kh * kw;
-        // Whole blocks, then 8-column vectors (see `block`).
+        // Rows are padded to 8 columns (see `x86_64_block::add_block`).
         let cols = (p.out_w as usize).div_ceil(8) * 8;
+        let shape = Shape::best(n, cols);
         // Phase index read by column `c`, tap `kx`: `c + kx / s` (< cols + kw).
         let half = cols + kw;
         let channel = kh * s * half;
@@ -154,8 +93,8 @@ impl Geometry {
             && taps > 0
             && kw <= MAX_K
             && kh <= MAX_K
-            && taps * block.co() <= W_CAP
-            && cols * block.co() <= ACC_CAP
+            && taps * shape.co() <= W_CAP
+            && cols * shape.co() <= ACC_CAP
             && channel <= STAGE_CAP
             && p.out_w > 0
             && p.out_h > 0;
@@ -164,7 +103,8 @@ impl Geometry {
             *o = (kx % s.max(1)) * half + kx / s.max(1);
         }
         let group = (STAGE_CAP / channel.max(1)).min(p.cin_total());
-        fits.then_some(Geometry { block, s, cols, half, taps, group, offs })
+        let l = Layout { cols, row_len: s * half, taps, offs };
+        fits.then_some(Geometry { shape, l, s, half, group })
     }
 }
 
@@ -194,9 +134,9 @@ pub(crate) fn conv2d_channels(
     let Some(g) = Geometry::new(p, cos.len()) else {
         return reference::conv2d_channels(p, x0, x1, w, b, residual, cos, y_part);
     };
-    let co_blk = g.block.co();
+    let co_blk = g.shape.co();
     // Channels per chunk: as many as the weight and row buffers hold, in whole blocks.
-    let fit = (W_CAP / (g.taps * co_blk)).min(ACC_CAP / (g.cols * co_blk)) * co_blk;
+    let fit = (W_CAP / (g.l.taps * co_blk)).min(ACC_CAP / (g.l.cols * co_blk)) * co_blk;
     let mut bufs = Buffers { w: [0.0; W_CAP], acc: [0.0; ACC_CAP], stage: [0.0; STAGE_CAP] };
     let mut co = cos.start;
     while co < cos.end {
@@ -248,19 +188,19 @@ fn chunk(
     let cin = p.cin_total();
     let cin0 = p.cin[0] as usize;
     let n = cos.len();
-    let co_blk = g.block.co();
+    let co_blk = g.shape.co();
     let blocks = n.div_ceil(co_blk);
     let Buffers { w: wbuf, acc, stage } = bufs;
     // Weights as f32, channel after channel (`wbuf[k·taps + t]`); a short last
     // block's missing channels are zero (their lanes are never stored).
-    let finite = convert(&w[cos.start * g.taps..cos.end * g.taps], &mut wbuf[..n * g.taps]);
-    wbuf[n * g.taps..blocks * co_blk * g.taps].fill(0.0);
+    let finite = convert(&w[cos.start * g.l.taps..cos.end * g.l.taps], &mut wbuf[..n * g.l.taps]);
+    wbuf[n * g.l.taps..blocks * co_blk * g.l.taps].fill(0.0);
     if !finite {
         // A padded tap adds `w · 0`, which is NaN for a non-finite weight where
         // the reference skips the tap: such a chunk runs the reference routine.
         return reference::conv2d_channels(p, x0, x1, w, b, residual, cos, out);
     }
-    let row_len = g.s * g.half;
+    let row_len = g.l.row_len;
     let channel = kh * row_len;
     // Input row `iy` is staged in slot `iy % kh` of its channel, so the rows
     // shared with the previous output row stay staged when every channel fits
@@ -269,7 +209,7 @@ fn chunk(
     for oy in 0..out_h {
         for k in 0..blocks * co_blk {
             let bias = if k < n { b[cos.start + k].to_f32() } else { 0.0 };
-            acc[k * g.cols..(k + 1) * g.cols].fill(bias);
+            acc[k * g.l.cols..(k + 1) * g.l.cols].fill(bias);
         }
         // Rows of this output row inside the image (the reference skips the others).
         let top = oy * p.sh as usize;
@@ -295,19 +235,11 @@ fn chunk(
                 }
             }
             let k = Reduction { ci0, gn, ky: ky0..ky1, rows, kh, kw };
-            for c0 in (0..g.cols).step_by(g.block.px()) {
-                // A last block narrower than the shape runs 8 columns at a time.
-                let narrow = c0 + g.block.px() > g.cols;
+            for c0 in (0..g.l.cols).step_by(g.shape.px()) {
                 for blk in 0..blocks {
-                    let wb = &wbuf[blk * co_blk * g.taps..(blk + 1) * co_blk * g.taps];
-                    let accb = &mut acc[blk * co_blk * g.cols..(blk + 1) * co_blk * g.cols];
-                    if narrow {
-                        for c in (c0..g.cols).step_by(8) {
-                            block(g, &k, true, &stage[..], wb, accb, c);
-                        }
-                    } else {
-                        block(g, &k, false, &stage[..], wb, accb, c0);
-                    }
+                    let wb = &wbuf[blk * co_blk * g.l.taps..(blk + 1) * co_blk * g.l.taps];
+                    let accb = &mut acc[blk * co_blk * g.l.cols..(blk + 1) * co_blk * g.l.cols];
+                    add_block(g.shape, &g.l, &k, &stage[..], wb, accb, c0);
                 }
             }
             ci0 += gn;
@@ -317,7 +249,7 @@ fn chunk(
             let co = cos.start + k;
             let res = residual.map(|r| &r[(co * out_h + oy) * out_w..(co * out_h + oy + 1) * out_w]);
             let row = &mut out[(k * out_h + oy) * out_w..(k * out_h + oy + 1) * out_w];
-            epilogue(p.act, &acc[k * g.cols..k * g.cols + out_w], res, row);
+            epilogue(p.act, &acc[k * g.l.cols..k * g.l.cols + out_w], res, row);
             // Padded taps added `w · (+0)`: the sums differ from the reference's
             // at most in the sign of a zero, which only an identity or ELU
             // output keeps. Those zero outputs are recomputed exactly.
@@ -345,45 +277,6 @@ fn any_zero(c: &[f16]) -> bool {
     }
 }
 
-/// [`block_taps`] at the layer's shape, or 8 columns wide (`narrow`), with
-/// the kernel width as a constant where it is 3.
-fn block(g: &Geometry, k: &Reduction, narrow: bool, stage: &[f32], wb: &[f32], accb: &mut [f32], c0: usize) {
-    // SAFETY: this module is compiled only where avx2, fma and f16c are
-    // enabled for the whole build (`cfg(target_feature)` in `kernels`).
-    unsafe {
-        match (g.block, narrow, k.kw == 3) {
-            (Block::C6x2, false, true) => block_taps::<6, 2, 3>(g, k, stage, wb, accb, c0),
-            (Block::C4x2, false, true) => block_taps::<4, 2, 3>(g, k, stage, wb, accb, c0),
-            (Block::C2x4, false, true) => block_taps::<2, 4, 3>(g, k, stage, wb, accb, c0),
-            (Block::C1x8, false, true) => block_taps::<1, 8, 3>(g, k, stage, wb, accb, c0),
-            (Block::C6x2, false, false) => block_taps::<6, 2, 0>(g, k, stage, wb, accb, c0),
-            (Block::C4x2, false, false) => block_taps::<4, 2, 0>(g, k, stage, wb, accb, c0),
-            (Block::C2x4, false, false) => block_taps::<2, 4, 0>(g, k, stage, wb, accb, c0),
-            (Block::C1x8, false, false) => block_taps::<1, 8, 0>(g, k, stage, wb, accb, c0),
-            (Block::C6x2, true, true) => block_taps::<6, 1, 3>(g, k, stage, wb, accb, c0),
-            (Block::C4x2, true, true) => block_taps::<4, 1, 3>(g, k, stage, wb, accb, c0),
-            (Block::C2x4, true, true) => block_taps::<2, 1, 3>(g, k, stage, wb, accb, c0),
-            (Block::C1x8, true, true) => block_taps::<1, 1, 3>(g, k, stage, wb, accb, c0),
-            (Block::C6x2, true, false) => block_taps::<6, 1, 0>(g, k, stage, wb, accb, c0),
-            (Block::C4x2, true, false) => block_taps::<4, 1, 0>(g, k, stage, wb, accb, c0),
-            (Block::C2x4, true, false) => block_taps::<2, 1, 0>(g, k, stage, wb, accb, c0),
-            (Block::C1x8, true, false) => block_taps::<1, 1, 0>(g, k, stage, wb, accb, c0),
-        }
-    }
-}
-
-/// The part of the reduction one pass of [`block_taps`] adds: staged
-/// channels `ci0 .. ci0 + gn` (stage slots `0 .. gn`), kernel rows `ky`,
-/// kernel row `ky` staged at `rows[ky]` (< `kh · row_len`) in its channel's slot.
-struct Reduction {
-    ci0: usize,
-    gn: usize,
-    ky: Range<usize>,
-    rows: [usize; MAX_K],
-    kh: usize,
-    kw: usize,
-}
-
 /// `dst[i] = src[i]` as f32, eight at a time with `vcvtph2ps`; returns
 /// whether every value is finite.
 #[target_feature(enable = "avx2,fma,f16c")]
@@ -406,68 +299,6 @@ fn convert(src: &[f16], dst: &mut [f32]) -> bool {
         finite &= d.is_finite();
     }
     finite
-}
-
-/// One register block: `CO` channels × `8·V` columns from `c0`, the staged
-/// channels' taps added to the partial sums in `accb` (`CO × cols`).
-#[target_feature(enable = "avx2,fma,f16c")]
-#[inline]
-fn block_taps<const CO: usize, const V: usize, const KW: usize>(
-    g: &Geometry,
-    k: &Reduction,
-    stage: &[f32],
-    wb: &[f32],
-    accb: &mut [f32],
-    c0: usize,
-) {
-    // `KW` > 0: the kernel width known at compile time (the kx loop unrolls).
-    let kw = if KW > 0 { KW } else { k.kw };
-    let row_len = g.s * g.half;
-    let channel = k.kh * row_len;
-    let ktaps = k.kh * kw;
-    assert!(kw == k.kw && kw <= MAX_K && k.ky.end <= k.kh.min(MAX_K) && k.gn * channel <= stage.len());
-    assert!(k.ky.clone().all(|ky| k.rows[ky] + row_len <= channel));
-    assert!((CO - 1) * g.taps + (k.ci0 + k.gn) * ktaps <= wb.len());
-    assert!(c0 + 8 * V <= g.cols && accb.len() >= CO * g.cols);
-    let mut a = [[_mm256_set1_ps(0.0); V]; CO];
-    for (j, aj) in a.iter_mut().enumerate() {
-        for (v, av) in aj.iter_mut().enumerate() {
-            // SAFETY: `j·cols + c0 + 8v + 8 ≤ CO·cols ≤ accb.len()` (asserted).
-            *av = unsafe { _mm256_loadu_ps(accb.as_ptr().add(j * g.cols + c0 + 8 * v)) };
-        }
-    }
-    for c in 0..k.gn {
-        // SAFETY: `c < gn`, so `c·channel + c0 < gn·channel ≤ stage.len()` (asserted).
-        let xs = unsafe { stage.as_ptr().add(c * channel + c0) };
-        // SAFETY: `(ci0 + c)·ktaps < (ci0 + gn)·ktaps ≤ wb.len()` (asserted).
-        let wc = unsafe { wb.as_ptr().add((k.ci0 + c) * ktaps) };
-        for ky in k.ky.clone() {
-            // SAFETY: `rows[ky] + row_len ≤ channel` (asserted): the row lies inside slot `c`.
-            let row = unsafe { xs.add(k.rows[ky]) };
-            for kx in 0..kw {
-                let mut x = [_mm256_set1_ps(0.0); V];
-                for (v, xv) in x.iter_mut().enumerate() {
-                    // SAFETY: staged values `c0 + offs[kx] + 8v .. + 8` lie inside row `ky`:
-                    // offs[kx] + c0 + 8V ≤ (s − 1)·half + (kw − 1)/s + cols ≤ s·half = row_len.
-                    *xv = unsafe { _mm256_loadu_ps(row.add(g.offs[kx] + 8 * v)) };
-                }
-                let t = ky * kw + kx;
-                for (j, aj) in a.iter_mut().enumerate() {
-                    // SAFETY: `j·taps + (ci0 + c)·ktaps + t < (CO − 1)·taps + (ci0 + gn)·ktaps ≤ wb.len()`.
-                    let wv = unsafe { _mm256_broadcast_ss(&*wc.add(j * g.taps + t)) };
-                    for (av, xv) in aj.iter_mut().zip(&x) {
-                        *av = _mm256_fmadd_ps(wv, *xv, *av);
-                    }
-                }
-            }
-        }
-    }
-    for (j, aj) in a.iter().enumerate() {
-        for (v, av) in aj.iter().enumerate() {
-            // SAFETY: as for the loads.
-            unsafe { _mm256_storeu_ps(accb.as_mut_ptr().add(j * g.cols + c0 + 8 * v), *av) };
-        }
-    }
 }
 
 /// One output row: `f16(act(acc + residual))`, the reference's operations.

@@ -21,20 +21,20 @@ use half::f16;
 
 use super::{sigmoid, Activation};
 
-// libm's expf constants, by their bits.
+// libm's expf constants, by their bits (libm's decimal literal beside).
 const EXP_LN2_HI: f32 = f32::from_bits(0x3f31_7200);
 const EXP_LN2_LO: f32 = f32::from_bits(0x35bf_be8e);
 const INV_LN2: f32 = f32::from_bits(0x3fb8_aa3b);
-const P1: f32 = 1.666_662_544e-1;
-const P2: f32 = -2.766_733_290_6e-3;
+const P1: f32 = f32::from_bits(0x3e2a_aa8f); // 1.666662544e-1
+const P2: f32 = f32::from_bits(0xbb35_5215); // -2.7667332906e-3
 
 // libm's log1pf constants.
 const LOG_LN2_HI: f32 = f32::from_bits(0x3f31_7180);
 const LOG_LN2_LO: f32 = f32::from_bits(0x3717_f7d1);
-const LG1: f32 = 0.666_666_626_93;
-const LG2: f32 = 0.400_009_721_52;
-const LG3: f32 = 0.284_987_866_88;
-const LG4: f32 = 0.242_790_788_41;
+const LG1: f32 = f32::from_bits(0x3f2a_aaaa); // 0.66666662693
+const LG2: f32 = f32::from_bits(0x3ecc_ce13); // 0.40000972152
+const LG3: f32 = f32::from_bits(0x3e91_e9ee); // 0.28498786688
+const LG4: f32 = f32::from_bits(0x3e78_9e26); // 0.24279078841
 
 /// `1 / (1 + e^−x)` of every value in place, with [`super::sigmoid`]'s bits.
 pub fn sigmoid_in_place(x: &mut [f32]) {

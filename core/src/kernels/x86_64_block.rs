@@ -1,0 +1,353 @@
+//! The convolution's register blocks ([`super::x86_64`]): `CO` output
+//! channels × `V` vectors of columns, accumulated in registers over the
+//! staged taps, one fused multiply-add per tap and element.
+//!
+//! One generic kernel, [`block_taps`], runs on 8-lane `ymm` ([`Ymm`]) or, in
+//! builds with AVX-512F (`RUSTFLAGS="-C target-feature=+avx512f"`), 16-lane
+//! `zmm` vectors ([`Zmm`]). The lane width changes which columns share a
+//! register, never the order of any element's additions, so both builds give
+//! the reference's bits. The block shapes a build chooses from are
+//! [`Shape`]'s variants: in `ymm`, 16 registers hold at most 12 accumulators
+//! besides one tap's inputs and a weight; in `zmm`, 32 hold 24.
+
+#![allow(unsafe_code)]
+
+use core::arch::x86_64::{__m256, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_set1_ps, _mm256_storeu_ps};
+#[cfg(target_feature = "avx512f")]
+use core::arch::x86_64::{__m512, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_set1_ps, _mm512_storeu_ps};
+use core::ops::Range;
+
+/// Widest and tallest kernel (the per-tap column and per-row tables).
+pub(super) const MAX_K: usize = 11;
+
+/// Where a layer's staged rows, weights and partial sums lie.
+#[derive(Clone, Copy)]
+pub(super) struct Layout {
+    /// Output columns rounded up to 8 (the partial sums' row length).
+    pub cols: usize,
+    /// Staged values of one input row (`s` phases of `cols + kw` values).
+    pub row_len: usize,
+    /// `cin · kh · kw`: one output channel's weights.
+    pub taps: usize,
+    /// Per tap column `kx`: where column 0 reads it in a staged row, phase
+    /// `kx % s` then index `kx / s` (precomputed: no division per tap).
+    pub offs: [usize; MAX_K],
+}
+
+/// The part of the reduction one pass of [`block_taps`] adds: staged
+/// channels `ci0 .. ci0 + gn` (stage slots `0 .. gn`), kernel rows `ky`,
+/// kernel row `ky` staged at `rows[ky]` (< `kh · row_len`) in its channel's slot.
+pub(super) struct Reduction {
+    pub ci0: usize,
+    pub gn: usize,
+    pub ky: Range<usize>,
+    pub rows: [usize; MAX_K],
+    pub kh: usize,
+    pub kw: usize,
+}
+
+/// A vector register of f32 lanes.
+pub(super) trait Lanes {
+    /// The register type.
+    type V: Copy;
+    /// Lanes per register.
+    const N: usize;
+    /// All lanes zero.
+    fn zero() -> Self::V;
+    /// `w` in every lane.
+    fn splat(w: f32) -> Self::V;
+    /// `w · x + a` rounded once per lane.
+    fn fma(w: Self::V, x: Self::V, a: Self::V) -> Self::V;
+    /// # Safety
+    /// `p .. p + N` must be readable.
+    unsafe fn load(p: *const f32) -> Self::V;
+    /// # Safety
+    /// `p .. p + N` must be writable.
+    unsafe fn store(p: *mut f32, v: Self::V);
+}
+
+/// 8 lanes in a `ymm` register (AVX + FMA).
+pub(super) struct Ymm;
+
+impl Lanes for Ymm {
+    type V = __m256;
+    const N: usize = 8;
+    #[inline(always)]
+    fn zero() -> __m256 {
+        Self::splat(0.0)
+    }
+    #[inline(always)]
+    fn splat(w: f32) -> __m256 {
+        // SAFETY: this module is compiled only where avx2, fma and f16c are
+        // enabled for the whole build (`cfg(target_feature)` in `kernels`).
+        unsafe { _mm256_set1_ps(w) }
+    }
+    #[inline(always)]
+    fn fma(w: __m256, x: __m256, a: __m256) -> __m256 {
+        // SAFETY: as for `splat`.
+        unsafe { _mm256_fmadd_ps(w, x, a) }
+    }
+    #[inline(always)]
+    unsafe fn load(p: *const f32) -> __m256 {
+        // SAFETY: the caller keeps `p .. p + 8` readable.
+        unsafe { _mm256_loadu_ps(p) }
+    }
+    #[inline(always)]
+    unsafe fn store(p: *mut f32, v: __m256) {
+        // SAFETY: the caller keeps `p .. p + 8` writable.
+        unsafe { _mm256_storeu_ps(p, v) }
+    }
+}
+
+/// 16 lanes in a `zmm` register (AVX-512F).
+#[cfg(target_feature = "avx512f")]
+pub(super) struct Zmm;
+
+#[cfg(target_feature = "avx512f")]
+impl Lanes for Zmm {
+    type V = __m512;
+    const N: usize = 16;
+    #[inline(always)]
+    fn zero() -> __m512 {
+        Self::splat(0.0)
+    }
+    #[inline(always)]
+    fn splat(w: f32) -> __m512 {
+        // SAFETY: compiled only where avx512f is enabled for the whole build.
+        unsafe { _mm512_set1_ps(w) }
+    }
+    #[inline(always)]
+    fn fma(w: __m512, x: __m512, a: __m512) -> __m512 {
+        // SAFETY: as for `splat`.
+        unsafe { _mm512_fmadd_ps(w, x, a) }
+    }
+    #[inline(always)]
+    unsafe fn load(p: *const f32) -> __m512 {
+        // SAFETY: the caller keeps `p .. p + 16` readable.
+        unsafe { _mm512_loadu_ps(p) }
+    }
+    #[inline(always)]
+    unsafe fn store(p: *mut f32, v: __m512) {
+        // SAFETY: the caller keeps `p .. p + 16` writable.
+        unsafe { _mm512_storeu_ps(p, v) }
+    }
+}
+
+/// Register-block shapes of an AVX2 build: channels × columns.
+#[cfg(not(target_feature = "avx512f"))]
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+pub(super) enum Shape {
+    /// 6 × 16: 12 accumulators, 8 loads per 12 FMAs.
+    C6x16,
+    /// 4 × 16: 8 accumulators.
+    C4x16,
+    /// 2 × 32: 8 accumulators, for two-channel remainders.
+    C2x32,
+    /// 1 × 64: 8 accumulators (one-channel heads, the DE modules' spatial attention).
+    C1x64,
+}
+
+#[cfg(not(target_feature = "avx512f"))]
+impl Shape {
+    /// Candidates with their throughput relative to [`Shape::C6x16`]
+    /// (4 × 16 measured equal within this machine's noise; the others estimated).
+    pub const ALL: [(Shape, usize); 4] = [(Shape::C6x16, 100), (Shape::C4x16, 100), (Shape::C2x32, 85), (Shape::C1x64, 80)];
+
+    /// Output channels per block.
+    pub fn co(self) -> usize {
+        match self {
+            Shape::C6x16 => 6,
+            Shape::C4x16 => 4,
+            Shape::C2x32 => 2,
+            Shape::C1x64 => 1,
+        }
+    }
+
+    /// Output columns per block.
+    pub fn px(self) -> usize {
+        match self {
+            Shape::C6x16 | Shape::C4x16 => 16,
+            Shape::C2x32 => 32,
+            Shape::C1x64 => 64,
+        }
+    }
+}
+
+/// Register-block shapes of an AVX-512 build: channels × columns.
+#[cfg(target_feature = "avx512f")]
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+pub(super) enum Shape {
+    /// 6 × 64: 24 accumulators, 10 loads per 24 FMAs.
+    C6x64,
+    /// 8 × 32: 16 accumulators, for rows of 32–63 columns.
+    C8x32,
+    /// 4 × 64: 16 accumulators, for 4-, 8- and 16-channel layers.
+    C4x64,
+    /// 1 × 128: 8 accumulators (one-channel heads, the DE modules' spatial attention).
+    C1x128,
+}
+
+#[cfg(target_feature = "avx512f")]
+impl Shape {
+    /// Candidates with their throughput relative to [`Shape::C6x64`] (estimated).
+    pub const ALL: [(Shape, usize); 4] = [(Shape::C6x64, 100), (Shape::C8x32, 100), (Shape::C4x64, 95), (Shape::C1x128, 85)];
+
+    /// Output channels per block.
+    pub fn co(self) -> usize {
+        match self {
+            Shape::C6x64 => 6,
+            Shape::C8x32 => 8,
+            Shape::C4x64 => 4,
+            Shape::C1x128 => 1,
+        }
+    }
+
+    /// Output columns per block.
+    pub fn px(self) -> usize {
+        match self {
+            Shape::C6x64 | Shape::C4x64 => 64,
+            Shape::C8x32 => 32,
+            Shape::C1x128 => 128,
+        }
+    }
+}
+
+impl Shape {
+    /// The shape with the least padded work per throughput for `n` channels
+    /// of `cols` (8-aligned) columns. Columns past the last whole block run
+    /// in narrower blocks of the same channels, counted at 3/4 speed.
+    pub fn best(n: usize, cols: usize) -> Shape {
+        let cost = |(s, speed): (Shape, usize)| {
+            let (whole, rest) = (cols / s.px() * s.px(), cols % s.px());
+            n.div_ceil(s.co()) * s.co() * (whole * 4 + rest * 5) * 100 / speed
+        };
+        let mut best = Shape::ALL[0];
+        for s in Shape::ALL {
+            if cost(s) < cost(best) {
+                best = s;
+            }
+        }
+        best.0
+    }
+}
+
+/// Adds a block of `shape`'s channels at columns `c0 .. c0 + shape.px()`
+/// (fewer at the row's end: 8 columns at a time) to `accb`.
+#[cfg(not(target_feature = "avx512f"))]
+pub(super) fn add_block(shape: Shape, l: &Layout, k: &Reduction, stage: &[f32], wb: &[f32], accb: &mut [f32], c0: usize) {
+    macro_rules! run {
+        ($co:literal, $v:literal) => {
+            if c0 + shape.px() <= l.cols {
+                taps::<Ymm, $co, $v>(l, k, stage, wb, accb, c0);
+            } else {
+                for c in (c0..l.cols).step_by(8) {
+                    taps::<Ymm, $co, 1>(l, k, stage, wb, accb, c);
+                }
+            }
+        };
+    }
+    match shape {
+        Shape::C6x16 => run!(6, 2),
+        Shape::C4x16 => run!(4, 2),
+        Shape::C2x32 => run!(2, 4),
+        Shape::C1x64 => run!(1, 8),
+    }
+}
+
+/// Adds a block of `shape`'s channels at columns `c0 .. c0 + shape.px()`
+/// (fewer at the row's end: 16 columns at a time, then 8) to `accb`.
+#[cfg(target_feature = "avx512f")]
+pub(super) fn add_block(shape: Shape, l: &Layout, k: &Reduction, stage: &[f32], wb: &[f32], accb: &mut [f32], c0: usize) {
+    macro_rules! run {
+        ($co:literal, $v:literal) => {
+            if c0 + shape.px() <= l.cols {
+                taps::<Zmm, $co, $v>(l, k, stage, wb, accb, c0);
+            } else {
+                let mut c = c0;
+                while c + 16 <= l.cols {
+                    taps::<Zmm, $co, 1>(l, k, stage, wb, accb, c);
+                    c += 16;
+                }
+                if c < l.cols {
+                    taps::<Ymm, $co, 1>(l, k, stage, wb, accb, c);
+                }
+            }
+        };
+    }
+    match shape {
+        Shape::C6x64 => run!(6, 4),
+        Shape::C8x32 => run!(8, 2),
+        Shape::C4x64 => run!(4, 4),
+        Shape::C1x128 => run!(1, 8),
+    }
+}
+
+/// [`block_taps`] with the kernel width as a constant where it is 3.
+#[inline(always)]
+fn taps<L: Lanes, const CO: usize, const V: usize>(l: &Layout, k: &Reduction, stage: &[f32], wb: &[f32], accb: &mut [f32], c0: usize) {
+    if k.kw == 3 {
+        block_taps::<L, CO, V, 3>(l, k, stage, wb, accb, c0)
+    } else {
+        block_taps::<L, CO, V, 0>(l, k, stage, wb, accb, c0)
+    }
+}
+
+/// One register block: `CO` channels × `V·L::N` columns from `c0`, the
+/// staged channels' taps added to the partial sums in `accb` (`CO × cols`).
+/// `KW` > 0: the kernel width known at compile time (the kx loop unrolls).
+#[inline]
+fn block_taps<L: Lanes, const CO: usize, const V: usize, const KW: usize>(
+    l: &Layout,
+    k: &Reduction,
+    stage: &[f32],
+    wb: &[f32],
+    accb: &mut [f32],
+    c0: usize,
+) {
+    let kw = if KW > 0 { KW } else { k.kw };
+    let channel = k.kh * l.row_len;
+    let ktaps = k.kh * kw;
+    assert!(kw == k.kw && kw <= MAX_K && k.ky.end <= k.kh.min(MAX_K) && k.gn * channel <= stage.len());
+    assert!(k.ky.clone().all(|ky| k.rows[ky] + l.row_len <= channel));
+    assert!((CO - 1) * l.taps + (k.ci0 + k.gn) * ktaps <= wb.len());
+    assert!(c0 + L::N * V <= l.cols && accb.len() >= CO * l.cols);
+    let mut a = [[L::zero(); V]; CO];
+    for (j, aj) in a.iter_mut().enumerate() {
+        for (v, av) in aj.iter_mut().enumerate() {
+            // SAFETY: `j·cols + c0 + N·v + N ≤ CO·cols ≤ accb.len()` (asserted).
+            *av = unsafe { L::load(accb.as_ptr().add(j * l.cols + c0 + L::N * v)) };
+        }
+    }
+    for c in 0..k.gn {
+        // SAFETY: `c < gn`, so `c·channel + c0 < gn·channel ≤ stage.len()` (asserted).
+        let xs = unsafe { stage.as_ptr().add(c * channel + c0) };
+        // SAFETY: `(ci0 + c)·ktaps < (ci0 + gn)·ktaps ≤ wb.len()` (asserted).
+        let wc = unsafe { wb.as_ptr().add((k.ci0 + c) * ktaps) };
+        for ky in k.ky.clone() {
+            // SAFETY: `rows[ky] + row_len ≤ channel` (asserted): the row lies inside slot `c`.
+            let row = unsafe { xs.add(k.rows[ky]) };
+            for kx in 0..kw {
+                let mut x = [L::zero(); V];
+                for (v, xv) in x.iter_mut().enumerate() {
+                    // SAFETY: staged values `c0 + offs[kx] + N·v .. + N` lie inside row `ky`:
+                    // offs[kx] + c0 + N·V ≤ (s − 1)·half + (kw − 1)/s + cols ≤ s·half = row_len.
+                    *xv = unsafe { L::load(row.add(l.offs[kx] + L::N * v)) };
+                }
+                let t = ky * kw + kx;
+                for (j, aj) in a.iter_mut().enumerate() {
+                    // SAFETY: `j·taps + (ci0 + c)·ktaps + t < (CO − 1)·taps + (ci0 + gn)·ktaps ≤ wb.len()`.
+                    let wv = L::splat(unsafe { *wc.add(j * l.taps + t) });
+                    for (av, xv) in aj.iter_mut().zip(&x) {
+                        *av = L::fma(wv, *xv, *av);
+                    }
+                }
+            }
+        }
+    }
+    for (j, aj) in a.iter().enumerate() {
+        for (v, av) in aj.iter().enumerate() {
+            // SAFETY: as for the loads.
+            unsafe { L::store(accb.as_mut_ptr().add(j * l.cols + c0 + L::N * v), *av) };
+        }
+    }
+}
