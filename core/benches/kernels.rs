@@ -92,35 +92,42 @@ fn pool_upsample(c: &mut Criterion) {
     g.finish();
 }
 
-/// ELU on one full-resolution 16-channel layer's outputs (16 × 416 × 128
-/// values, half of them negative): the scalar activation against the vector
-/// one the optimized convolution's epilogue uses.
+/// ELU, sigmoid and softplus on one full-resolution 16-channel layer's
+/// outputs (16 × 416 × 128 values, half of them negative): the scalar
+/// activation against the vector one the optimized kernels use.
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
-fn elu(c: &mut Criterion) {
-    let mut g = c.benchmark_group("elu");
+fn activations(c: &mut Criterion) {
+    let mut g = c.benchmark_group("activation");
     g.sample_size(20).warm_up_time(Duration::from_millis(300)).measurement_time(Duration::from_secs(1));
     let x: Vec<f32> = random(16 * 416 * 128, 2.0, 7).iter().map(|v| v.to_f32()).collect();
     let mut y = x.clone();
     g.throughput(Throughput::Elements(x.len() as u64));
-    g.bench_function("scalar_852k", |bch| {
-        bch.iter(|| {
-            for (o, &v) in y.iter_mut().zip(black_box(&x)) {
-                *o = Activation::Elu(1.0).apply(v);
-            }
-        })
-    });
-    g.bench_function("vector_852k", |bch| {
-        bch.iter(|| {
-            y.copy_from_slice(black_box(&x));
-            kernels::x86_64_elu::elu_in_place(1.0, &mut y);
-        })
-    });
+    let acts =
+        [("elu", Activation::Elu(1.0)), ("sigmoid", Activation::Sigmoid), ("softplus", Activation::Softplus { scale: 1.0, offset: 0.0 })];
+    for (name, act) in acts {
+        g.bench_function(format!("{name}/scalar_852k"), |bch| {
+            bch.iter(|| {
+                for (o, &v) in y.iter_mut().zip(black_box(&x)) {
+                    *o = act.apply(v);
+                }
+            })
+        });
+        g.bench_function(format!("{name}/vector_852k"), |bch| {
+            bch.iter(|| {
+                y.copy_from_slice(black_box(&x));
+                match act {
+                    Activation::Elu(alpha) => kernels::x86_64_elu::elu_in_place(alpha, &mut y),
+                    _ => kernels::x86_64_exp::activate_in_place(act, &mut y),
+                }
+            })
+        });
+    }
     g.finish();
 }
 
-/// No vector ELU in this build.
+/// No vector activations in this build.
 #[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]
-fn elu(_: &mut Criterion) {}
+fn activations(_: &mut Criterion) {}
 
-criterion_group!(benches, conv2d, pool_upsample, elu);
+criterion_group!(benches, conv2d, pool_upsample, activations);
 criterion_main!(benches);
