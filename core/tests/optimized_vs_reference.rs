@@ -83,6 +83,42 @@ fn conv2d_optimized_is_bit_identical_on_blocking_edge_cases() {
     }
 }
 
+/// Channel-lane blocks (16, 32, 48 or 64 output channels, rows of up to 128
+/// columns): random kernels, strides, widths from 1 to 130 (129 and 130 use
+/// column blocks), two inputs, residuals and every activation; then weight
+/// chunks of one 16-channel block (256 input channels, 3×3) and input
+/// channels staged in several groups.
+#[test]
+fn conv2d_channel_lanes_are_bit_identical() {
+    let mut rng = SplitMix64(77);
+    let acts =
+        [Activation::None, Activation::Relu, Activation::Elu(1.0), Activation::Sigmoid, Activation::Softplus { scale: 1.0, offset: 0.01 }];
+    let mut shapes = Vec::new();
+    for case in 0..60u64 {
+        let r = |rng: &mut SplitMix64, lo: u64, hi: u64| lo + rng.next_u64() % (hi - lo + 1);
+        let k = [1u8, 3, 5, 7][case as usize % 4];
+        let s = 1 + (case / 4 % 2) as u8;
+        let cin = [r(&mut rng, 1, 40) as u16, if case % 3 == 0 { r(&mut rng, 1, 24) as u16 } else { 0 }];
+        let cout = [16u16, 32, 48, 64][case as usize % 4];
+        let w = [1u16, 2, 3, 13, 26, 52, 127, 128, 129, 130][case as usize % 10] * s as u16;
+        shapes.push((Conv2d::same(cin, cout, r(&mut rng, 1, 9) as u16, w, k, s, acts[case as usize % acts.len()]), case % 2 == 1));
+    }
+    shapes.push((Conv2d::same([256, 0], 48, 4, 13, 3, 1, Activation::Relu), true));
+    shapes.push((Conv2d::same([128, 72], 16, 3, 128, 3, 1, Activation::Elu(1.0)), false));
+    for (p, with_res) in shapes {
+        let x0 = rand_vec(&mut rng, p.in_len(0), 2.0);
+        let x1 = rand_vec(&mut rng, p.in_len(1), 2.0);
+        let wt = rand_vec(&mut rng, p.weight_len(), 0.3);
+        let b = rand_vec(&mut rng, p.cout as usize, 0.5);
+        let res = with_res.then(|| rand_vec(&mut rng, p.out_len(), 1.0));
+        let mut y_ref = vec![f16::ZERO; p.out_len()];
+        let mut y_opt = vec![f16::ONE; p.out_len()];
+        kernels::conv2d(&p, &x0, &x1, &wt, &b, res.as_deref(), &mut y_ref).unwrap();
+        kernels::conv2d_optimized(&p, &x0, &x1, &wt, &b, res.as_deref(), &mut y_opt).unwrap();
+        assert!(bits(&y_ref) == bits(&y_opt), "{p:?}");
+    }
+}
+
 /// The cases where a padded tap could change a result: a `−0` sum (bias −0,
 /// inputs −0, positive weights, so every product is −0) in identity and ELU
 /// layers, with and without a −0 residual; and non-finite weights, whose
@@ -90,12 +126,12 @@ fn conv2d_optimized_is_bit_identical_on_blocking_edge_cases() {
 #[test]
 fn conv2d_optimized_matches_signed_zeros_and_non_finite_weights() {
     let nz = f16::from_f32(-0.0);
-    for act in [Activation::None, Activation::Elu(1.0), Activation::Relu] {
+    for (act, cout) in [Activation::None, Activation::Elu(1.0), Activation::Relu].into_iter().flat_map(|a| [(a, 5u16), (a, 16)]) {
         for k in [3u8, 5] {
-            let p = Conv2d::same([3, 0], 5, 6, 37, k, 1 + (k == 5) as u8, act);
+            let p = Conv2d::same([3, 0], cout, 6, 37, k, 1 + (k == 5) as u8, act);
             let x = vec![nz; p.in_len(0)];
             let wt = vec![f16::from_f32(0.25); p.weight_len()];
-            let b = vec![nz; 5];
+            let b = vec![nz; cout as usize];
             for res in [None, Some(vec![nz; p.out_len()])] {
                 let mut y_ref = vec![f16::ZERO; p.out_len()];
                 let mut y_opt = vec![f16::ONE; p.out_len()];
@@ -109,17 +145,21 @@ fn conv2d_optimized_matches_signed_zeros_and_non_finite_weights() {
         }
     }
     let mut rng = SplitMix64(5);
-    let p = Conv2d::same([4, 0], 6, 5, 40, 3, 1, Activation::None);
-    let x = rand_vec(&mut rng, p.in_len(0), 1.0);
-    let b = rand_vec(&mut rng, 6, 0.5);
-    for bad in [f16::INFINITY, f16::NAN] {
-        let mut wt = rand_vec(&mut rng, p.weight_len(), 0.5);
-        wt[7] = bad;
-        let mut y_ref = vec![f16::ZERO; p.out_len()];
-        let mut y_opt = vec![f16::ONE; p.out_len()];
-        kernels::conv2d(&p, &x, &[], &wt, &b, None, &mut y_ref).unwrap();
-        kernels::conv2d_optimized(&p, &x, &[], &wt, &b, None, &mut y_opt).unwrap();
-        assert!(bits(&y_ref) == bits(&y_opt), "weight {bad}");
+    // Column blocks (6 channels) and channel lanes (16; 4·9 = 36 taps: the
+    // bad weight in the 8×8-transposed part, then in the scalar tail).
+    for (cout, at) in [(6u16, 7usize), (16, 7), (16, 3 * 36 + 35)] {
+        let p = Conv2d::same([4, 0], cout, 5, 40, 3, 1, Activation::None);
+        let x = rand_vec(&mut rng, p.in_len(0), 1.0);
+        let b = rand_vec(&mut rng, cout as usize, 0.5);
+        for bad in [f16::INFINITY, f16::NAN] {
+            let mut wt = rand_vec(&mut rng, p.weight_len(), 0.5);
+            wt[at] = bad;
+            let mut y_ref = vec![f16::ZERO; p.out_len()];
+            let mut y_opt = vec![f16::ONE; p.out_len()];
+            kernels::conv2d(&p, &x, &[], &wt, &b, None, &mut y_ref).unwrap();
+            kernels::conv2d_optimized(&p, &x, &[], &wt, &b, None, &mut y_opt).unwrap();
+            assert!(bits(&y_ref) == bits(&y_opt), "weight {bad} at {at}, {cout} channels");
+        }
     }
 }
 

@@ -2,8 +2,9 @@
 //! enables it), bit-identical to [`super::reference::conv2d`].
 //!
 //! An implicit GEMM with the reduction `(ci, ky, kx)` kept in registers:
-//! - a chunk of output channels has its weights converted to f32 once
-//!   (`wbuf[channel·taps + tap]`, eight at a time);
+//! - a chunk of output channels has its weights converted to f32 once per
+//!   call (`wbuf[channel·taps + tap]`, eight at a time, or tap-major for
+//!   channel lanes);
 //! - for each output row, the `kh` input rows of as many input channels as
 //!   the stage buffer holds (usually all) are staged as f32 with zeros in the
 //!   padding (at stride 2 split into even and odd columns, so that 8 output
@@ -11,11 +12,16 @@
 //!   `iy % kh` of its channel, so where all channels fit, only the rows not
 //!   staged for the previous output row are converted (one of three for a
 //!   3×3 stride-1 layer);
-//! - a register block ([`super::x86_64_block`]) of `CO` channels × `V`
-//!   vectors of columns loads its partial sums once, adds every staged
-//!   channel's taps with one fused multiply-add each, and stores them. The
-//!   block shape is chosen per layer for the least padded work; rows are
-//!   padded to 8 columns only, a last partial block running narrower.
+//! - a register block ([`super::x86_64_block`]) loads its partial sums once,
+//!   adds every staged channel's taps with one fused multiply-add each, and
+//!   stores them. Rows of up to 128 columns with 16 or more channels use
+//!   channel lanes: each vector holds 8 or 16 output channels of one pixel,
+//!   the weights are packed tap-major (`pack_lanes`) and input values are
+//!   broadcast, so no column is padded (a 26-column row used to be computed
+//!   as 32); the partial sums are kept pixel-major and turned back into
+//!   channel rows before the epilogue. Wider rows use column blocks of `CO`
+//!   channels × `V` vectors of columns, the shape chosen per layer for the
+//!   least padded work, rows padded to 8 columns.
 //!
 //! Every output element therefore accumulates `bias`, then `ci`, `ky`, `kx`
 //! ascending with one FMA per tap (`vfmadd` rounds once, like `libm::fmaf`),
@@ -32,7 +38,7 @@
 //! (the same IEEE operations). Layers whose one-channel buffers would exceed
 //! the stack caps below use the reference routine.
 //!
-//! The buffers live on the stack (304 KiB per call): this module is
+//! The buffers live on the stack (336 KiB per call): this module is
 //! built for x86-64 hosts only, where threads have megabytes of stack.
 
 #![allow(unsafe_code)]
@@ -40,15 +46,16 @@
 use core::arch::x86_64::{
     __m128i, __m256, __m256i, _mm256_add_ps, _mm256_and_si256, _mm256_andnot_ps, _mm256_castpd_ps, _mm256_castps_pd, _mm256_cmp_ps,
     _mm256_cmpeq_epi16, _mm256_cvtph_ps, _mm256_cvtps_ph, _mm256_loadu_ps, _mm256_loadu_si256, _mm256_max_ps, _mm256_movemask_epi8,
-    _mm256_movemask_ps, _mm256_or_ps, _mm256_permute4x64_pd, _mm256_set1_epi16, _mm256_set1_ps, _mm256_setzero_si256, _mm256_shuffle_ps,
-    _mm256_storeu_ps, _mm_cvtss_f32, _mm_fmadd_ss, _mm_loadu_si128, _mm_set_ss, _mm_storeu_si128, _CMP_NLT_UQ, _MM_FROUND_TO_NEAREST_INT,
+    _mm256_movemask_ps, _mm256_or_ps, _mm256_permute2f128_ps, _mm256_permute4x64_pd, _mm256_set1_epi16, _mm256_set1_ps,
+    _mm256_setzero_si256, _mm256_shuffle_ps, _mm256_storeu_ps, _mm256_unpackhi_ps, _mm256_unpacklo_ps, _mm_cvtss_f32, _mm_fmadd_ss,
+    _mm_loadu_si128, _mm_set_ss, _mm_storeu_si128, _CMP_NLT_UQ, _MM_FROUND_TO_NEAREST_INT,
 };
 use core::ops::Range;
 
 use half::f16;
 
 use super::reference::{self, check_conv, conv_point_with};
-use super::x86_64_block::{add_block, Layout, Reduction, Shape, MAX_K};
+use super::x86_64_block::{add_block, add_lanes, Layout, Reduction, Shape, LANE_BLOCK, MAX_K};
 use super::x86_64_elu::elu8;
 use super::x86_64_exp::activate8;
 use super::{Activation, Conv2d};
@@ -74,6 +81,8 @@ struct Geometry {
     half: usize,
     /// Input channels staged at once.
     group: usize,
+    /// Channel-lane blocks ([`add_lanes`]) instead of column blocks.
+    lanes: bool,
 }
 
 impl Geometry {
@@ -104,7 +113,15 @@ impl Geometry {
         }
         let group = (STAGE_CAP / channel.max(1)).min(p.cin_total());
         let l = Layout { cols, row_len: s * half, taps, offs };
-        fits.then_some(Geometry { shape, l, s, half, group })
+        // Channel lanes for rows of up to 128 columns, where padding the
+        // channels to 16 costs at most 15 % (wider rows with few channels keep
+        // column blocks: measured as fast or faster there).
+        let lanes = p.out_w <= 128
+            && n >= LANE_BLOCK
+            && n.next_multiple_of(LANE_BLOCK) * 100 <= n * 115
+            && taps * LANE_BLOCK <= W_CAP
+            && cols * LANE_BLOCK <= ACC_CAP;
+        fits.then_some(Geometry { shape, l, s, half, group, lanes })
     }
 }
 
@@ -134,10 +151,10 @@ pub(crate) fn conv2d_channels(
     let Some(g) = Geometry::new(p, cos.len()) else {
         return reference::conv2d_channels(p, x0, x1, w, b, residual, cos, y_part);
     };
-    let co_blk = g.shape.co();
+    let co_blk = if g.lanes { LANE_BLOCK } else { g.shape.co() };
     // Channels per chunk: as many as the weight and row buffers hold, in whole blocks.
     let fit = (W_CAP / (g.l.taps * co_blk)).min(ACC_CAP / (g.l.cols * co_blk)) * co_blk;
-    let mut bufs = Buffers { w: [0.0; W_CAP], acc: [0.0; ACC_CAP], stage: [0.0; STAGE_CAP] };
+    let mut bufs = Buffers { w: [0.0; W_CAP], acc: [0.0; ACC_CAP], acct: [0.0; ACC_CAP], stage: [0.0; STAGE_CAP] };
     let mut co = cos.start;
     while co < cos.end {
         let n = fit.min(cos.end - co);
@@ -155,6 +172,9 @@ struct Buffers {
     w: [f32; W_CAP],
     /// Partial sums of a chunk's output row (`acc[k·cols + c]`).
     acc: [f32; ACC_CAP],
+    /// The same, pixel-major in blocks of 16 channels, for channel lanes
+    /// (`acct[(blk·out_w + c)·16 + j]`).
+    acct: [f32; ACC_CAP],
     /// A group of input channels' staged rows.
     stage: [f32; STAGE_CAP],
 }
@@ -188,13 +208,19 @@ fn chunk(
     let cin = p.cin_total();
     let cin0 = p.cin[0] as usize;
     let n = cos.len();
-    let co_blk = g.shape.co();
+    let co_blk = if g.lanes { LANE_BLOCK } else { g.shape.co() };
     let blocks = n.div_ceil(co_blk);
-    let Buffers { w: wbuf, acc, stage } = bufs;
-    // Weights as f32, channel after channel (`wbuf[k·taps + t]`); a short last
-    // block's missing channels are zero (their lanes are never stored).
-    let finite = convert(&w[cos.start * g.l.taps..cos.end * g.l.taps], &mut wbuf[..n * g.l.taps]);
-    wbuf[n * g.l.taps..blocks * co_blk * g.l.taps].fill(0.0);
+    let Buffers { w: wbuf, acc, acct, stage } = bufs;
+    let src = &w[cos.start * g.l.taps..cos.end * g.l.taps];
+    let finite = if g.lanes {
+        // Tap-major in blocks of 16 channels (`wbuf[blk·16·taps + t·16 + j]`).
+        pack_lanes(src, g.l.taps, &mut wbuf[..blocks * LANE_BLOCK * g.l.taps])
+    } else {
+        // Channel after channel (`wbuf[k·taps + t]`); a short last block's
+        // missing channels are zero (their lanes are never stored).
+        wbuf[n * g.l.taps..blocks * co_blk * g.l.taps].fill(0.0);
+        convert(src, &mut wbuf[..n * g.l.taps])
+    };
     if !finite {
         // A padded tap adds `w · 0`, which is NaN for a non-finite weight where
         // the reference skips the tap: such a chunk runs the reference routine.
@@ -207,9 +233,21 @@ fn chunk(
     // the stage at once (`staged`: the input rows held; else nothing is kept).
     let mut staged = 0..0;
     for oy in 0..out_h {
-        for k in 0..blocks * co_blk {
-            let bias = if k < n { b[cos.start + k].to_f32() } else { 0.0 };
-            acc[k * g.l.cols..(k + 1) * g.l.cols].fill(bias);
+        if g.lanes {
+            for blk in 0..blocks {
+                let mut bias = [0f32; LANE_BLOCK];
+                for (j, v) in bias.iter_mut().enumerate().filter(|(j, _)| blk * LANE_BLOCK + j < n) {
+                    *v = b[cos.start + blk * LANE_BLOCK + j].to_f32();
+                }
+                for px in acct[blk * out_w * LANE_BLOCK..(blk + 1) * out_w * LANE_BLOCK].chunks_exact_mut(LANE_BLOCK) {
+                    px.copy_from_slice(&bias);
+                }
+            }
+        } else {
+            for k in 0..blocks * co_blk {
+                let bias = if k < n { b[cos.start + k].to_f32() } else { 0.0 };
+                acc[k * g.l.cols..(k + 1) * g.l.cols].fill(bias);
+            }
         }
         // Rows of this output row inside the image (the reference skips the others).
         let top = oy * p.sh as usize;
@@ -235,7 +273,12 @@ fn chunk(
                 }
             }
             let k = Reduction { ci0, gn, ky: ky0..ky1, rows, kh, kw };
-            for c0 in (0..g.l.cols).step_by(g.shape.px()) {
+            for blk in (0..blocks).filter(|_| g.lanes) {
+                let wp = &wbuf[blk * LANE_BLOCK * g.l.taps..(blk + 1) * LANE_BLOCK * g.l.taps];
+                let at = &mut acct[blk * out_w * LANE_BLOCK..(blk + 1) * out_w * LANE_BLOCK];
+                add_lanes(&g.l, &k, &stage[..], wp, at, out_w);
+            }
+            for c0 in (0..g.l.cols).step_by(g.shape.px()).filter(|_| !g.lanes) {
                 for blk in 0..blocks {
                     let wb = &wbuf[blk * co_blk * g.l.taps..(blk + 1) * co_blk * g.l.taps];
                     let accb = &mut acc[blk * co_blk * g.l.cols..(blk + 1) * co_blk * g.l.cols];
@@ -245,6 +288,16 @@ fn chunk(
             ci0 += gn;
         }
         staged = if single { iy0..iy1 } else { 0..0 };
+        if g.lanes {
+            // Back to channel rows for the epilogue.
+            for (k, row) in acc.chunks_exact_mut(g.l.cols).take(n).enumerate() {
+                let (blk, j) = (k / LANE_BLOCK, k % LANE_BLOCK);
+                let at = &acct[blk * out_w * LANE_BLOCK..(blk + 1) * out_w * LANE_BLOCK];
+                for (v, px) in row[..out_w].iter_mut().zip(at.chunks_exact(LANE_BLOCK)) {
+                    *v = px[j];
+                }
+            }
+        }
         for k in 0..n {
             let co = cos.start + k;
             let res = residual.map(|r| &r[(co * out_h + oy) * out_w..(co * out_h + oy + 1) * out_w]);
@@ -299,6 +352,78 @@ fn convert(src: &[f16], dst: &mut [f32]) -> bool {
         finite &= d.is_finite();
     }
     finite
+}
+
+/// `src` (channels of `taps` f16 weights each, channel after channel) as f32
+/// in blocks of 16 channels, tap-major: `dst[blk·16·taps + t·16 + j]` is
+/// channel `16·blk + j`'s tap `t` (zero past the last channel). Eight taps
+/// of eight channels at a time go through an 8×8 transpose. Returns whether
+/// every weight is finite.
+#[target_feature(enable = "avx2,fma,f16c")]
+fn pack_lanes(src: &[f16], taps: usize, dst: &mut [f32]) -> bool {
+    let n = src.len() / taps.max(1);
+    let inf = _mm256_set1_ps(f32::INFINITY);
+    let mut bad = _mm256_set1_ps(0.0);
+    let mut finite = true;
+    for (blk, out) in dst.chunks_exact_mut(LANE_BLOCK * taps).enumerate() {
+        for half in 0..2 {
+            let k0 = blk * LANE_BLOCK + 8 * half;
+            let mut t = 0;
+            while t + 8 <= taps {
+                let mut r = [_mm256_set1_ps(0.0); 8];
+                for (j, rj) in r.iter_mut().enumerate().filter(|(j, _)| k0 + j < n) {
+                    *rj = load8(src, (k0 + j) * taps + t);
+                    bad = _mm256_or_ps(bad, _mm256_cmp_ps::<_CMP_NLT_UQ>(_mm256_andnot_ps(_mm256_set1_ps(-0.0), *rj), inf));
+                }
+                for (i, col) in transpose8(r).iter().enumerate() {
+                    let at = (t + i) * LANE_BLOCK + 8 * half;
+                    // SAFETY: `out[at..at + 8]` is in bounds: `(t + i)·16 + 16 ≤ taps·16 = out.len()`.
+                    unsafe { _mm256_storeu_ps(out.as_mut_ptr().add(at), *col) };
+                }
+                t += 8;
+            }
+            for tt in t..taps {
+                for j in 0..8 {
+                    let v = if k0 + j < n { src[(k0 + j) * taps + tt].to_f32() } else { 0.0 };
+                    finite &= v.is_finite();
+                    out[tt * LANE_BLOCK + 8 * half + j] = v;
+                }
+            }
+        }
+    }
+    finite && _mm256_movemask_ps(bad) == 0
+}
+
+/// Rows of `r` become columns: `out[i]` lane `j` is `r[j]` lane `i`.
+#[target_feature(enable = "avx2,fma,f16c")]
+#[inline]
+fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
+    let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+    let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+    let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+    let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+    let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+    let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+    let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+    let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+    let s0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+    let s1 = _mm256_shuffle_ps::<0xee>(t0, t2);
+    let s2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+    let s3 = _mm256_shuffle_ps::<0xee>(t1, t3);
+    let s4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+    let s5 = _mm256_shuffle_ps::<0xee>(t4, t6);
+    let s6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+    let s7 = _mm256_shuffle_ps::<0xee>(t5, t7);
+    [
+        _mm256_permute2f128_ps::<0x20>(s0, s4),
+        _mm256_permute2f128_ps::<0x20>(s1, s5),
+        _mm256_permute2f128_ps::<0x20>(s2, s6),
+        _mm256_permute2f128_ps::<0x20>(s3, s7),
+        _mm256_permute2f128_ps::<0x31>(s0, s4),
+        _mm256_permute2f128_ps::<0x31>(s1, s5),
+        _mm256_permute2f128_ps::<0x31>(s2, s6),
+        _mm256_permute2f128_ps::<0x31>(s3, s7),
+    ]
 }
 
 /// One output row: `f16(act(acc + residual))`, the reference's operations.

@@ -282,6 +282,118 @@ pub(super) fn add_block(shape: Shape, l: &Layout, k: &Reduction, stage: &[f32], 
     }
 }
 
+/// Output channels per channel-lane block: two `ymm` or one `zmm` vector.
+pub(super) const LANE_BLOCK: usize = 16;
+
+/// This build's widest vectors.
+#[cfg(not(target_feature = "avx512f"))]
+type Widest = Ymm;
+/// This build's widest vectors.
+#[cfg(target_feature = "avx512f")]
+type Widest = Zmm;
+
+/// Pixels per channel-lane block before the row's tail (4, 2, 1 pixels).
+#[cfg(not(target_feature = "avx512f"))]
+const LANE_PIXELS: usize = 6;
+/// Pixels per channel-lane block before the row's tail (4, 2, 1 pixels).
+#[cfg(target_feature = "avx512f")]
+const LANE_PIXELS: usize = 12;
+
+/// The channel-lane register blocks of one output row for one block of
+/// [`LANE_BLOCK`] channels: the staged channels' taps added to `acct`
+/// (`acct[c·16 + j]`: column `c`, channel `j`; `out_w` columns), the
+/// weights `wp` packed tap-major (`wp[t·16 + j]`, `t` over `cin·kh·kw`).
+/// Each vector holds 8 or 16 output channels of one pixel and every input
+/// value is broadcast, so rows of any width are computed without padded
+/// columns.
+pub(super) fn add_lanes(l: &Layout, k: &Reduction, stage: &[f32], wp: &[f32], acct: &mut [f32], out_w: usize) {
+    let mut c0 = 0;
+    while c0 + LANE_PIXELS <= out_w {
+        lanes::<LANE_PIXELS>(l, k, stage, wp, acct, c0);
+        c0 += LANE_PIXELS;
+    }
+    while c0 + 4 <= out_w {
+        lanes::<4>(l, k, stage, wp, acct, c0);
+        c0 += 4;
+    }
+    while c0 + 2 <= out_w {
+        lanes::<2>(l, k, stage, wp, acct, c0);
+        c0 += 2;
+    }
+    if c0 < out_w {
+        lanes::<1>(l, k, stage, wp, acct, c0);
+    }
+}
+
+/// [`lane_taps`] in this build's widest vectors, the kernel width as a
+/// constant where it is 3.
+#[inline(always)]
+fn lanes<const P: usize>(l: &Layout, k: &Reduction, stage: &[f32], wp: &[f32], acct: &mut [f32], c0: usize) {
+    const U: usize = LANE_BLOCK / <Widest as Lanes>::N;
+    if k.kw == 3 {
+        lane_taps::<Widest, P, U, 3>(l, k, stage, wp, acct, c0)
+    } else {
+        lane_taps::<Widest, P, U, 0>(l, k, stage, wp, acct, c0)
+    }
+}
+
+/// One channel-lane block: `P` pixels from `c0` × `U·L::N` (= 16) channels.
+#[inline]
+fn lane_taps<L: Lanes, const P: usize, const U: usize, const KW: usize>(
+    l: &Layout,
+    k: &Reduction,
+    stage: &[f32],
+    wp: &[f32],
+    acct: &mut [f32],
+    c0: usize,
+) {
+    let kw = if KW > 0 { KW } else { k.kw };
+    let channel = k.kh * l.row_len;
+    let ktaps = k.kh * kw;
+    assert!(U * L::N == LANE_BLOCK && kw == k.kw && kw <= MAX_K && k.ky.end <= k.kh.min(MAX_K) && k.gn * channel <= stage.len());
+    assert!(k.ky.clone().all(|ky| k.rows[ky] + l.row_len <= channel));
+    assert!((k.ci0 + k.gn) * ktaps * LANE_BLOCK <= wp.len() && (c0 + P) * LANE_BLOCK <= acct.len() && c0 + P <= l.cols);
+    let mut a = [[L::zero(); U]; P];
+    for (p, ap) in a.iter_mut().enumerate() {
+        for (u, av) in ap.iter_mut().enumerate() {
+            // SAFETY: `(c0 + p)·16 + N·u + N ≤ (c0 + P)·16 ≤ acct.len()` (asserted).
+            *av = unsafe { L::load(acct.as_ptr().add((c0 + p) * LANE_BLOCK + L::N * u)) };
+        }
+    }
+    for c in 0..k.gn {
+        // SAFETY: `c < gn`, so `c·channel + c0 < gn·channel ≤ stage.len()` (asserted).
+        let xs = unsafe { stage.as_ptr().add(c * channel + c0) };
+        // SAFETY: `(ci0 + c)·ktaps·16 < (ci0 + gn)·ktaps·16 ≤ wp.len()` (asserted).
+        let wc = unsafe { wp.as_ptr().add((k.ci0 + c) * ktaps * LANE_BLOCK) };
+        for ky in k.ky.clone() {
+            // SAFETY: `rows[ky] + row_len ≤ channel` (asserted): the row lies inside slot `c`.
+            let row = unsafe { xs.add(k.rows[ky]) };
+            for kx in 0..kw {
+                let t = ky * kw + kx;
+                let mut w = [L::zero(); U];
+                for (u, wv) in w.iter_mut().enumerate() {
+                    // SAFETY: `t < ktaps`: inside this channel's `ktaps·16` weights.
+                    *wv = unsafe { L::load(wc.add(t * LANE_BLOCK + L::N * u)) };
+                }
+                for (p, ap) in a.iter_mut().enumerate() {
+                    // SAFETY: staged value `c0 + offs[kx] + p` lies inside row `ky`:
+                    // offs[kx] + c0 + P ≤ (s − 1)·half + (kw − 1)/s + cols ≤ row_len.
+                    let x = L::splat(unsafe { *row.add(l.offs[kx] + p) });
+                    for (av, wv) in ap.iter_mut().zip(&w) {
+                        *av = L::fma(*wv, x, *av);
+                    }
+                }
+            }
+        }
+    }
+    for (p, ap) in a.iter().enumerate() {
+        for (u, av) in ap.iter().enumerate() {
+            // SAFETY: as for the loads.
+            unsafe { L::store(acct.as_mut_ptr().add((c0 + p) * LANE_BLOCK + L::N * u), *av) };
+        }
+    }
+}
+
 /// [`block_taps`] with the kernel width as a constant where it is 3.
 #[inline(always)]
 fn taps<L: Lanes, const CO: usize, const V: usize>(l: &Layout, k: &Reduction, stage: &[f32], wb: &[f32], accb: &mut [f32], c0: usize) {
