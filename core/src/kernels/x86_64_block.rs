@@ -292,10 +292,10 @@ type Widest = Ymm;
 #[cfg(target_feature = "avx512f")]
 type Widest = Zmm;
 
-/// Pixels per channel-lane block before the row's tail (4, 2, 1 pixels).
+/// Pixels per channel-lane block (12 accumulators).
 #[cfg(not(target_feature = "avx512f"))]
 const LANE_PIXELS: usize = 6;
-/// Pixels per channel-lane block before the row's tail (4, 2, 1 pixels).
+/// Pixels per channel-lane block (12 accumulators).
 #[cfg(target_feature = "avx512f")]
 const LANE_PIXELS: usize = 12;
 
@@ -307,21 +307,55 @@ const LANE_PIXELS: usize = 12;
 /// value is broadcast, so rows of any width are computed without padded
 /// columns.
 pub(super) fn add_lanes(l: &Layout, k: &Reduction, stage: &[f32], wp: &[f32], acct: &mut [f32], out_w: usize) {
+    // Whole blocks of `LANE_PIXELS`; a remainder under half a block is merged
+    // with the last whole block and the two split evenly, so that no block
+    // has fewer than half the accumulators (13 columns: 6 + 4 + 3, not 6 + 6 + 1).
+    let (whole, rem) = (out_w / LANE_PIXELS, out_w % LANE_PIXELS);
+    let (whole, tail) = if rem > 0 && rem < LANE_PIXELS / 2 && whole > 0 {
+        (whole - 1, [(LANE_PIXELS + rem).div_ceil(2), (LANE_PIXELS + rem) / 2])
+    } else {
+        (whole, [rem, 0])
+    };
     let mut c0 = 0;
-    while c0 + LANE_PIXELS <= out_w {
-        lanes::<LANE_PIXELS>(l, k, stage, wp, acct, c0);
+    for _ in 0..whole {
+        lanes_of(LANE_PIXELS, l, k, stage, wp, acct, c0);
         c0 += LANE_PIXELS;
     }
-    while c0 + 4 <= out_w {
-        lanes::<4>(l, k, stage, wp, acct, c0);
-        c0 += 4;
+    for p in tail.into_iter().filter(|&p| p > 0) {
+        lanes_of(p, l, k, stage, wp, acct, c0);
+        c0 += p;
     }
-    while c0 + 2 <= out_w {
-        lanes::<2>(l, k, stage, wp, acct, c0);
-        c0 += 2;
+}
+
+/// [`lanes`] for a run-time pixel count `p` (1 ..= [`LANE_PIXELS`]).
+#[cfg(not(target_feature = "avx512f"))]
+fn lanes_of(p: usize, l: &Layout, k: &Reduction, stage: &[f32], wp: &[f32], acct: &mut [f32], c0: usize) {
+    match p {
+        1 => lanes::<1>(l, k, stage, wp, acct, c0),
+        2 => lanes::<2>(l, k, stage, wp, acct, c0),
+        3 => lanes::<3>(l, k, stage, wp, acct, c0),
+        4 => lanes::<4>(l, k, stage, wp, acct, c0),
+        5 => lanes::<5>(l, k, stage, wp, acct, c0),
+        _ => lanes::<6>(l, k, stage, wp, acct, c0),
     }
-    if c0 < out_w {
-        lanes::<1>(l, k, stage, wp, acct, c0);
+}
+
+/// [`lanes`] for a run-time pixel count `p` (1 ..= [`LANE_PIXELS`]).
+#[cfg(target_feature = "avx512f")]
+fn lanes_of(p: usize, l: &Layout, k: &Reduction, stage: &[f32], wp: &[f32], acct: &mut [f32], c0: usize) {
+    match p {
+        1 => lanes::<1>(l, k, stage, wp, acct, c0),
+        2 => lanes::<2>(l, k, stage, wp, acct, c0),
+        3 => lanes::<3>(l, k, stage, wp, acct, c0),
+        4 => lanes::<4>(l, k, stage, wp, acct, c0),
+        5 => lanes::<5>(l, k, stage, wp, acct, c0),
+        6 => lanes::<6>(l, k, stage, wp, acct, c0),
+        7 => lanes::<7>(l, k, stage, wp, acct, c0),
+        8 => lanes::<8>(l, k, stage, wp, acct, c0),
+        9 => lanes::<9>(l, k, stage, wp, acct, c0),
+        10 => lanes::<10>(l, k, stage, wp, acct, c0),
+        11 => lanes::<11>(l, k, stage, wp, acct, c0),
+        _ => lanes::<12>(l, k, stage, wp, acct, c0),
     }
 }
 
