@@ -273,16 +273,19 @@ fn chunk(
                 }
             }
             let k = Reduction { ci0, gn, ky: ky0..ky1, rows, kh, kw };
-            for blk in (0..blocks).filter(|_| g.lanes) {
-                let wp = &wbuf[blk * LANE_BLOCK * g.l.taps..(blk + 1) * LANE_BLOCK * g.l.taps];
-                let at = &mut acct[blk * out_w * LANE_BLOCK..(blk + 1) * out_w * LANE_BLOCK];
-                add_lanes(&g.l, &k, &stage[..], wp, at, out_w);
-            }
-            for c0 in (0..g.l.cols).step_by(g.shape.px()).filter(|_| !g.lanes) {
+            if g.lanes {
                 for blk in 0..blocks {
-                    let wb = &wbuf[blk * co_blk * g.l.taps..(blk + 1) * co_blk * g.l.taps];
-                    let accb = &mut acc[blk * co_blk * g.l.cols..(blk + 1) * co_blk * g.l.cols];
-                    add_block(g.shape, &g.l, &k, &stage[..], wb, accb, c0);
+                    let wp = &wbuf[blk * LANE_BLOCK * g.l.taps..(blk + 1) * LANE_BLOCK * g.l.taps];
+                    let at = &mut acct[blk * out_w * LANE_BLOCK..(blk + 1) * out_w * LANE_BLOCK];
+                    add_lanes(&g.l, &k, &stage[..], wp, at, out_w);
+                }
+            } else {
+                for c0 in (0..g.l.cols).step_by(g.shape.px()) {
+                    for blk in 0..blocks {
+                        let wb = &wbuf[blk * co_blk * g.l.taps..(blk + 1) * co_blk * g.l.taps];
+                        let accb = &mut acc[blk * co_blk * g.l.cols..(blk + 1) * co_blk * g.l.cols];
+                        add_block(g.shape, &g.l, &k, &stage[..], wb, accb, c0);
+                    }
                 }
             }
             ci0 += gn;
