@@ -1,14 +1,21 @@
-//! The convolution's register blocks ([`super::x86_64`]): `CO` output
-//! channels × `V` vectors of columns, accumulated in registers over the
-//! staged taps, one fused multiply-add per tap and element.
+//! The convolution's register blocks ([`super::x86_64`]), accumulated in
+//! registers over the staged taps, one fused multiply-add per tap and
+//! element. Two families:
 //!
-//! One generic kernel, [`block_taps`], runs on 8-lane `ymm` ([`Ymm`]) or, in
-//! builds with AVX-512F (`RUSTFLAGS="-C target-feature=+avx512f"`), 16-lane
-//! `zmm` vectors ([`Zmm`]). The lane width changes which columns share a
-//! register, never the order of any element's additions, so both builds give
-//! the reference's bits. The block shapes a build chooses from are
-//! [`Shape`]'s variants: in `ymm`, 16 registers hold at most 12 accumulators
-//! besides one tap's inputs and a weight; in `zmm`, 32 hold 24.
+//! - **column blocks** ([`block_taps`], [`add_block`]): `CO` output channels
+//!   × `V` vectors of consecutive columns; each tap loads the inputs and
+//!   broadcasts one weight per channel. The shapes a build chooses from are
+//!   [`Shape`]'s variants.
+//! - **channel lanes** ([`lane_taps`], [`add_lanes`]): `P` pixels × 16 output
+//!   channels in lanes; each tap loads the packed weights and broadcasts one
+//!   input per pixel, so a row needs no padded columns.
+//!
+//! Both run on 8-lane `ymm` ([`Ymm`]) or, in builds with AVX-512F
+//! (`RUSTFLAGS="-C target-feature=+avx512f"`), 16-lane `zmm` vectors
+//! ([`Zmm`]). The lane width changes which outputs share a register, never
+//! the order of any element's additions, so every build gives the
+//! reference's bits. In `ymm`, 16 registers hold at most 12 accumulators
+//! besides one tap's vectors and a broadcast; in `zmm`, 32 hold 24.
 
 #![allow(unsafe_code)]
 
