@@ -18,7 +18,14 @@ $DPVO synth --scene urban --frames 400 --seed 203 --movers 3 --out data --sequen
 $DPVO train --data data --sequences 10,11,20,21 --val-sequences 12,22 --preset tiny \
     --out tiny-run --minutes 88 --val-every 500 --checkpoint-every 250 \
     --config "$HERE/tiny.recipe.json" --ablation no-geometry
-$DPVO export --run tiny-run --out tiny.dpvo --onnx tiny.onnx
+# Stage 2, PoseNet only (DepthNet and its batch-norm statistics frozen, cycle
+# terms off, source frames turned by up to 1.5 degrees): 1661 steps after
+# stage 1's last, 748 s here. models/tiny.config.json is this stage's config.
+steps=$(python3 -c 'import json; print(json.load(open("tiny-run/summary.json"))["steps"])')
+$DPVO train --continue-from tiny-run --out tiny-stage2 --data data \
+    --sequences 10,11,20,21 --val-sequences 12,22 \
+    --config "$HERE/tiny.stage2.json" --steps $((steps + 1661))
+$DPVO export --run tiny-stage2 --out tiny.dpvo --onnx tiny.onnx
 # Held-out figures (seeds never seen in training, 300 frames each).
 $DPVO synth --scene tunnel --frames 300 --seed 4242 --out heldout --sequence 30
 $DPVO synth --scene urban --frames 300 --seed 4343 --movers 3 --out heldout --sequence 40

@@ -222,7 +222,7 @@ impl Shape {
 impl Shape {
     /// The shape with the least padded work per throughput for `n` channels
     /// of `cols` (8-aligned) columns. Columns past the last whole block run
-    /// in narrower blocks of the same channels, counted at 3/4 speed.
+    /// in narrower blocks of the same channels, counted at 4/5 speed.
     pub fn best(n: usize, cols: usize) -> Shape {
         let cost = |(s, speed): (Shape, usize)| {
             let (whole, rest) = (cols / s.px() * s.px(), cols % s.px());
