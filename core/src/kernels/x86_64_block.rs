@@ -73,72 +73,50 @@ pub(super) trait Lanes {
     unsafe fn store(p: *mut f32, v: Self::V);
 }
 
+/// `impl Lanes` for a register type from its intrinsics.
+macro_rules! lanes_impl {
+    ($name:ident, $v:ty, $n:literal, $set1:ident, $fma:ident, $load:ident, $store:ident) => {
+        impl Lanes for $name {
+            type V = $v;
+            const N: usize = $n;
+            #[inline(always)]
+            fn zero() -> $v {
+                Self::splat(0.0)
+            }
+            #[inline(always)]
+            fn splat(w: f32) -> $v {
+                // SAFETY: this module is compiled only where the register's
+                // features are enabled for the whole build (`cfg(target_feature)`).
+                unsafe { $set1(w) }
+            }
+            #[inline(always)]
+            fn fma(w: $v, x: $v, a: $v) -> $v {
+                // SAFETY: as for `splat`.
+                unsafe { $fma(w, x, a) }
+            }
+            #[inline(always)]
+            unsafe fn load(p: *const f32) -> $v {
+                // SAFETY: the caller keeps `p .. p + N` readable.
+                unsafe { $load(p) }
+            }
+            #[inline(always)]
+            unsafe fn store(p: *mut f32, v: $v) {
+                // SAFETY: the caller keeps `p .. p + N` writable.
+                unsafe { $store(p, v) }
+            }
+        }
+    };
+}
+
 /// 8 lanes in a `ymm` register (AVX + FMA).
 pub(super) struct Ymm;
-
-impl Lanes for Ymm {
-    type V = __m256;
-    const N: usize = 8;
-    #[inline(always)]
-    fn zero() -> __m256 {
-        Self::splat(0.0)
-    }
-    #[inline(always)]
-    fn splat(w: f32) -> __m256 {
-        // SAFETY: this module is compiled only where avx2, fma and f16c are
-        // enabled for the whole build (`cfg(target_feature)` in `kernels`).
-        unsafe { _mm256_set1_ps(w) }
-    }
-    #[inline(always)]
-    fn fma(w: __m256, x: __m256, a: __m256) -> __m256 {
-        // SAFETY: as for `splat`.
-        unsafe { _mm256_fmadd_ps(w, x, a) }
-    }
-    #[inline(always)]
-    unsafe fn load(p: *const f32) -> __m256 {
-        // SAFETY: the caller keeps `p .. p + 8` readable.
-        unsafe { _mm256_loadu_ps(p) }
-    }
-    #[inline(always)]
-    unsafe fn store(p: *mut f32, v: __m256) {
-        // SAFETY: the caller keeps `p .. p + 8` writable.
-        unsafe { _mm256_storeu_ps(p, v) }
-    }
-}
+lanes_impl!(Ymm, __m256, 8, _mm256_set1_ps, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_storeu_ps);
 
 /// 16 lanes in a `zmm` register (AVX-512F).
 #[cfg(target_feature = "avx512f")]
 pub(super) struct Zmm;
-
 #[cfg(target_feature = "avx512f")]
-impl Lanes for Zmm {
-    type V = __m512;
-    const N: usize = 16;
-    #[inline(always)]
-    fn zero() -> __m512 {
-        Self::splat(0.0)
-    }
-    #[inline(always)]
-    fn splat(w: f32) -> __m512 {
-        // SAFETY: compiled only where avx512f is enabled for the whole build.
-        unsafe { _mm512_set1_ps(w) }
-    }
-    #[inline(always)]
-    fn fma(w: __m512, x: __m512, a: __m512) -> __m512 {
-        // SAFETY: as for `splat`.
-        unsafe { _mm512_fmadd_ps(w, x, a) }
-    }
-    #[inline(always)]
-    unsafe fn load(p: *const f32) -> __m512 {
-        // SAFETY: the caller keeps `p .. p + 16` readable.
-        unsafe { _mm512_loadu_ps(p) }
-    }
-    #[inline(always)]
-    unsafe fn store(p: *mut f32, v: __m512) {
-        // SAFETY: the caller keeps `p .. p + 16` writable.
-        unsafe { _mm512_storeu_ps(p, v) }
-    }
-}
+lanes_impl!(Zmm, __m512, 16, _mm512_set1_ps, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_storeu_ps);
 
 /// Register-block shapes of an AVX2 build: channels × columns.
 #[cfg(not(target_feature = "avx512f"))]
@@ -388,11 +366,8 @@ fn lane_taps<L: Lanes, const P: usize, const U: usize, const KW: usize>(
     acct: &mut [f32],
     c0: usize,
 ) {
-    let kw = if KW > 0 { KW } else { k.kw };
-    let channel = k.kh * l.row_len;
-    let ktaps = k.kh * kw;
-    assert!(U * L::N == LANE_BLOCK && kw == k.kw && kw <= MAX_K && k.ky.end <= k.kh.min(MAX_K) && k.gn * channel <= stage.len());
-    assert!(k.ky.clone().all(|ky| k.rows[ky] + l.row_len <= channel));
+    let (kw, channel, ktaps) = reduction_bounds::<KW>(l, k, stage);
+    assert!(U * L::N == LANE_BLOCK);
     assert!((k.ci0 + k.gn) * ktaps * LANE_BLOCK <= wp.len() && (c0 + P) * LANE_BLOCK <= acct.len() && c0 + P <= l.cols);
     let mut a = [[L::zero(); U]; P];
     for (p, ap) in a.iter_mut().enumerate() {
@@ -435,6 +410,19 @@ fn lane_taps<L: Lanes, const P: usize, const U: usize, const KW: usize>(
     }
 }
 
+/// The kernel width (`KW` where it is a constant), the staged values of one
+/// channel and the taps of one channel's kernel, after checking what both
+/// block kernels rely on: every staged row of the reduction inside its
+/// channel's slot, every slot inside the stage.
+#[inline(always)]
+fn reduction_bounds<const KW: usize>(l: &Layout, k: &Reduction, stage: &[f32]) -> (usize, usize, usize) {
+    let kw = if KW > 0 { KW } else { k.kw };
+    let channel = k.kh * l.row_len;
+    assert!(kw == k.kw && kw <= MAX_K && k.ky.end <= k.kh.min(MAX_K) && k.gn * channel <= stage.len());
+    assert!(k.ky.clone().all(|ky| k.rows[ky] + l.row_len <= channel));
+    (kw, channel, k.kh * kw)
+}
+
 /// [`block_taps`] with the kernel width as a constant where it is 3.
 #[inline(always)]
 fn taps<L: Lanes, const CO: usize, const V: usize>(l: &Layout, k: &Reduction, stage: &[f32], wb: &[f32], accb: &mut [f32], c0: usize) {
@@ -457,11 +445,7 @@ fn block_taps<L: Lanes, const CO: usize, const V: usize, const KW: usize>(
     accb: &mut [f32],
     c0: usize,
 ) {
-    let kw = if KW > 0 { KW } else { k.kw };
-    let channel = k.kh * l.row_len;
-    let ktaps = k.kh * kw;
-    assert!(kw == k.kw && kw <= MAX_K && k.ky.end <= k.kh.min(MAX_K) && k.gn * channel <= stage.len());
-    assert!(k.ky.clone().all(|ky| k.rows[ky] + l.row_len <= channel));
+    let (kw, channel, ktaps) = reduction_bounds::<KW>(l, k, stage);
     assert!((CO - 1) * l.taps + (k.ci0 + k.gn) * ktaps <= wb.len());
     assert!(c0 + L::N * V <= l.cols && accb.len() >= CO * l.cols);
     let mut a = [[L::zero(); V]; CO];

@@ -33,19 +33,10 @@ const HALF_LN2: i32 = 0x3eb1_7218; // |x| > ln2/2: argument reduction
 const THREE_HALF_LN2: i32 = 0x3f85_1592; // |x| < 1.5·ln2: k = −1 directly
 const TINY: i32 = 0x3300_0000; // |x| < 2^−25: the result is x
 
-/// Applies `Activation::Elu(alpha)` to every value of `x` in place, with the
-/// scalar [`Activation::apply`]'s bits.
+/// Applies `Activation::Elu(alpha)` to every value of `x` in place, with
+/// the scalar [`Activation::apply`]'s bits.
 pub fn elu_in_place(alpha: f32, x: &mut [f32]) {
-    let mut chunks = x.chunks_exact_mut(8);
-    for c in &mut chunks {
-        // SAFETY: this module is compiled only where avx2, fma and f16c are
-        // enabled for the whole build (`cfg(target_feature)` in `kernels`);
-        // `c` holds 8 f32 for the unaligned load and store.
-        unsafe { _mm256_storeu_ps(c.as_mut_ptr(), elu8(alpha, _mm256_loadu_ps(c.as_ptr()))) };
-    }
-    for v in chunks.into_remainder() {
-        *v = Activation::Elu(alpha).apply(*v);
-    }
+    super::x86_64_exp::activate_in_place(Activation::Elu(alpha), x);
 }
 
 /// `x > 0 ? x : alpha · expm1f(x)` in each lane, the scalar ELU's bits.

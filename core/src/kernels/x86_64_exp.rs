@@ -19,7 +19,8 @@ use core::arch::x86_64::{
 
 use half::f16;
 
-use super::{sigmoid, Activation};
+use super::x86_64_elu::elu8;
+use super::Activation;
 
 // libm's expf constants, by their bits (libm's decimal literal beside).
 const EXP_LN2_HI: f32 = f32::from_bits(0x3f31_7200);
@@ -38,16 +39,7 @@ const LG4: f32 = f32::from_bits(0x3e78_9e26); // 0.24279078841
 
 /// `1 / (1 + e^−x)` of every value in place, with [`super::sigmoid`]'s bits.
 pub fn sigmoid_in_place(x: &mut [f32]) {
-    let mut chunks = x.chunks_exact_mut(8);
-    for c in &mut chunks {
-        // SAFETY: this module is compiled only where avx2, fma and f16c are
-        // enabled for the whole build (`cfg(target_feature)` in `kernels`);
-        // `c` holds 8 f32 for the unaligned load and store.
-        unsafe { _mm256_storeu_ps(c.as_mut_ptr(), sigmoid8(_mm256_loadu_ps(c.as_ptr()))) };
-    }
-    for v in chunks.into_remainder() {
-        *v = sigmoid(*v);
-    }
+    activate_in_place(Activation::Sigmoid, x);
 }
 
 /// `dst[i] = sigmoid(src[i])` for f16 inputs (PoseNet's mask plane), with
@@ -59,8 +51,9 @@ pub fn sigmoid_f16_into(src: &[f16], dst: &mut [f32]) {
     sigmoid_in_place(dst);
 }
 
-/// Applies a sigmoid or softplus activation to every value in place, with
-/// [`Activation::apply`]'s bits; other activations are applied lane by lane.
+/// Applies an activation to every value in place, with [`Activation::apply`]'s
+/// bits: ELU ([`elu8`]), sigmoid and softplus in vector code, the others lane
+/// by lane.
 pub fn activate_in_place(act: Activation, x: &mut [f32]) {
     let mut chunks = x.chunks_exact_mut(8);
     for c in &mut chunks {
@@ -72,12 +65,13 @@ pub fn activate_in_place(act: Activation, x: &mut [f32]) {
     }
 }
 
-/// `act(x)` in each lane for [`Activation::Sigmoid`] and
-/// [`Activation::Softplus`] (vector code); any other activation lane by lane.
+/// `act(x)` in each lane: ELU, sigmoid and softplus in vector code, any other
+/// activation lane by lane.
 #[target_feature(enable = "avx2,fma,f16c")]
 #[inline]
 pub(crate) fn activate8(act: Activation, x: __m256) -> __m256 {
     match act {
+        Activation::Elu(alpha) => elu8(alpha, x),
         Activation::Sigmoid => sigmoid8(x),
         Activation::Softplus { scale, offset } => _mm256_add_ps(_mm256_mul_ps(softplus8(x), _mm256_set1_ps(scale)), _mm256_set1_ps(offset)),
         _ => {
