@@ -377,8 +377,8 @@ fn pool2d_optimized_is_bit_identical() {
         let (kh, kw) = (1 + r(&mut rng, 4) as u8, 1 + r(&mut rng, 4) as u8);
         let (sh, sw, dh, dw) = (1 + r(&mut rng, 3) as u8, 1 + r(&mut rng, 3) as u8, 1 + r(&mut rng, 2) as u8, 1 + r(&mut rng, 2) as u8);
         let pads = [r(&mut rng, 3) as u8, r(&mut rng, 3) as u8, r(&mut rng, 3) as u8, r(&mut rng, 3) as u8];
-        // Every tenth case has rows wider than the buffered interior's 1024 values.
-        let (in_h, in_w) = (1 + r(&mut rng, 12), if case % 10 == 9 { 1020 + r(&mut rng, 40) } else { 1 + r(&mut rng, 40) });
+        // Every tenth case has rows wider than the buffered interior's 512 values.
+        let (in_h, in_w) = (1 + r(&mut rng, 12), if case % 10 == 9 { 500 + r(&mut rng, 40) } else { 1 + r(&mut rng, 40) });
         let out = |n: u16, k: u8, s: u8, d: u8, a: u8, b: u8| {
             let span = (k as i32 - 1) * d as i32 + 1;
             ((n as i32 + a as i32 + b as i32 - span) / s as i32 + 1).max(1) as u16

@@ -91,8 +91,10 @@ pub fn pool2d(p: &Pool2d, x: &[f16], y: &mut [f16]) -> Result<()> {
     Ok(())
 }
 
-/// Input and output row widths of the buffered interior (4 KiB of f32 each).
-const ROW_CAP: usize = 1024;
+/// Input and output row widths of the buffered interior: 2 KiB of f32 each
+/// on the stack (this module also runs on microcontrollers), enough for
+/// every preset's max pool (208 input columns at `edge` and `paper`).
+const ROW_CAP: usize = 512;
 
 /// The reference's max step: `v` replaces `m` only when larger (NaN never).
 #[inline]
