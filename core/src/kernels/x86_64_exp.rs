@@ -7,6 +7,8 @@
 //! `e_expf.c` and `s_log1pf.c`: the same argument reduction, polynomial and
 //! reconstruction, each an IEEE mul, add, sub or div without contraction) in
 //! every lane and blend the branch each lane would have taken.
+//! [`activate_in_place`] applies these or ELU ([`super::x86_64_elu`]) to a
+//! slice.
 
 #![allow(unsafe_code)]
 
@@ -29,7 +31,7 @@ const INV_LN2: f32 = f32::from_bits(0x3fb8_aa3b);
 const P1: f32 = f32::from_bits(0x3e2a_aa8f); // 1.666662544e-1
 const P2: f32 = f32::from_bits(0xbb35_5215); // -2.7667332906e-3
 
-// libm's log1pf constants.
+// libm's log1pf constants, the same way.
 const LOG_LN2_HI: f32 = f32::from_bits(0x3f31_7180);
 const LOG_LN2_LO: f32 = f32::from_bits(0x3717_f7d1);
 const LG1: f32 = f32::from_bits(0x3f2a_aaaa); // 0.66666662693
@@ -57,7 +59,9 @@ pub fn sigmoid_f16_into(src: &[f16], dst: &mut [f32]) {
 pub fn activate_in_place(act: Activation, x: &mut [f32]) {
     let mut chunks = x.chunks_exact_mut(8);
     for c in &mut chunks {
-        // SAFETY: as in `sigmoid_in_place`.
+        // SAFETY: this module is compiled only where avx2, fma and f16c are
+        // enabled for the whole build (`cfg(target_feature)` in `kernels`);
+        // `c` holds 8 f32 for the unaligned load and store.
         unsafe { _mm256_storeu_ps(c.as_mut_ptr(), activate8(act, _mm256_loadu_ps(c.as_ptr()))) };
     }
     for v in chunks.into_remainder() {
