@@ -58,10 +58,13 @@ fn main() {
     let (mut dms, mut pms) = (Vec::new(), Vec::new());
     let mut d_ops = vec![Vec::new(); depth_net.program().ops.len()];
     let mut p_ops = vec![Vec::new(); pose_net.program().ops.len()];
+    // Per-op times of one frame, reused (nothing allocated while timing).
+    let (mut d_op, mut p_op) = (vec![0f64; d_ops.len()], vec![0f64; p_ops.len()]);
     for run in 0..=n {
+        d_op.fill(0.0);
+        p_op.fill(0.0);
         let t = Instant::now();
         let mut last = t;
-        let mut d_op = vec![0f64; d_ops.len()];
         depth_net
             .run_observed(Frame::Rgb(&frames[1]), &mut depth, |i, _, _, _| {
                 let now = Instant::now();
@@ -72,7 +75,6 @@ fn main() {
         let d = t.elapsed().as_secs_f64() * 1e3;
         let t = Instant::now();
         let mut last = t;
-        let mut p_op = vec![0f64; p_ops.len()];
         let f = pose_net.has_field().then_some(&mut field[..]);
         pose_net
             .run_observed(snippet, f, |i, _, _, _| {
@@ -84,8 +86,8 @@ fn main() {
         if run > 0 {
             dms.push(d);
             pms.push(t.elapsed().as_secs_f64() * 1e3);
-            d_ops.iter_mut().zip(d_op).for_each(|(v, x)| v.push(x));
-            p_ops.iter_mut().zip(p_op).for_each(|(v, x)| v.push(x));
+            d_ops.iter_mut().zip(&d_op).for_each(|(v, &x)| v.push(x));
+            p_ops.iter_mut().zip(&p_op).for_each(|(v, &x)| v.push(x));
         }
     }
     if args.iter().any(|a| a == "--ops") {

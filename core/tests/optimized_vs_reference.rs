@@ -50,6 +50,22 @@ fn conv2d_optimized_is_bit_identical_on_random_shapes() {
     assert!(vector_cases > 20, "too few cases reach the vector path: {vector_cases}");
 }
 
+/// Random inputs (two of them where `p` has a second), weights, biases and,
+/// with `with_res`, a residual for `p`; the optimized convolution must give
+/// the reference's bits.
+fn assert_conv_bit_identical(rng: &mut SplitMix64, p: &Conv2d, with_res: bool) {
+    let x0 = rand_vec(rng, p.in_len(0), 2.0);
+    let x1 = rand_vec(rng, p.in_len(1), 2.0);
+    let wt = rand_vec(rng, p.weight_len(), 0.3);
+    let b = rand_vec(rng, p.cout as usize, 0.5);
+    let res = with_res.then(|| rand_vec(rng, p.out_len(), 1.0));
+    let mut y_ref = vec![f16::ZERO; p.out_len()];
+    let mut y_opt = vec![f16::ONE; p.out_len()];
+    kernels::conv2d(p, &x0, &x1, &wt, &b, res.as_deref(), &mut y_ref).unwrap();
+    kernels::conv2d_optimized(p, &x0, &x1, &wt, &b, res.as_deref(), &mut y_opt).unwrap();
+    assert!(bits(&y_ref) == bits(&y_opt), "{p:?}");
+}
+
 /// Shapes chosen to reach every register-block shape (1 to 13 output
 /// channels, narrow and wide rows), rows kept staged from one output row to
 /// the next (every shape with all channels in one group, at stride 1 and 2),
@@ -70,16 +86,7 @@ fn conv2d_optimized_is_bit_identical_on_blocking_edge_cases() {
     shapes.push(Conv2d::same([700, 0], 7, 2, 17, 3, 1, Activation::Sigmoid));
     shapes.push(Conv2d::same([1, 0], 3, 3, 4800, 7, 2, Activation::Elu(1.0)));
     for p in shapes {
-        let x0 = rand_vec(&mut rng, p.in_len(0), 2.0);
-        let x1 = rand_vec(&mut rng, p.in_len(1), 2.0);
-        let wt = rand_vec(&mut rng, p.weight_len(), 0.3);
-        let b = rand_vec(&mut rng, p.cout as usize, 0.5);
-        let res = (p.cout % 2 == 0).then(|| rand_vec(&mut rng, p.out_len(), 1.0));
-        let mut y_ref = vec![f16::ZERO; p.out_len()];
-        let mut y_opt = vec![f16::ONE; p.out_len()];
-        kernels::conv2d(&p, &x0, &x1, &wt, &b, res.as_deref(), &mut y_ref).unwrap();
-        kernels::conv2d_optimized(&p, &x0, &x1, &wt, &b, res.as_deref(), &mut y_opt).unwrap();
-        assert!(bits(&y_ref) == bits(&y_opt), "{p:?}");
+        assert_conv_bit_identical(&mut rng, &p, p.cout % 2 == 0);
     }
 }
 
@@ -106,16 +113,7 @@ fn conv2d_channel_lanes_are_bit_identical() {
     shapes.push((Conv2d::same([256, 0], 48, 4, 13, 3, 1, Activation::Relu), true));
     shapes.push((Conv2d::same([128, 72], 16, 3, 128, 3, 1, Activation::Elu(1.0)), false));
     for (p, with_res) in shapes {
-        let x0 = rand_vec(&mut rng, p.in_len(0), 2.0);
-        let x1 = rand_vec(&mut rng, p.in_len(1), 2.0);
-        let wt = rand_vec(&mut rng, p.weight_len(), 0.3);
-        let b = rand_vec(&mut rng, p.cout as usize, 0.5);
-        let res = with_res.then(|| rand_vec(&mut rng, p.out_len(), 1.0));
-        let mut y_ref = vec![f16::ZERO; p.out_len()];
-        let mut y_opt = vec![f16::ONE; p.out_len()];
-        kernels::conv2d(&p, &x0, &x1, &wt, &b, res.as_deref(), &mut y_ref).unwrap();
-        kernels::conv2d_optimized(&p, &x0, &x1, &wt, &b, res.as_deref(), &mut y_opt).unwrap();
-        assert!(bits(&y_ref) == bits(&y_opt), "{p:?}");
+        assert_conv_bit_identical(&mut rng, &p, with_res);
     }
 }
 

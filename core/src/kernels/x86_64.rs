@@ -86,6 +86,15 @@ struct Geometry {
 }
 
 impl Geometry {
+    /// Output channels per register block.
+    fn co_blk(&self) -> usize {
+        if self.lanes {
+            LANE_BLOCK
+        } else {
+            self.shape.co()
+        }
+    }
+
     /// The geometry for output channels `n` of `p`, or `None` where the
     /// reference routine must run.
     fn new(p: &Conv2d, n: usize) -> Option<Geometry> {
@@ -151,7 +160,7 @@ pub(crate) fn conv2d_channels(
     let Some(g) = Geometry::new(p, cos.len()) else {
         return reference::conv2d_channels(p, x0, x1, w, b, residual, cos, y_part);
     };
-    let co_blk = if g.lanes { LANE_BLOCK } else { g.shape.co() };
+    let co_blk = g.co_blk();
     // Channels per chunk: as many as the weight and row buffers hold, in whole blocks.
     let fit = (W_CAP / (g.l.taps * co_blk)).min(ACC_CAP / (g.l.cols * co_blk)) * co_blk;
     let mut bufs = Buffers { w: [0.0; W_CAP], acc: [0.0; ACC_CAP], acct: [0.0; ACC_CAP], stage: [0.0; STAGE_CAP] };
@@ -208,7 +217,7 @@ fn chunk(
     let cin = p.cin_total();
     let cin0 = p.cin[0] as usize;
     let n = cos.len();
-    let co_blk = if g.lanes { LANE_BLOCK } else { g.shape.co() };
+    let co_blk = g.co_blk();
     let blocks = n.div_ceil(co_blk);
     let Buffers { w: wbuf, acc, acct, stage } = bufs;
     let src = &w[cos.start * g.l.taps..cos.end * g.l.taps];

@@ -2,8 +2,8 @@
 //! [`super::sigmoid`] and [`super::softplus`] (`libm::expf`, `libm::log1pf`).
 //!
 //! The DE modules' spatial attention, PoseNet's mask and the depth head end
-//! in these; one `libm` call per value cost about a twentieth of an `edge`
-//! frame. [`expf8`] and [`log1pf8`] repeat libm's f32 operations (FreeBSD's
+//! in these; one `libm` call per value is 5–7× slower (Criterion
+//! `activation`). [`expf8`] and [`log1pf8`] repeat libm's f32 operations (FreeBSD's
 //! `e_expf.c` and `s_log1pf.c`: the same argument reduction, polynomial and
 //! reconstruction, each an IEEE mul, add, sub or div without contraction) in
 //! every lane and blend the branch each lane would have taken.
