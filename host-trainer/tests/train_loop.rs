@@ -55,6 +55,46 @@ fn gradients_reach_both_networks() {
     assert!(t.nets.num_params() > 0);
 }
 
+/// The batch keeps the sources as they were before the turn: they are the
+/// sources of the same step without rotation augmentation (the turns are
+/// drawn after the flip and the brightness). With `rotation_equivariance`
+/// the term is logged and moves PoseNet; without it, it is 0.
+#[test]
+fn turned_batches_keep_the_unturned_sources_for_the_equivariance_term() {
+    let dir = tempfile::tempdir().unwrap();
+    dataset(dir.path());
+    let mut plain_cfg = config(dir.path());
+    plain_cfg.rotation_deg = 0.0;
+    let mut plain = Trainer::open(plain_cfg, &dir.path().join("plain"), false, device()).unwrap();
+    let mut cfg = config(dir.path());
+    cfg.loss.rotation_equivariance = 1.0;
+    let mut turned = Trainer::open(cfg, &dir.path().join("turned"), false, device()).unwrap();
+    let v = |t: Tensor<4>| t.into_data().try_into_vec_as::<f32>().unwrap();
+    for step in [0, 5] {
+        let (p, t) = (plain.batch(step), turned.batch(step));
+        assert!(p.turns.is_none());
+        let turns = t.turns.clone().expect("turns of an augmented batch");
+        assert_eq!(v(turns.prev_in), v(p.prev_in.clone()), "step {step}: unturned previous frames");
+        assert_eq!(v(turns.next_in), v(p.next_in), "step {step}: unturned next frames");
+        assert_ne!(v(t.prev_in), v(p.prev_in), "step {step}: the turned frames were not turned");
+        let angles: Vec<f32> = turns.prev.abs().max_dim(1).into_data().try_into_vec_as::<f32>().unwrap();
+        assert!(angles.iter().all(|&a| a > 0.0 && a <= 3f32.to_radians()), "turns {angles:?}");
+    }
+    let terms = |t: &mut Trainer| {
+        let b = t.batch(0);
+        compute_losses(&t.nets, &b, &t.config.loss)
+    };
+    let on = terms(&mut turned).equivariance;
+    let grads = on.clone().backward();
+    let g: f32 = turned.nets.pose.head.weight.val().grad(&grads).expect("pose head gradient").abs().sum().into_scalar();
+    let e: f32 = on.into_scalar();
+    assert!(e > 0.0 && e.is_finite() && g > 0.0, "equivariance {e}, gradient at the pose head {g}");
+    let mut off = config(dir.path());
+    off.loss.rotation_equivariance = 0.0;
+    let mut off = Trainer::open(off, &dir.path().join("off"), false, device()).unwrap();
+    assert_eq!(terms(&mut off).equivariance.into_scalar::<f32>(), 0.0, "the term is computed with weight 0");
+}
+
 /// With the loss-image gain, a snippet and the same snippet at half the
 /// exposure give the same photometric and smoothness terms (both are scaled
 /// to the same mean brightness); without it they differ.
@@ -231,6 +271,11 @@ fn continue_from_starts_a_patched_stage_and_leaves_the_source() {
         let mut first = Trainer::open(cfg.clone(), &src, false, device()).unwrap();
         first.run(StopRule::Steps(2), false, false).unwrap();
         drop(first);
+        // The source as a run written before the last loss term existed.
+        let csv = std::fs::read_to_string(src.join("losses.csv")).unwrap();
+        let (header, rows) = csv.split_once('\n').unwrap();
+        let old_header = header.rsplit_once(',').unwrap().0;
+        std::fs::write(src.join("losses.csv"), format!("{old_header}\n{rows}")).unwrap();
         let snapshot = |d: &Path| ["config.json", "checkpoint.bin", "losses.csv"].map(|f| std::fs::read(d.join(f)).unwrap());
         let before = snapshot(&src);
 
@@ -255,6 +300,7 @@ fn continue_from_starts_a_patched_stage_and_leaves_the_source() {
         assert!(floats(&stage.nets.depth, false) == depth_before, "DepthNet moved in a freeze_depth stage");
         let losses = std::fs::read_to_string(out.join("losses.csv")).unwrap();
         assert_eq!(losses.lines().count(), 5, "steps 0-3 after the header:\n{losses}");
+        assert_eq!(losses.lines().next(), Some(header), "the continued run's header lacks the new term");
         assert!(snapshot(&src) == before, "the source run changed");
     });
 }

@@ -1,7 +1,9 @@
 //! Each loss on hand-built inputs.
 
 use burn::tensor::{Device, Distribution, Tensor};
-use dpvo_trainer::loss::{box_blur, cycle_consistency, depth_diff, occlusion_mask, photometric_error, residual_prior, smoothness, ssim};
+use dpvo_trainer::loss::{
+    box_blur, cycle_consistency, depth_diff, occlusion_mask, photometric_error, residual_prior, rotation_equivariance, smoothness, ssim,
+};
 use dpvo_trainer::warp::{inverse_warp, so3_exp, BatchCamera, Camera};
 
 fn scalar(t: Tensor<1>) -> f32 {
@@ -121,4 +123,36 @@ fn box_blur_is_the_mean_over_the_window_clipped_to_the_image() {
             assert!((g - want).abs() < 1e-5, "({y}, {xx}): {g} vs {want}");
         }
     }
+}
+
+/// Motions that turn with the source camera, `(R_a·R, R_a·t)`, cost nothing;
+/// an answer that ignores the turn costs about the turn's angle (radians);
+/// a translation that ignores it costs about its direction change.
+#[test]
+fn rotation_equivariance_is_zero_for_turned_motions_and_the_turn_otherwise() {
+    use nalgebra::{Rotation3, Vector3};
+    let device = Device::flex();
+    let turns = [[0.01f64, -0.07, 0.02], [-0.02, 0.05, 0.0]];
+    let rots = [[0.003f64, 0.04, -0.01], [0.0, -0.02, 0.005]];
+    let trans = [[0.01f64, -0.002, 0.3], [-0.02, 0.01, -0.2]];
+    let mut turned_r = Vec::new();
+    let mut turned_t = Vec::new();
+    for i in 0..2 {
+        let ra = Rotation3::from_scaled_axis(Vector3::from(turns[i]));
+        let r = ra * Rotation3::from_scaled_axis(Vector3::from(rots[i]));
+        turned_r.extend(r.scaled_axis().iter().map(|&v| v as f32));
+        turned_t.extend((ra * Vector3::from(trans[i])).iter().map(|&v| v as f32));
+    }
+    let t2 = |v: Vec<f32>| Tensor::<1>::from_floats(v.as_slice(), &device).reshape([2, 3]);
+    let flat = |a: &[[f64; 3]; 2]| a.iter().flatten().map(|&v| v as f32).collect::<Vec<_>>();
+    let (a, r, t) = (t2(flat(&turns)), t2(flat(&rots)), t2(flat(&trans)));
+    let exact = scalar(rotation_equivariance(a.clone(), r.clone(), t.clone(), t2(turned_r.clone()), t2(turned_t.clone())));
+    assert!(exact.abs() < 1e-5, "equivariant motions cost {exact}");
+    // The turned view answered like the unturned one: rotation part ≈ |a|,
+    // translation part ≈ the direction change of t under R_a.
+    let ignored = scalar(rotation_equivariance(a.clone(), r.clone(), t.clone(), r.clone(), t2(turned_t)));
+    let angle = turns.iter().map(|v| Vector3::from(*v).norm()).sum::<f64>() / 2.0;
+    assert!((ignored as f64 - angle).abs() < 0.1 * angle, "ignoring the turn cost {ignored}, the mean angle is {angle}");
+    let still = scalar(rotation_equivariance(a, r, t.clone(), t2(turned_r), t));
+    assert!(still > 0.02, "a translation that did not turn cost only {still}");
 }

@@ -83,6 +83,12 @@ pub struct LossConfig {
     /// batch. A gain shared by the three frames leaves photometric
     /// consistency between them as it was.
     pub gain_target: f32,
+    /// Weight of the rotation-equivariance term (needs `rotation_deg > 0`;
+    /// see [`crate::loss::rotation_equivariance`]): PoseNet on the snippet
+    /// with its source cameras turned by the augmentation's known `R` must
+    /// answer `R` composed with its answer on the unturned snippet. 0: off
+    /// (the default, and every run saved before the key existed).
+    pub rotation_equivariance: f32,
 }
 
 /// Largest loss-image gain of [`LossConfig::gain_target`].
@@ -104,6 +110,7 @@ impl Default for LossConfig {
             weight_photo_by_geometry: true,
             photometric_blur: vec![5],
             gain_target: 0.45,
+            rotation_equivariance: 0.0,
         }
     }
 }

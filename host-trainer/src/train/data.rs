@@ -18,7 +18,8 @@
 //! real images. With `rotation_deg > 0` the previous and the next frame are
 //! each re-rendered by a random camera rotation (both the loss images and the
 //! network inputs; [`super::rotation_aug`]), drawn after the flip and the
-//! brightness from the same generator.
+//! brightness from the same generator; the batch keeps the unturned network
+//! inputs and the turns ([`Turns`]) for the equivariance term.
 
 use std::path::Path;
 
@@ -72,6 +73,22 @@ pub struct Batch {
     pub cameras: Vec<Camera>,
     /// The batch cameras as tensors.
     pub cam: BatchCamera,
+    /// With rotation augmentation: the unturned sources and the turns.
+    pub turns: Option<Turns>,
+}
+
+/// What rotation augmentation did to a batch (for
+/// [`crate::loss::rotation_equivariance`]).
+#[derive(Debug, Clone)]
+pub struct Turns {
+    /// The previous frames before the turn (network input, brightness applied), `[B, 3, H, W]`.
+    pub prev_in: Tensor<4>,
+    /// The next frames before the turn.
+    pub next_in: Tensor<4>,
+    /// so(3) vector of each previous frame's turn (radians), `[B, 3]`.
+    pub prev: Tensor<2>,
+    /// so(3) vector of each next frame's turn.
+    pub next: Tensor<2>,
 }
 
 /// The training set: every snippet of every sequence.
@@ -147,6 +164,9 @@ impl SnippetSet {
         let hw = w * h;
         let mut planes: [Vec<f32>; 3] = Default::default();
         let mut planes_in: [Vec<f32>; 3] = Default::default();
+        // Unturned network inputs and turn vectors of the sources (prev, next).
+        let mut unturned_in: [Vec<f32>; 2] = Default::default();
+        let mut turn_vectors: [Vec<f32>; 2] = Default::default();
         let mut cameras = Vec::with_capacity(batch);
         for slot in 0..batch {
             let Sample { snippet, flip, brightness: bright, rotations } = self.sample(step * batch as u64 + slot as u64);
@@ -171,6 +191,8 @@ impl SnippetSet {
                 if let Some(r) = rotations.filter(|_| f != 1) {
                     let frame = planes[f][base..].to_vec();
                     rotate_view(&frame, &mut planes[f][base..], w, h, &camera, r[f / 2]);
+                    unturned_in[f / 2].extend(frame.iter().map(|v| (v * bright).clamp(0.0, 1.0)));
+                    turn_vectors[f / 2].extend(r[f / 2].iter().map(|&x| x as f32));
                 }
                 planes_in[f].extend(planes[f][base..].iter().map(|v| (v * bright).clamp(0.0, 1.0)));
             }
@@ -178,6 +200,12 @@ impl SnippetSet {
         let t = |v: Vec<f32>| Tensor::<1>::from_floats(v.as_slice(), device).reshape([batch, 3, h, w]);
         let [p, tg, n] = planes;
         let [pi, ti, ni] = planes_in;
+        let turns = (self.rotation_deg > 0.0).then(|| {
+            let [up, un] = unturned_in;
+            let [rp, rn] = turn_vectors;
+            let v = |r: Vec<f32>| Tensor::<1>::from_floats(r.as_slice(), device).reshape([batch, 3]);
+            Turns { prev_in: t(up), next_in: t(un), prev: v(rp), next: v(rn) }
+        });
         Batch {
             prev: t(p),
             target: t(tg),
@@ -187,6 +215,7 @@ impl SnippetSet {
             next_in: t(ni),
             cam: BatchCamera::new(&cameras, device),
             cameras,
+            turns,
         }
     }
 }

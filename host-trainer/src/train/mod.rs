@@ -300,6 +300,7 @@ impl Trainer {
             optim = optim.from_bytes(Bytes::from_bytes_vec(opt)).map_err(|e| CliError::input(&ckpt, e))?;
             step = state.step;
             truncate_csv(&run.join("losses.csv"), |s| s < step).map_err(CliError::Internal)?;
+            extend_losses_header(&run.join("losses.csv")).map_err(CliError::Internal)?;
             truncate_csv(&run.join("val.csv"), |s| s <= step).map_err(CliError::Internal)?;
         } else {
             let json = serde_json::to_string_pretty(&config).map_err(internal)?;
@@ -587,6 +588,20 @@ fn truncate_csv(path: &Path, keep: impl Fn(u64) -> bool) -> anyhow::Result<()> {
         }
     }
     write_atomic(path, out.as_bytes())
+}
+
+/// A run written before the last terms of [`TERMS`] existed gets the current
+/// header; its old rows keep their (fewer) columns, which the plot reads.
+fn extend_losses_header(path: &Path) -> anyhow::Result<()> {
+    let Ok(text) = fs::read_to_string(path) else {
+        return Ok(());
+    };
+    let header = format!("step,{}", TERMS.join(","));
+    let (first, rest) = text.split_once('\n').unwrap_or((text.as_str(), ""));
+    if first == header || !header.starts_with(&format!("{first},")) {
+        return Ok(());
+    }
+    write_atomic(path, format!("{header}\n{rest}").as_bytes())
 }
 
 /// Loads the networks of a run (for export and checks): `(config, nets)` on `device`.

@@ -17,14 +17,19 @@
 //! - cycle consistency pairs each forward motion with its backward motion, the
 //!   backward field sampled at the forward projections, occlusion-masked;
 //! - edge-aware smoothness on the three disparities; the residual prior on the
-//!   four residual fields.
+//!   four residual fields;
+//! - with rotation augmentation and `rotation_equivariance > 0`, PoseNet runs
+//!   once more on the unturned sources (no gradient) and the turned answer is
+//!   held to the turn composed with it.
 
 use burn::module::Module;
 use burn::tensor::Tensor;
 
 use super::config::{LossConfig, MAX_GAIN};
 use super::data::Batch;
-use crate::loss::{box_blur, cycle_consistency, depth_diff, masked_mean, photometric_error, residual_prior, smoothness, EPS};
+use crate::loss::{
+    box_blur, cycle_consistency, depth_diff, masked_mean, photometric_error, residual_prior, rotation_equivariance, smoothness, EPS,
+};
 use crate::model::{DepthNet, PoseNet};
 use crate::warp::{inverse_warp, sample, so3_exp, BatchCamera};
 
@@ -38,7 +43,9 @@ pub struct Nets {
 }
 
 /// Names of the logged loss columns, in order (`RUN/losses.csv`).
-pub const TERMS: [&str; 9] = [
+/// New terms go last, so that a run continued from an older one keeps its
+/// columns (see [`super::Trainer::open`]).
+pub const TERMS: [&str; 10] = [
     "total",
     "photometric",
     "smoothness",
@@ -48,6 +55,7 @@ pub const TERMS: [&str; 9] = [
     "residual_sparsity",
     "residual_smoothness",
     "kept_fraction",
+    "equivariance",
 ];
 
 /// The loss terms of one step (unweighted, except `total`).
@@ -71,6 +79,8 @@ pub struct LossTerms {
     pub residual_smoothness: Tensor<1>,
     /// Fraction of pixels the in-view and occlusion masks keep (diagnostic, no gradient).
     pub kept_fraction: Tensor<1>,
+    /// Rotation equivariance (mean over both sources; 0 when off).
+    pub equivariance: Tensor<1>,
 }
 
 impl LossTerms {
@@ -86,6 +96,7 @@ impl LossTerms {
             &self.residual_sparsity,
             &self.residual_smoothness,
             &self.kept_fraction,
+            &self.equivariance,
         ];
         let v = Tensor::cat(all.iter().map(|t| (*t).clone().detach()).collect(), 0);
         v.into_data().try_into_vec_as::<f32>().expect("f32 losses")
@@ -222,13 +233,27 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
             rsmooth = rsmooth + sm;
         }
     }
+    let equi = match &batch.turns {
+        Some(turns) if cfg.rotation_equivariance > 0.0 => {
+            // The teacher: PoseNet on the unturned sources, without gradient.
+            let plain = nets.pose.forward_images(turns.prev_in.clone(), batch.target_in.clone(), turns.next_in.clone(), false);
+            let (tp, tn) = (part2(pose.trans(0), 0), part2(pose.trans(1), 0));
+            let (rp, rn) = (part2(pose.rot(0), 0), part2(pose.rot(1), 0));
+            let d = |t: Tensor<2>| t.detach();
+            (rotation_equivariance(turns.prev.clone(), d(plain.rot(0)), d(plain.trans(0)), rp, tp)
+                + rotation_equivariance(turns.next.clone(), d(plain.rot(1)), d(plain.trans(1)), rn, tn))
+                / 2.0
+        }
+        _ => Tensor::<1>::zeros([1], &device),
+    };
     let total = photo.clone() * cfg.photometric
         + smooth.clone() * cfg.smoothness
         + geo.clone() * cfg.geometry
         + cyc_r.clone() * cfg.cycle_rotation
         + cyc_t.clone() * cfg.cycle_translation
         + sparse.clone() * cfg.residual_sparsity
-        + rsmooth.clone() * cfg.residual_smoothness;
+        + rsmooth.clone() * cfg.residual_smoothness
+        + equi.clone() * cfg.rotation_equivariance;
     LossTerms {
         total,
         photometric: photo,
@@ -239,5 +264,6 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
         residual_sparsity: sparse,
         residual_smoothness: rsmooth,
         kept_fraction: kept,
+        equivariance: equi,
     }
 }
