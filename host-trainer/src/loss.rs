@@ -143,33 +143,31 @@ pub fn residual_prior(residual: Tensor<4>) -> (Tensor<1>, Tensor<1>) {
     (sparsity, gx.mean() + gy.mean())
 }
 
-/// Rotation equivariance of PoseNet's motion `target → source` (so(3) `r`,
-/// translation `t`, `[B, 3]` each) under a turn of the source camera by
-/// `R_a = exp([a]×)` (`X_new = R_a·X_old`, see
-/// [`crate::train::rotation_aug`]): the motion to the turned source is
-/// `(R_a·R, R_a·t)`, whatever the scene. `(r_plain, t_plain)` is the answer on
-/// the unturned snippet (detach it to make it the teacher), `(r_turned,
-/// t_turned)` the answer on the turned one.
+/// Rotation equivariance of PoseNet's rotation `target → source` (so(3),
+/// `[B, 3]`) under a turn of the source camera by `R_a = exp([a]×)` (`X_new =
+/// R_a·X_old`, see [`crate::train::rotation_aug`]): the motion to the turned
+/// source rotates by `R_a·R`, whatever the scene. `r_plain` is the answer on
+/// the unturned snippet (detach it to make it the teacher), `r_turned` the
+/// answer on the turned one.
 ///
-/// Per sample: `‖exp(r_turned) − R_a·exp(r_plain)‖_F / √2` (`= 2 sin(θ/2)`
-/// for matrices θ apart, about θ in radians) plus `‖t_turned − R_a·t_plain‖
-/// / ‖R_a·t_plain‖` (relative, so a direction error of θ costs about θ
-/// whatever the network's scale). Batch mean. The norms carry `1e-12` under
-/// the root, so that the gradient stays finite at an exact answer.
+/// Per sample `‖exp(r_turned) − R_a·exp(r_plain)‖_F / √2` (`= 2 sin(θ/2)` for
+/// matrices θ apart, about θ in radians; `1e-12` under the root keeps the
+/// gradient finite at an exact answer), batch mean.
 ///
 /// Why: the photometric gradient of a rotation vanishes once the image motion
 /// leaves the bilinear warp's basin (a few pixels; a 5° turn moves a `tiny`
-/// frame, fx ≈ 111 px, by ≈ 10 px), so PoseNet learned to answer a quarter of the true turn.
-/// The augmentation's rotation is known exactly, which makes this term a
-/// label-free target as large as the turn.
-pub fn rotation_equivariance(a: Tensor<2>, r_plain: Tensor<2>, t_plain: Tensor<2>, r_turned: Tensor<2>, t_turned: Tensor<2>) -> Tensor<1> {
+/// frame, fx ≈ 111 px, by ≈ 10 px), so PoseNet learned to answer a quarter of
+/// the true turn. The augmentation's rotation is known exactly, which makes
+/// this term a label-free target as large as the turn.
+///
+/// Translation is left to the photometric loss. The same target for it (`t'
+/// = R_a·t`, relative error) has gradients `1/|t|` against the rotation's
+/// `O(1)`: in 237 steps of a stage with it, the photometric error of the
+/// teacher's translation under the known turn rose from 0.102 to 0.151 on
+/// twelve training batches.
+pub fn rotation_equivariance(a: Tensor<2>, r_plain: Tensor<2>, r_turned: Tensor<2>) -> Tensor<1> {
     let [b, _] = a.dims();
-    let ra = so3_exp(a);
-    let want_r = ra.clone().matmul(so3_exp(r_plain));
-    let norm = |x: Tensor<3>| (x.powi_scalar(2).sum_dims(&[1, 2]).reshape([b]) + 1e-12).sqrt();
-    let rot = norm(so3_exp(r_turned) - want_r) / std::f32::consts::SQRT_2;
-    let want_t = ra.matmul(t_plain.reshape([b, 3, 1]));
-    let num = norm(t_turned.reshape([b, 3, 1]) - want_t.clone());
-    let den = norm(want_t) + EPS;
-    (rot + num / den).mean()
+    let want = so3_exp(a).matmul(so3_exp(r_plain));
+    let diff = so3_exp(r_turned) - want;
+    ((diff.powi_scalar(2).sum_dims(&[1, 2]).reshape([b]) + 1e-12).sqrt() / std::f32::consts::SQRT_2).mean()
 }

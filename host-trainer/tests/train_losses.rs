@@ -125,34 +125,33 @@ fn box_blur_is_the_mean_over_the_window_clipped_to_the_image() {
     }
 }
 
-/// Motions that turn with the source camera, `(R_a·R, R_a·t)`, cost nothing;
-/// an answer that ignores the turn costs about the turn's angle (radians);
-/// a translation that ignores it costs about its direction change.
+/// Rotations that turn with the source camera, `R_a·R`, cost nothing; an
+/// answer that ignores the turn costs about the turn's angle (radians),
+/// whatever its axis; the inverse composition `R·R_a` costs about the angle
+/// of its commutator (small, but not 0).
 #[test]
-fn rotation_equivariance_is_zero_for_turned_motions_and_the_turn_otherwise() {
+fn rotation_equivariance_is_zero_for_turned_rotations_and_the_turn_otherwise() {
     use nalgebra::{Rotation3, Vector3};
     let device = Device::flex();
-    let turns = [[0.01f64, -0.07, 0.02], [-0.02, 0.05, 0.0]];
-    let rots = [[0.003f64, 0.04, -0.01], [0.0, -0.02, 0.005]];
-    let trans = [[0.01f64, -0.002, 0.3], [-0.02, 0.01, -0.2]];
-    let mut turned_r = Vec::new();
-    let mut turned_t = Vec::new();
-    for i in 0..2 {
-        let ra = Rotation3::from_scaled_axis(Vector3::from(turns[i]));
-        let r = ra * Rotation3::from_scaled_axis(Vector3::from(rots[i]));
-        turned_r.extend(r.scaled_axis().iter().map(|&v| v as f32));
-        turned_t.extend((ra * Vector3::from(trans[i])).iter().map(|&v| v as f32));
-    }
-    let t2 = |v: Vec<f32>| Tensor::<1>::from_floats(v.as_slice(), &device).reshape([2, 3]);
-    let flat = |a: &[[f64; 3]; 2]| a.iter().flatten().map(|&v| v as f32).collect::<Vec<_>>();
-    let (a, r, t) = (t2(flat(&turns)), t2(flat(&rots)), t2(flat(&trans)));
-    let exact = scalar(rotation_equivariance(a.clone(), r.clone(), t.clone(), t2(turned_r.clone()), t2(turned_t.clone())));
-    assert!(exact.abs() < 1e-5, "equivariant motions cost {exact}");
-    // The turned view answered like the unturned one: rotation part ≈ |a|,
-    // translation part ≈ the direction change of t under R_a.
-    let ignored = scalar(rotation_equivariance(a.clone(), r.clone(), t.clone(), r.clone(), t2(turned_t)));
-    let angle = turns.iter().map(|v| Vector3::from(*v).norm()).sum::<f64>() / 2.0;
-    assert!((ignored as f64 - angle).abs() < 0.1 * angle, "ignoring the turn cost {ignored}, the mean angle is {angle}");
-    let still = scalar(rotation_equivariance(a, r, t.clone(), t2(turned_r), t));
-    assert!(still > 0.02, "a translation that did not turn cost only {still}");
+    let turns = [[0.01f64, -0.07, 0.02], [-0.02, 0.05, 0.0], [0.0, 0.0, 0.0]];
+    let rots = [[0.003f64, 0.04, -0.01], [0.0, -0.02, 0.005], [0.01, 0.02, 0.0]];
+    let compose = |first_turn: bool| -> Vec<f32> {
+        let mut v = Vec::new();
+        for (a, r) in turns.iter().zip(&rots) {
+            let (ra, rr) = (Rotation3::from_scaled_axis(Vector3::from(*a)), Rotation3::from_scaled_axis(Vector3::from(*r)));
+            let c = if first_turn { ra * rr } else { rr * ra };
+            v.extend(c.scaled_axis().iter().map(|&x| x as f32));
+        }
+        v
+    };
+    let t2 = |v: Vec<f32>| Tensor::<1>::from_floats(v.as_slice(), &device).reshape([3, 3]);
+    let flat = |a: &[[f64; 3]; 3]| a.iter().flatten().map(|&v| v as f32).collect::<Vec<_>>();
+    let (a, r) = (t2(flat(&turns)), t2(flat(&rots)));
+    let exact = scalar(rotation_equivariance(a.clone(), r.clone(), t2(compose(true))));
+    assert!(exact.abs() < 1e-5, "turned rotations cost {exact}");
+    let ignored = scalar(rotation_equivariance(a.clone(), r.clone(), r.clone()));
+    let angle = turns.iter().map(|v| Vector3::from(*v).norm()).sum::<f64>() / 3.0;
+    assert!((ignored as f64 - angle).abs() < 0.02 * angle, "ignoring the turn cost {ignored}, the mean angle is {angle}");
+    let swapped = scalar(rotation_equivariance(a, r, t2(compose(false))));
+    assert!(swapped > 1e-4 && swapped < 0.1 * angle as f32, "R·R_a instead of R_a·R cost {swapped}");
 }

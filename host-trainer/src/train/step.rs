@@ -18,9 +18,9 @@
 //!   backward field sampled at the forward projections, occlusion-masked;
 //! - edge-aware smoothness on the three disparities; the residual prior on the
 //!   four residual fields;
-//! - with rotation augmentation and `rotation_equivariance > 0`, PoseNet runs
-//!   once more on the unturned sources (no gradient) and the turned answer is
-//!   held to the turn composed with it.
+//! - with rotation augmentation and `rotation_equivariance > 0`, PoseNet's
+//!   call also takes `[p, t, n]` before the turns (the teacher, no gradient),
+//!   and the turned answer is held to the turn composed with the teacher's.
 
 use burn::module::Module;
 use burn::tensor::Tensor;
@@ -170,10 +170,20 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
     let d_n = depth.narrow(0, 2 * b, b);
     // Forward [p,t,n], backward [n,p,t] and [p,n,t] in one call.
     let (pi, ti, ni) = (batch.prev_in.clone(), batch.target_in.clone(), batch.next_in.clone());
-    let first = Tensor::cat(vec![pi.clone(), ni.clone(), pi.clone()], 0);
-    let middle = Tensor::cat(vec![ti.clone(), pi, ni.clone()], 0);
-    let last = Tensor::cat(vec![ni, ti.clone(), ti], 0);
-    let pose = nets.pose.forward_images(first, middle, last, true);
+    let mut first = vec![pi.clone(), ni.clone(), pi.clone()];
+    let mut middle = vec![ti.clone(), pi, ni.clone()];
+    let mut last = vec![ni, ti.clone(), ti.clone()];
+    // The equivariance teacher, [p, t, n] before the turns, rides in the same
+    // call: batch norm then normalises teacher and student with the same
+    // statistics (a call of its own gave the teacher other statistics, and
+    // the student was held to that difference).
+    let turns = batch.turns.as_ref().filter(|_| cfg.rotation_equivariance > 0.0);
+    if let Some(turns) = turns {
+        first.push(turns.prev_in.clone());
+        middle.push(ti);
+        last.push(turns.next_in.clone());
+    }
+    let pose = nets.pose.forward_images(Tensor::cat(first, 0), Tensor::cat(middle, 0), Tensor::cat(last, 0), true);
     let part2 = |t: Tensor<2>, k: usize| t.narrow(0, k * b, b);
     let part4 = |t: Tensor<4>, k: usize| t.narrow(0, k * b, b);
     let (r_tp, r_tn) = (part2(pose.rot(0), 0), part2(pose.rot(1), 0));
@@ -226,25 +236,23 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
     let (mut sparse, mut rsmooth) = (Tensor::<1>::zeros([1], &device), Tensor::<1>::zeros([1], &device));
     for s in 0..2 {
         if let Some(r) = pose.residual(s) {
-            // Slot 0: forward t→p only (rows 0..b); slot 1: t→n, p→t, n→t (all rows).
-            let r = if s == 0 { r.narrow(0, 0, b) } else { r };
+            // Slot 0: forward t→p only (rows 0..b); slot 1: t→n, p→t, n→t
+            // (rows 0..3b; the teacher's rows after them are left out).
+            let r = if s == 0 { r.narrow(0, 0, b) } else { r.narrow(0, 0, 3 * b) };
             let (sp, sm) = residual_prior(r);
             sparse = sparse + sp;
             rsmooth = rsmooth + sm;
         }
     }
-    let equi = match &batch.turns {
-        Some(turns) if cfg.rotation_equivariance > 0.0 => {
-            // The teacher: PoseNet on the unturned sources, without gradient.
-            let plain = nets.pose.forward_images(turns.prev_in.clone(), batch.target_in.clone(), turns.next_in.clone(), false);
-            let (tp, tn) = (part2(pose.trans(0), 0), part2(pose.trans(1), 0));
-            let (rp, rn) = (part2(pose.rot(0), 0), part2(pose.rot(1), 0));
-            let d = |t: Tensor<2>| t.detach();
-            (rotation_equivariance(turns.prev.clone(), d(plain.rot(0)), d(plain.trans(0)), rp, tp)
-                + rotation_equivariance(turns.next.clone(), d(plain.rot(1)), d(plain.trans(1)), rn, tn))
-                / 2.0
+    let equi = match turns {
+        Some(turns) => {
+            // Student: the turned snippet (block 0); teacher: block 3, without gradient.
+            let term = |a: &Tensor<2>, s: usize| {
+                rotation_equivariance(a.clone(), part2(pose.rot(s), 3).detach(), part2(pose.rot(s), 0))
+            };
+            (term(&turns.prev, 0) + term(&turns.next, 1)) / 2.0
         }
-        _ => Tensor::<1>::zeros([1], &device),
+        None => Tensor::<1>::zeros([1], &device),
     };
     let total = photo.clone() * cfg.photometric
         + smooth.clone() * cfg.smoothness
