@@ -19,8 +19,10 @@ $DPVO train --data data --sequences 10,11,20,21 --val-sequences 12,22 --preset t
     --out tiny-run --minutes 88 --val-every 500 --checkpoint-every 250 \
     --config "$HERE/tiny.recipe.json" --ablation no-geometry
 # Stage 2, PoseNet only (DepthNet and its batch-norm statistics frozen, cycle
-# terms off, source frames turned by up to 1.5 degrees): 1661 steps after
-# stage 1's last, 748 s here. models/tiny.config.json is this stage's config.
+# terms off; half of the snippets have their source frames turned by up to 5
+# degrees, and the rotation-equivariance term holds PoseNet to those turns):
+# 1661 steps after stage 1's last, 870 s here. models/tiny.config.json is this
+# stage's config.
 steps=$(python3 -c 'import json; print(json.load(open("tiny-run/summary.json"))["steps"])')
 $DPVO train --continue-from tiny-run --out tiny-stage2 --data data \
     --sequences 10,11,20,21 --val-sequences 12,22 \

@@ -77,7 +77,9 @@ fn turned_batches_keep_the_unturned_sources_for_the_equivariance_term() {
         assert_eq!(v(turns.prev_in), v(p.prev_in.clone()), "step {step}: unturned previous frames");
         assert_eq!(v(turns.next_in), v(p.next_in), "step {step}: unturned next frames");
         assert_ne!(v(t.prev_in), v(p.prev_in), "step {step}: the turned frames were not turned");
-        let angles: Vec<f32> = turns.prev.abs().max_dim(1).into_data().try_into_vec_as::<f32>().unwrap();
+        assert_eq!(v(turns.prev), v(p.prev.clone()), "step {step}: unturned previous loss images");
+        assert_eq!(v(turns.next), v(p.next.clone()), "step {step}: unturned next loss images");
+        let angles: Vec<f32> = turns.prev_turn.abs().max_dim(1).into_data().try_into_vec_as::<f32>().unwrap();
         assert!(angles.iter().all(|&a| a > 0.0 && a <= 3f32.to_radians()), "turns {angles:?}");
     }
     let terms = |t: &mut Trainer| {
@@ -93,6 +95,22 @@ fn turned_batches_keep_the_unturned_sources_for_the_equivariance_term() {
     off.loss.rotation_equivariance = 0.0;
     let mut off = Trainer::open(off, &dir.path().join("off"), false, device()).unwrap();
     assert_eq!(terms(&mut off).equivariance.into_scalar::<f32>(), 0.0, "the term is computed with weight 0");
+    // With `photometric_on_turned` false the image terms see the unturned
+    // sources: the smoothness term (DepthNet on the sources, edge weights from
+    // the loss images) is the unaugmented run's, and the equivariance term
+    // still trains PoseNet through the turned student.
+    let smooth = |t: &mut Trainer| terms(t).smoothness.into_scalar::<f32>();
+    let plain_smooth = smooth(&mut plain);
+    assert_ne!(smooth(&mut turned), plain_smooth, "turned sources gave the unaugmented smoothness");
+    let mut apart = config(dir.path());
+    apart.loss.rotation_equivariance = 1.0;
+    apart.loss.photometric_on_turned = false;
+    let mut apart = Trainer::open(apart, &dir.path().join("apart"), false, device()).unwrap();
+    assert_eq!(smooth(&mut apart), plain_smooth, "the image terms saw turned sources");
+    let on = terms(&mut apart).equivariance;
+    let grads = on.clone().backward();
+    let g: f32 = apart.nets.pose.head.weight.val().grad(&grads).expect("pose head gradient").abs().sum().into_scalar();
+    assert!(on.into_scalar::<f32>() > 0.0 && g > 0.0, "equivariance without the turned image terms: no gradient");
 }
 
 /// With the loss-image gain, a snippet and the same snippet at half the
@@ -213,6 +231,37 @@ fn rotation_augmentation_turns_only_the_sources() {
             assert!(max_diff(x, y) > 0.01, "{name} was not turned");
         }
     }
+}
+
+/// `rotation_share` turns about that share of the samples and leaves the
+/// others as filmed (turns of 0), with the same snippets, flips and
+/// brightness; a share of 1 draws exactly the turns of before.
+#[test]
+fn rotation_share_turns_that_share_of_the_samples() {
+    use dpvo_trainer::train::data::{LoadedSequence, SnippetSet};
+    let dir = tempfile::tempdir().unwrap();
+    dataset(dir.path());
+    let spec = train_common::small_spec();
+    let size = (spec.width as u32, spec.height as u32);
+    let set = |share: f64| {
+        let seqs = ["00", "01"].iter().map(|n| LoadedSequence::load(dir.path(), n, size).unwrap()).collect();
+        SnippetSet::new(seqs, 1, (size.0 as usize, size.1 as usize), 5, (0.5, 0.2, 4.0)).with_rotation_share(share)
+    };
+    let (mut all, mut half, mut one) = (set(1.0), set(0.5), set(1.0));
+    let mut turned = 0;
+    let n = 400;
+    for k in 0..n {
+        let (a, h, o) = (all.sample(k), half.sample(k), one.sample(k));
+        assert_eq!(a, o);
+        assert_eq!((a.snippet, a.flip, a.brightness), (h.snippet, h.flip, h.brightness));
+        let r = h.rotations.unwrap();
+        if r == a.rotations.unwrap() {
+            turned += 1;
+        } else {
+            assert_eq!(r, [[0.0; 3]; 2], "sample {k}: neither its turns nor none");
+        }
+    }
+    assert!((160..=240).contains(&turned), "{turned} of {n} samples turned at a share of 0.5");
 }
 
 /// The float tensors a module visits, in visiting order: the trainable ones

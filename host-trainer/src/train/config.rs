@@ -89,6 +89,12 @@ pub struct LossConfig {
     /// answer `R` composed with its answer on the unturned snippet. 0: off
     /// (the default, and every run saved before the key existed).
     pub rotation_equivariance: f32,
+    /// With rotation augmentation: whether the photometric and the other
+    /// image terms compare the turned sources (true, the default) or the
+    /// sources as filmed (false: the turned ones then reach PoseNet only
+    /// through `rotation_equivariance`, whose teacher is the unturned answer
+    /// those terms train).
+    pub photometric_on_turned: bool,
 }
 
 /// Largest loss-image gain of [`LossConfig::gain_target`].
@@ -111,6 +117,7 @@ impl Default for LossConfig {
             photometric_blur: vec![5],
             gain_target: 0.45,
             rotation_equivariance: 0.0,
+            photometric_on_turned: true,
         }
     }
 }
@@ -253,6 +260,11 @@ pub struct TrainConfig {
     /// [`super::rotation_aug`]). Runs saved before this key existed used 0.
     #[serde(default)]
     pub rotation_deg: f64,
+    /// With rotation augmentation: the share of samples whose sources are
+    /// turned; the others keep their sources as filmed (turns of 0). Runs
+    /// saved before this key existed used 1.
+    #[serde(default = "all_samples")]
+    pub rotation_share: f64,
     /// Train PoseNet only: DepthNet is frozen (`Module::freeze`: its weights
     /// and its batch-norm running statistics stay as they are, and batch norm
     /// normalises with the running statistics). For a second stage that
@@ -279,6 +291,10 @@ pub struct TrainConfig {
     pub device: String,
 }
 
+fn all_samples() -> f64 {
+    1.0
+}
+
 impl TrainConfig {
     /// A configuration with the documented defaults for `spec` and `data`.
     pub fn new(spec: &NetSpec, data: PathBuf, sequences: Vec<String>) -> TrainConfig {
@@ -297,6 +313,7 @@ impl TrainConfig {
             flip_prob: 0.5,
             brightness: 0.2,
             rotation_deg: 0.0,
+            rotation_share: 1.0,
             freeze_depth: false,
             loss: LossConfig::default(),
             init: ModelInit::default(),

@@ -18,8 +18,8 @@
 //! real images. With `rotation_deg > 0` the previous and the next frame are
 //! each re-rendered by a random camera rotation (both the loss images and the
 //! network inputs; [`super::rotation_aug`]), drawn after the flip and the
-//! brightness from the same generator; the batch keeps the unturned network
-//! inputs and the turns ([`Turns`]) for the equivariance term.
+//! brightness from the same generator; the batch keeps the unturned sources
+//! and the turns ([`Turns`]) for the equivariance term.
 
 use std::path::Path;
 
@@ -78,17 +78,22 @@ pub struct Batch {
 }
 
 /// What rotation augmentation did to a batch (for
-/// [`crate::loss::rotation_equivariance`]).
+/// [`crate::loss::rotation_equivariance`]): the sources before the turns and
+/// the turns.
 #[derive(Debug, Clone)]
 pub struct Turns {
-    /// The previous frames before the turn (network input, brightness applied), `[B, 3, H, W]`.
+    /// The previous frames before the turn (loss images), `[B, 3, H, W]` in `[0, 1]`.
+    pub prev: Tensor<4>,
+    /// The next frames before the turn (loss images).
+    pub next: Tensor<4>,
+    /// The previous frames before the turn (network input, brightness applied).
     pub prev_in: Tensor<4>,
-    /// The next frames before the turn.
+    /// The next frames before the turn (network input).
     pub next_in: Tensor<4>,
     /// so(3) vector of each previous frame's turn (radians), `[B, 3]`.
-    pub prev: Tensor<2>,
+    pub prev_turn: Tensor<2>,
     /// so(3) vector of each next frame's turn.
-    pub next: Tensor<2>,
+    pub next_turn: Tensor<2>,
 }
 
 /// The training set: every snippet of every sequence.
@@ -104,6 +109,7 @@ pub struct SnippetSet {
     flip_prob: f64,
     brightness: f64,
     rotation_deg: f64,
+    rotation_share: f64,
     cached_epoch: Option<(u64, Vec<usize>)>,
 }
 
@@ -116,7 +122,15 @@ impl SnippetSet {
         for (k, s) in sequences.iter().enumerate() {
             snippets.extend(s.seq.snippets(stride).into_iter().map(|t| (k, t)));
         }
-        SnippetSet { sequences, snippets, width: size.0, height: size.1, seed, flip_prob, brightness, rotation_deg, cached_epoch: None }
+        SnippetSet { sequences, snippets, width: size.0, height: size.1, seed, flip_prob, brightness, rotation_deg, rotation_share: 1.0, cached_epoch: None }
+    }
+
+    /// Turns the sources of only a share `share` (in `[0, 1]`) of the samples
+    /// when rotation augmentation is on; the others get turns of 0. The coin
+    /// is drawn after the turns, so a share of 1 gives the batches of before.
+    pub fn with_rotation_share(mut self, share: f64) -> SnippetSet {
+        self.rotation_share = share;
+        self
     }
 
     /// Number of snippets.
@@ -151,7 +165,9 @@ impl SnippetSet {
         let flip = unit(rng.next_u64()) < self.flip_prob;
         let bright = 1.0 + (2.0 * unit(rng.next_u64()) - 1.0) * self.brightness;
         let rotations = if self.rotation_deg > 0.0 {
-            Some([random_rotation(&mut rng, self.rotation_deg), random_rotation(&mut rng, self.rotation_deg)])
+            let turns = [random_rotation(&mut rng, self.rotation_deg), random_rotation(&mut rng, self.rotation_deg)];
+            let keep = self.rotation_share >= 1.0 || unit(rng.next_u64()) < self.rotation_share;
+            Some(if keep { turns } else { [[0.0; 3]; 2] })
         } else {
             None
         };
@@ -164,7 +180,9 @@ impl SnippetSet {
         let hw = w * h;
         let mut planes: [Vec<f32>; 3] = Default::default();
         let mut planes_in: [Vec<f32>; 3] = Default::default();
-        // Unturned network inputs and turn vectors of the sources (prev, next).
+        // Unturned loss images and network inputs, and the turn vectors, of
+        // the sources (prev, next).
+        let mut unturned: [Vec<f32>; 2] = Default::default();
         let mut unturned_in: [Vec<f32>; 2] = Default::default();
         let mut turn_vectors: [Vec<f32>; 2] = Default::default();
         let mut cameras = Vec::with_capacity(batch);
@@ -192,6 +210,7 @@ impl SnippetSet {
                     let frame = planes[f][base..].to_vec();
                     rotate_view(&frame, &mut planes[f][base..], w, h, &camera, r[f / 2]);
                     unturned_in[f / 2].extend(frame.iter().map(|v| (v * bright).clamp(0.0, 1.0)));
+                    unturned[f / 2].extend(frame);
                     turn_vectors[f / 2].extend(r[f / 2].iter().map(|&x| x as f32));
                 }
                 planes_in[f].extend(planes[f][base..].iter().map(|v| (v * bright).clamp(0.0, 1.0)));
@@ -201,10 +220,9 @@ impl SnippetSet {
         let [p, tg, n] = planes;
         let [pi, ti, ni] = planes_in;
         let turns = (self.rotation_deg > 0.0).then(|| {
-            let [up, un] = unturned_in;
-            let [rp, rn] = turn_vectors;
+            let ([up, un], [upi, uni], [rp, rn]) = (unturned, unturned_in, turn_vectors);
             let v = |r: Vec<f32>| Tensor::<1>::from_floats(r.as_slice(), device).reshape([batch, 3]);
-            Turns { prev_in: t(up), next_in: t(un), prev: v(rp), next: v(rn) }
+            Turns { prev: t(up), next: t(un), prev_in: t(upi), next_in: t(uni), prev_turn: v(rp), next_turn: v(rn) }
         });
         Batch {
             prev: t(p),

@@ -261,6 +261,9 @@ impl Trainer {
         if !(0.0..=30.0).contains(&config.rotation_deg) {
             return Err(CliError::usage(format!("rotation_deg {}: must be between 0 and 30 degrees", config.rotation_deg)));
         }
+        if !(0.0..=1.0).contains(&config.rotation_share) {
+            return Err(CliError::usage(format!("rotation_share {}: must be between 0 and 1", config.rotation_share)));
+        }
         if let Some(k) = config.loss.photometric_blur.iter().find(|&&k| k % 2 == 0 || k >= spec.height.min(spec.width) as usize) {
             return Err(CliError::usage(format!(
                 "loss.photometric_blur: {k} must be odd and smaller than the image ({}x{})",
@@ -279,7 +282,8 @@ impl Trainer {
             (size.0 as usize, size.1 as usize),
             config.seed,
             (config.flip_prob, config.brightness, config.rotation_deg),
-        );
+        )
+        .with_rotation_share(config.rotation_share);
         if data.is_empty() {
             return Err(CliError::input(
                 config.data.join("sequences"),

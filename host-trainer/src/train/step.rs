@@ -19,8 +19,9 @@
 //! - edge-aware smoothness on the three disparities; the residual prior on the
 //!   four residual fields;
 //! - with rotation augmentation and `rotation_equivariance > 0`, PoseNet's
-//!   call also takes `[p, t, n]` before the turns (the teacher, no gradient),
-//!   and the turned answer is held to the turn composed with the teacher's.
+//!   call also takes `[p, t, n]` unturned (the teacher, no gradient; or,
+//!   when the image terms see the unturned sources, turned: the student), and
+//!   the turned answer is held to the turn composed with the unturned one.
 
 use burn::module::Module;
 use burn::tensor::Tensor;
@@ -145,11 +146,10 @@ fn direction(
     Direction { photo: masked_mean(pe, mask.clone()), geo: masked_mean(diff, w.in_view), kept: mask.clone().mean(), grid: w.grid, mask }
 }
 
-/// The batch's loss images scaled per snippet by `gain_target / mean(target)`,
-/// clamped to `[1, MAX_GAIN]` (see [`LossConfig::gain_target`]); unscaled when
-/// `gain_target` is 0.
-fn gained(batch: &Batch, gain_target: f32) -> (Tensor<4>, Tensor<4>, Tensor<4>) {
-    let (p, t, n) = (batch.prev.clone(), batch.target.clone(), batch.next.clone());
+/// The loss images `(p, t, n)` scaled per snippet by `gain_target /
+/// mean(t)`, clamped to `[1, MAX_GAIN]` (see [`LossConfig::gain_target`]);
+/// unscaled when `gain_target` is 0.
+fn gained(p: Tensor<4>, t: Tensor<4>, n: Tensor<4>, gain_target: f32) -> (Tensor<4>, Tensor<4>, Tensor<4>) {
     if gain_target <= 0.0 {
         return (p, t, n);
     }
@@ -159,29 +159,47 @@ fn gained(batch: &Batch, gain_target: f32) -> (Tensor<4>, Tensor<4>, Tensor<4>) 
     (p * g.clone(), t * g.clone(), n * g)
 }
 
+/// `(prev, next, prev_in, next_in)` of the image terms, and the turned
+/// network inputs when those are not they (the equivariance term's student).
+type Sources = ((Tensor<4>, Tensor<4>, Tensor<4>, Tensor<4>), Option<(Tensor<4>, Tensor<4>)>);
+
+/// The batch's sources (turned, with rotation augmentation), or the sources
+/// as filmed when [`LossConfig::photometric_on_turned`] is false.
+fn sources(batch: &Batch, cfg: &LossConfig) -> Sources {
+    match &batch.turns {
+        Some(u) if !cfg.photometric_on_turned => {
+            ((u.prev.clone(), u.next.clone(), u.prev_in.clone(), u.next_in.clone()), Some((batch.prev_in.clone(), batch.next_in.clone())))
+        }
+        _ => ((batch.prev.clone(), batch.next.clone(), batch.prev_in.clone(), batch.next_in.clone()), None),
+    }
+}
+
 /// All loss terms of `batch` under `cfg`.
 pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms {
     let [b, _, _, _] = batch.target.dims();
+    let turns = batch.turns.as_ref().filter(|_| cfg.rotation_equivariance > 0.0);
+    let ((prev, next, prev_in, next_in), turned_in) = sources(batch, cfg);
     // Depth of all three frames in one call.
-    let imgs_in = Tensor::cat(vec![batch.prev_in.clone(), batch.target_in.clone(), batch.next_in.clone()], 0);
+    let imgs_in = Tensor::cat(vec![prev_in.clone(), batch.target_in.clone(), next_in.clone()], 0);
     let depth = nets.depth.forward_images(imgs_in);
     let d_p = depth.clone().narrow(0, 0, b);
     let d_t = depth.clone().narrow(0, b, b);
     let d_n = depth.narrow(0, 2 * b, b);
     // Forward [p,t,n], backward [n,p,t] and [p,n,t] in one call.
-    let (pi, ti, ni) = (batch.prev_in.clone(), batch.target_in.clone(), batch.next_in.clone());
+    let (pi, ti, ni) = (prev_in, batch.target_in.clone(), next_in);
     let mut first = vec![pi.clone(), ni.clone(), pi.clone()];
     let mut middle = vec![ti.clone(), pi, ni.clone()];
     let mut last = vec![ni, ti.clone(), ti.clone()];
-    // The equivariance teacher, [p, t, n] before the turns, rides in the same
-    // call: batch norm then normalises teacher and student with the same
-    // statistics (a call of its own gave the teacher other statistics, and
-    // the student was held to that difference).
-    let turns = batch.turns.as_ref().filter(|_| cfg.rotation_equivariance > 0.0);
+    // The equivariance term's other side, [p, t, n] unturned (the teacher)
+    // or turned (the student), rides in the same call as block 3: batch norm
+    // then normalises teacher and student with the same statistics (a call
+    // of its own gave the teacher other statistics, and the student was held
+    // to that difference).
     if let Some(turns) = turns {
-        first.push(turns.prev_in.clone());
+        let (p3, n3) = turned_in.clone().unwrap_or((turns.prev_in.clone(), turns.next_in.clone()));
+        first.push(p3);
         middle.push(ti);
-        last.push(turns.next_in.clone());
+        last.push(n3);
     }
     let pose = nets.pose.forward_images(Tensor::cat(first, 0), Tensor::cat(middle, 0), Tensor::cat(last, 0), true);
     let part2 = |t: Tensor<2>, k: usize| t.narrow(0, k * b, b);
@@ -193,7 +211,7 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
     let (t_tp, t_tn) = (part4(field0, 0), part4(field1.clone(), 0));
     let (t_pt, t_nt) = (part4(field1.clone(), 1), part4(field1, 2));
     let cam = &batch.cam;
-    let (i_p, i_t, i_n) = gained(batch, cfg.gain_target);
+    let (i_p, i_t, i_n) = gained(prev, batch.target.clone(), next, cfg.gain_target);
     let (i_p, i_t, i_n) = (&i_p, &i_t, &i_n);
     // Each frame at full resolution and blurred (the photometric levels), made once.
     let levels = |img: &Tensor<4>| {
@@ -246,11 +264,12 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
     }
     let equi = match turns {
         Some(turns) => {
-            // Student: the turned snippet (block 0); teacher: block 3, without gradient.
+            // Teacher (without gradient) and student: blocks 3 and 0, or 0 and 3.
+            let (teacher, student) = if turned_in.is_some() { (0, 3) } else { (3, 0) };
             let term = |a: &Tensor<2>, s: usize| {
-                rotation_equivariance(a.clone(), part2(pose.rot(s), 3).detach(), part2(pose.rot(s), 0))
+                rotation_equivariance(a.clone(), part2(pose.rot(s), teacher).detach(), part2(pose.rot(s), student))
             };
-            (term(&turns.prev, 0) + term(&turns.next, 1)) / 2.0
+            (term(&turns.prev_turn, 0) + term(&turns.next_turn, 1)) / 2.0
         }
         None => Tensor::<1>::zeros([1], &device),
     };
