@@ -204,16 +204,9 @@ fn resume_reproduces_the_uninterrupted_losses() {
 /// leaves the snippet order, the flip and the brightness as they were.
 #[test]
 fn rotation_augmentation_turns_only_the_sources() {
-    use dpvo_trainer::train::data::{LoadedSequence, SnippetSet};
     let dir = tempfile::tempdir().unwrap();
     dataset(dir.path());
-    let spec = train_common::small_spec();
-    let size = (spec.width as u32, spec.height as u32);
-    let set = |deg: f64| {
-        let seqs = ["00", "01"].iter().map(|n| LoadedSequence::load(dir.path(), n, size).unwrap()).collect();
-        SnippetSet::new(seqs, 1, (size.0 as usize, size.1 as usize), 5, (0.5, 0.2, deg))
-    };
-    let (mut plain, mut turned) = (set(0.0), set(4.0));
+    let (mut plain, mut turned) = (snippet_set(dir.path(), 0.0, 1.0), snippet_set(dir.path(), 4.0, 1.0));
     let device = Device::flex();
     for step in 0..3u64 {
         for k in 0..2 {
@@ -233,26 +226,29 @@ fn rotation_augmentation_turns_only_the_sources() {
     }
 }
 
-/// `rotation_share` turns about that share of the samples and leaves the
-/// others as filmed (turns of 0), with the same snippets, flips and
-/// brightness; a share of 1 draws exactly the turns of before.
-#[test]
-fn rotation_share_turns_that_share_of_the_samples() {
+/// The snippets of [`dataset`] under `root` with flip probability 0.5,
+/// brightness 0.2, turns of up to `deg` degrees on a share `share` of the
+/// samples, and seed 5.
+fn snippet_set(root: &Path, deg: f64, share: f64) -> dpvo_trainer::train::data::SnippetSet {
     use dpvo_trainer::train::data::{LoadedSequence, SnippetSet};
-    let dir = tempfile::tempdir().unwrap();
-    dataset(dir.path());
     let spec = train_common::small_spec();
     let size = (spec.width as u32, spec.height as u32);
-    let set = |share: f64| {
-        let seqs = ["00", "01"].iter().map(|n| LoadedSequence::load(dir.path(), n, size).unwrap()).collect();
-        SnippetSet::new(seqs, 1, (size.0 as usize, size.1 as usize), 5, (0.5, 0.2, 4.0)).with_rotation_share(share)
-    };
-    let (mut all, mut half, mut one) = (set(1.0), set(0.5), set(1.0));
+    let seqs = ["00", "01"].iter().map(|n| LoadedSequence::load(root, n, size).unwrap()).collect();
+    SnippetSet::new(seqs, 1, (size.0 as usize, size.1 as usize), 5, (0.5, 0.2, deg)).with_rotation_share(share)
+}
+
+/// `rotation_share` turns about that share of the samples, by the turns a
+/// share of 1 draws, and leaves the others as filmed (turns of 0), with the
+/// same snippets, flips and brightness.
+#[test]
+fn rotation_share_turns_that_share_of_the_samples() {
+    let dir = tempfile::tempdir().unwrap();
+    dataset(dir.path());
+    let (mut all, mut half) = (snippet_set(dir.path(), 4.0, 1.0), snippet_set(dir.path(), 4.0, 0.5));
     let mut turned = 0;
     let n = 400;
     for k in 0..n {
-        let (a, h, o) = (all.sample(k), half.sample(k), one.sample(k));
-        assert_eq!(a, o);
+        let (a, h) = (all.sample(k), half.sample(k));
         assert_eq!((a.snippet, a.flip, a.brightness), (h.snippet, h.flip, h.brightness));
         let r = h.rotations.unwrap();
         if r == a.rotations.unwrap() {
