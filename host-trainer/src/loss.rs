@@ -156,9 +156,10 @@ pub fn residual_prior(residual: Tensor<4>) -> (Tensor<1>, Tensor<1>) {
 ///
 /// Why: the photometric gradient of a rotation vanishes once the image motion
 /// leaves the bilinear warp's basin (a few pixels; a 5° turn moves a `tiny`
-/// frame, fx ≈ 111 px, by ≈ 10 px), so PoseNet learned to answer a quarter of
-/// the true turn. The augmentation's rotation is known exactly, which makes
-/// this term a label-free target as large as the turn.
+/// frame, fx ≈ 111 px, by ≈ 10 px), one reading of why PoseNets trained
+/// without this term answer a quarter of the true turn. The augmentation's
+/// rotation is known exactly, which makes this term a label-free target as
+/// large as the turn (`models/README.md` has what it did).
 ///
 /// Translation is left to the photometric loss. The same target for it (`t'
 /// = R_a·t`, relative error) has gradients `1/|t|` against the rotation's

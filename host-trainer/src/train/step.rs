@@ -193,8 +193,8 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
     // The equivariance term's other side, [p, t, n] unturned (the teacher)
     // or turned (the student), rides in the same call as block 3: batch norm
     // then normalises teacher and student with the same statistics (a call
-    // of its own gave the teacher other statistics, and the student was held
-    // to that difference).
+    // of its own would normalise the teacher with other statistics and hold
+    // the student to that difference).
     if let Some(turns) = turns {
         let (p3, n3) = turned_in.clone().unwrap_or((turns.prev_in.clone(), turns.next_in.clone()));
         first.push(p3);
