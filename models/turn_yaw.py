@@ -8,8 +8,9 @@ frame pair the relative motion M_k = P_k^-1 P_{k+1} gives a yaw (rotation about
 the camera's y axis, degrees). A frame is in a turn when its ground-truth |yaw|
 exceeds --turn-deg. Prints the share of the true heading change that happens
 in turns; for turns, the mean predicted yaw times the sign of the true yaw
-against the mean true |yaw|; the mean predicted |yaw| on straights; and the
-correlation of predicted with true yaw. Needs numpy.
+against the mean true |yaw|; the mean predicted |yaw| and the mean signed yaw
+on straights (a bias there turns the whole trajectory); the heading change
+over the sequence; and the correlation of predicted with true yaw. Needs numpy.
 """
 import argparse
 
@@ -46,6 +47,8 @@ def main():
         print(f"turns: predicted yaw × sign(true) {np.mean(yp[turn] * np.sign(yg[turn])):.3f}°, true |yaw| {np.mean(np.abs(yg[turn])):.2f}°")
     if (~turn).any():
         print(f"straights: predicted |yaw| {np.mean(np.abs(yp[~turn])):.3f}°, true |yaw| {np.mean(np.abs(yg[~turn])):.3f}°")
+        print(f"straights: predicted mean signed yaw {np.mean(yp[~turn]):.3f}°, true {np.mean(yg[~turn]):.3f}°")
+    print(f"heading change over the sequence (sum of yaw): predicted {yp.sum():.1f}°, true {yg.sum():.1f}°")
     print(f"correlation of predicted with true yaw: {np.corrcoef(yp, yg)[0, 1]:.2f}")
 
 
