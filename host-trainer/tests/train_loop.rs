@@ -230,11 +230,12 @@ fn rotation_augmentation_turns_only_the_sources() {
 /// brightness 0.2, turns of up to `deg` degrees on a share `share` of the
 /// samples, and seed 5.
 fn snippet_set(root: &Path, deg: f64, share: f64) -> dpvo_trainer::train::data::SnippetSet {
-    use dpvo_trainer::train::data::{LoadedSequence, SnippetSet};
+    use dpvo_trainer::train::data::{Augmentation, LoadedSequence, SnippetSet};
     let spec = train_common::small_spec();
     let size = (spec.width as u32, spec.height as u32);
     let seqs = ["00", "01"].iter().map(|n| LoadedSequence::load(root, n, size).unwrap()).collect();
-    SnippetSet::new(seqs, 1, (size.0 as usize, size.1 as usize), 5, (0.5, 0.2, deg)).with_rotation_share(share)
+    let aug = Augmentation { flip_prob: 0.5, brightness: 0.2, rotation_deg: deg, rotation_share: share };
+    SnippetSet::new(seqs, 1, (size.0 as usize, size.1 as usize), 5, aug)
 }
 
 /// `rotation_share` turns about that share of the samples, by the turns a
@@ -258,6 +259,13 @@ fn rotation_share_turns_that_share_of_the_samples() {
         }
     }
     assert!((160..=240).contains(&turned), "{turned} of {n} samples turned at a share of 0.5");
+    // A sample left unturned keeps its source frames bit for bit.
+    let step = (0..n).find(|&k| half.sample(k).rotations == Some([[0.0; 3]; 2])).expect("an unturned sample");
+    let b = half.batch(step, 1, &Device::flex());
+    let v = |t: Tensor<4>| t.into_data().try_into_vec_as::<f32>().unwrap();
+    let turns = b.turns.expect("turns");
+    assert_eq!(v(b.prev_in), v(turns.prev_in), "an unturned previous frame changed");
+    assert_eq!(v(b.next), v(turns.next), "an unturned next frame changed");
 }
 
 /// The float tensors a module visits, in visiting order: the trainable ones

@@ -106,31 +106,33 @@ pub struct SnippetSet {
     width: usize,
     height: usize,
     seed: u64,
-    flip_prob: f64,
-    brightness: f64,
-    rotation_deg: f64,
-    rotation_share: f64,
+    aug: Augmentation,
     cached_epoch: Option<(u64, Vec<usize>)>,
 }
 
+/// What augmentation a [`SnippetSet`] draws for each sample (see the module doc).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Augmentation {
+    /// Probability of flipping a snippet horizontally.
+    pub flip_prob: f64,
+    /// Network-input brightness factor range `U(1 − b, 1 + b)`.
+    pub brightness: f64,
+    /// Largest yaw (degrees) of the source frames' turns; 0: no turns.
+    pub rotation_deg: f64,
+    /// Share of the samples whose sources are turned; the others get turns
+    /// of 0. Its coin is drawn after the turns (and not at all for a share of
+    /// 1), so a share of 1 gives the batches of a set without it.
+    pub rotation_share: f64,
+}
+
 impl SnippetSet {
-    /// The snippets of `sequences` with frame distance `stride`; `aug` is
-    /// `(flip_prob, brightness, rotation_deg)`.
-    pub fn new(sequences: Vec<LoadedSequence>, stride: usize, size: (usize, usize), seed: u64, aug: (f64, f64, f64)) -> SnippetSet {
-        let (flip_prob, brightness, rotation_deg) = aug;
+    /// The snippets of `sequences` with frame distance `stride`, augmented as `aug` says.
+    pub fn new(sequences: Vec<LoadedSequence>, stride: usize, size: (usize, usize), seed: u64, aug: Augmentation) -> SnippetSet {
         let mut snippets = Vec::new();
         for (k, s) in sequences.iter().enumerate() {
             snippets.extend(s.seq.snippets(stride).into_iter().map(|t| (k, t)));
         }
-        SnippetSet { sequences, snippets, width: size.0, height: size.1, seed, flip_prob, brightness, rotation_deg, rotation_share: 1.0, cached_epoch: None }
-    }
-
-    /// Turns the sources of only a share `share` (in `[0, 1]`) of the samples
-    /// when rotation augmentation is on; the others get turns of 0. The coin
-    /// is drawn after the turns, so a share of 1 gives the batches of before.
-    pub fn with_rotation_share(mut self, share: f64) -> SnippetSet {
-        self.rotation_share = share;
-        self
+        SnippetSet { sequences, snippets, width: size.0, height: size.1, seed, aug, cached_epoch: None }
     }
 
     /// Number of snippets.
@@ -162,11 +164,12 @@ impl SnippetSet {
         let n = self.snippets.len() as u64;
         let idx = self.permutation(k / n)[(k % n) as usize];
         let mut rng = SplitMix64::new(hash(&[self.seed, AUG, k]));
-        let flip = unit(rng.next_u64()) < self.flip_prob;
-        let bright = 1.0 + (2.0 * unit(rng.next_u64()) - 1.0) * self.brightness;
-        let rotations = if self.rotation_deg > 0.0 {
-            let turns = [random_rotation(&mut rng, self.rotation_deg), random_rotation(&mut rng, self.rotation_deg)];
-            let keep = self.rotation_share >= 1.0 || unit(rng.next_u64()) < self.rotation_share;
+        let Augmentation { flip_prob, brightness, rotation_deg, rotation_share } = self.aug;
+        let flip = unit(rng.next_u64()) < flip_prob;
+        let bright = 1.0 + (2.0 * unit(rng.next_u64()) - 1.0) * brightness;
+        let rotations = if rotation_deg > 0.0 {
+            let turns = [random_rotation(&mut rng, rotation_deg), random_rotation(&mut rng, rotation_deg)];
+            let keep = rotation_share >= 1.0 || unit(rng.next_u64()) < rotation_share;
             Some(if keep { turns } else { [[0.0; 3]; 2] })
         } else {
             None
@@ -208,7 +211,10 @@ impl SnippetSet {
                 // Sources only (f = 0 prev, 2 next): the target defines the motions.
                 if let Some(r) = rotations.filter(|_| f != 1) {
                     let frame = planes[f][base..].to_vec();
-                    rotate_view(&frame, &mut planes[f][base..], w, h, &camera, r[f / 2]);
+                    // A turn of 0 (`rotation_share`) needs no resampling.
+                    if r[f / 2] != [0.0; 3] {
+                        rotate_view(&frame, &mut planes[f][base..], w, h, &camera, r[f / 2]);
+                    }
                     unturned_in[f / 2].extend(frame.iter().map(|v| (v * bright).clamp(0.0, 1.0)));
                     unturned[f / 2].extend(frame);
                     turn_vectors[f / 2].extend(r[f / 2].iter().map(|&x| x as f32));
@@ -219,7 +225,7 @@ impl SnippetSet {
         let t = |v: Vec<f32>| Tensor::<1>::from_floats(v.as_slice(), device).reshape([batch, 3, h, w]);
         let [p, tg, n] = planes;
         let [pi, ti, ni] = planes_in;
-        let turns = (self.rotation_deg > 0.0).then(|| {
+        let turns = (self.aug.rotation_deg > 0.0).then(|| {
             let ([up, un], [upi, uni], [rp, rn]) = (unturned, unturned_in, turn_vectors);
             let v = |r: Vec<f32>| Tensor::<1>::from_floats(r.as_slice(), device).reshape([batch, 3]);
             Turns { prev: t(up), next: t(un), prev_in: t(upi), next_in: t(uni), prev_turn: v(rp), next_turn: v(rn) }

@@ -41,7 +41,7 @@ use dpvo_core::NetSpec;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 pub use config::{LossConfig, SpecConfig, TrainConfig};
-use data::{LoadedSequence, SnippetSet};
+use data::{Augmentation, LoadedSequence, SnippetSet};
 pub use step::{compute_losses, LossTerms, Nets, TERMS};
 use validate::{validate_sequence, ValMetrics};
 
@@ -281,9 +281,13 @@ impl Trainer {
             config.snippet_stride,
             (size.0 as usize, size.1 as usize),
             config.seed,
-            (config.flip_prob, config.brightness, config.rotation_deg),
-        )
-        .with_rotation_share(config.rotation_share);
+            Augmentation {
+                flip_prob: config.flip_prob,
+                brightness: config.brightness,
+                rotation_deg: config.rotation_deg,
+                rotation_share: config.rotation_share,
+            },
+        );
         if data.is_empty() {
             return Err(CliError::input(
                 config.data.join("sequences"),

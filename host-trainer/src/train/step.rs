@@ -159,18 +159,35 @@ fn gained(p: Tensor<4>, t: Tensor<4>, n: Tensor<4>, gain_target: f32) -> (Tensor
     (p * g.clone(), t * g.clone(), n * g)
 }
 
-/// `(prev, next, prev_in, next_in)` of the image terms, and the turned
-/// network inputs when those are not they (the equivariance term's student).
-type Sources = ((Tensor<4>, Tensor<4>, Tensor<4>, Tensor<4>), Option<(Tensor<4>, Tensor<4>)>);
+/// The sources the image terms compare (loss images and network inputs),
+/// and the turned network inputs when those are not they (the equivariance
+/// term's student).
+struct Sources {
+    prev: Tensor<4>,
+    next: Tensor<4>,
+    prev_in: Tensor<4>,
+    next_in: Tensor<4>,
+    student_in: Option<(Tensor<4>, Tensor<4>)>,
+}
 
 /// The batch's sources (turned, with rotation augmentation), or the sources
 /// as filmed when [`LossConfig::photometric_on_turned`] is false.
 fn sources(batch: &Batch, cfg: &LossConfig) -> Sources {
     match &batch.turns {
-        Some(u) if !cfg.photometric_on_turned => {
-            ((u.prev.clone(), u.next.clone(), u.prev_in.clone(), u.next_in.clone()), Some((batch.prev_in.clone(), batch.next_in.clone())))
-        }
-        _ => ((batch.prev.clone(), batch.next.clone(), batch.prev_in.clone(), batch.next_in.clone()), None),
+        Some(u) if !cfg.photometric_on_turned => Sources {
+            prev: u.prev.clone(),
+            next: u.next.clone(),
+            prev_in: u.prev_in.clone(),
+            next_in: u.next_in.clone(),
+            student_in: Some((batch.prev_in.clone(), batch.next_in.clone())),
+        },
+        _ => Sources {
+            prev: batch.prev.clone(),
+            next: batch.next.clone(),
+            prev_in: batch.prev_in.clone(),
+            next_in: batch.next_in.clone(),
+            student_in: None,
+        },
     }
 }
 
@@ -178,7 +195,7 @@ fn sources(batch: &Batch, cfg: &LossConfig) -> Sources {
 pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms {
     let [b, _, _, _] = batch.target.dims();
     let turns = batch.turns.as_ref().filter(|_| cfg.rotation_equivariance > 0.0);
-    let ((prev, next, prev_in, next_in), turned_in) = sources(batch, cfg);
+    let Sources { prev, next, prev_in, next_in, student_in } = sources(batch, cfg);
     // Depth of all three frames in one call.
     let imgs_in = Tensor::cat(vec![prev_in.clone(), batch.target_in.clone(), next_in.clone()], 0);
     let depth = nets.depth.forward_images(imgs_in);
@@ -196,7 +213,7 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
     // of its own would normalise the teacher with other statistics and hold
     // the student to that difference).
     if let Some(turns) = turns {
-        let (p3, n3) = turned_in.clone().unwrap_or((turns.prev_in.clone(), turns.next_in.clone()));
+        let (p3, n3) = student_in.clone().unwrap_or((turns.prev_in.clone(), turns.next_in.clone()));
         first.push(p3);
         middle.push(ti);
         last.push(n3);
@@ -265,7 +282,7 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
     let equi = match turns {
         Some(turns) => {
             // Teacher (without gradient) and student: blocks 3 and 0, or 0 and 3.
-            let (teacher, student) = if turned_in.is_some() { (0, 3) } else { (3, 0) };
+            let (teacher, student) = if student_in.is_some() { (0, 3) } else { (3, 0) };
             let term = |a: &Tensor<2>, s: usize| {
                 rotation_equivariance(a.clone(), part2(pose.rot(s), teacher).detach(), part2(pose.rot(s), student))
             };
