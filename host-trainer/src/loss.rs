@@ -163,9 +163,8 @@ pub fn residual_prior(residual: Tensor<4>) -> (Tensor<1>, Tensor<1>) {
 ///
 /// Translation is left to the photometric loss. The same target for it (`t'
 /// = R_a·t`, relative error) has gradients `1/|t|` against the rotation's
-/// `O(1)`: in 237 steps of a stage with it, the photometric error of the
-/// teacher's translation under the known turn rose from 0.102 to 0.151 on
-/// twelve training batches.
+/// `O(1)`, and a stage with it made the translation worse (`models/README.md`
+/// says how that was seen).
 pub fn rotation_equivariance(a: Tensor<2>, r_plain: Tensor<2>, r_turned: Tensor<2>) -> Tensor<1> {
     let [b, _] = a.dims();
     let want = so3_exp(a).matmul(so3_exp(r_plain));
