@@ -6,7 +6,7 @@
 //! |---|---|
 //! | 0..4 | magic `b"DPVO"` |
 //! | 4..6 | format version (u16, [`VERSION`]) |
-//! | 6..8 | flags (u16, must be 0) |
+//! | 6..8 | flags (u16, bits of [`KNOWN_FLAGS`]; others must be 0) |
 //! | 8..12 | header length (u32, [`HEADER_LEN`]) |
 //! | 12..16 | total image length (u32) |
 //! | 16..20 | CRC-32 (IEEE) over every byte except these four |
@@ -43,6 +43,15 @@ pub const ENTRY_LEN: usize = 32;
 pub const PAYLOAD_ALIGN: usize = 64;
 /// dtype code of f16.
 pub const DTYPE_F16: u8 = 1;
+/// Header flag: the pipeline averages PoseNet's motion with its run on the
+/// left-right mirrored snippet ([`crate::pipeline::VoPipeline::set_mirror_average`]).
+/// It lives in the image because it changes the trajectory, so the device and
+/// the host follow what was exported.
+pub const FLAG_POSE_MIRROR_AVERAGE: u16 = 1;
+/// Every flag bit this core knows; an image with any other bit set is refused.
+pub const KNOWN_FLAGS: u16 = FLAG_POSE_MIRROR_AVERAGE;
+/// Byte range of the flags field.
+pub const FLAGS_RANGE: core::ops::Range<usize> = 6..8;
 /// Byte range of the CRC field.
 pub const CRC_RANGE: core::ops::Range<usize> = 16..20;
 
@@ -101,6 +110,7 @@ pub struct FlashImage<'a> {
     depth_tensors: usize,
     tensors: usize,
     arena: [u32; 2],
+    flags: u16,
 }
 
 impl<'a> FlashImage<'a> {
@@ -117,7 +127,8 @@ impl<'a> FlashImage<'a> {
         if version != VERSION {
             return Err(Error::UnsupportedVersion(version));
         }
-        if u16_at(bytes, 6) != 0 {
+        let flags = u16_at(bytes, FLAGS_RANGE.start);
+        if flags & !KNOWN_FLAGS != 0 {
             return Err(Error::BadHeader("flags"));
         }
         if u32_at(bytes, 8) as usize != HEADER_LEN {
@@ -168,12 +179,22 @@ impl<'a> FlashImage<'a> {
         if arena[1] as usize != Plan::new(&pose).arena_bytes() {
             return Err(Error::BadHeader("pose_arena_bytes"));
         }
-        Ok(FlashImage { bytes, spec, intrinsics, depth_tensors: depth.tensors.len(), tensors: count, arena })
+        Ok(FlashImage { bytes, spec, intrinsics, depth_tensors: depth.tensors.len(), tensors: count, arena, flags })
     }
 
     /// The network spec.
     pub fn spec(&self) -> &NetSpec {
         &self.spec
+    }
+
+    /// The header flags (a subset of [`KNOWN_FLAGS`]).
+    pub fn flags(&self) -> u16 {
+        self.flags
+    }
+
+    /// Whether [`FLAG_POSE_MIRROR_AVERAGE`] is set.
+    pub fn pose_mirror_average(&self) -> bool {
+        self.flags & FLAG_POSE_MIRROR_AVERAGE != 0
     }
 
     /// Camera intrinsics at network resolution.

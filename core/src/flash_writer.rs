@@ -3,13 +3,16 @@
 //! simulator) and no-heap code share one writer.
 //!
 //! Two steps: [`image_len`] says how many bytes to provide, [`write_image`]
-//! fills them, asking a callback for each tensor's values.
+//! fills them, asking a callback for each tensor's values. Images come out
+//! with no header flags; [`set_flags`] sets them on a written image.
 
 use half::f16;
 
 use crate::arena::Plan;
 use crate::error::{Error, Result};
-use crate::flash_image::{image_crc, Intrinsics, CRC_RANGE, DTYPE_F16, ENTRY_LEN, HEADER_LEN, MAGIC, PAYLOAD_ALIGN, VERSION};
+use crate::flash_image::{
+    image_crc, FlashImage, Intrinsics, CRC_RANGE, DTYPE_F16, ENTRY_LEN, FLAGS_RANGE, HEADER_LEN, KNOWN_FLAGS, MAGIC, PAYLOAD_ALIGN, VERSION,
+};
 use crate::graph::{Net, Program, TensorDesc};
 use crate::spec::{NetSpec, SPEC_BYTES};
 
@@ -81,6 +84,21 @@ where
     let crc = image_crc(out);
     out[CRC_RANGE].copy_from_slice(&crc.to_le_bytes());
     Ok(total)
+}
+
+/// Replaces the header flags of the image in `image` (checked first, with
+/// [`FlashImage::new_checked`]) by `flags` and updates its CRC. Fails, leaving
+/// `image` as it was, on an invalid image or on bits outside [`KNOWN_FLAGS`]
+/// ([`Error::BadHeader`]`("flags")`).
+pub fn set_flags(image: &mut [u8], flags: u16) -> Result<()> {
+    FlashImage::new_checked(image)?;
+    if flags & !KNOWN_FLAGS != 0 {
+        return Err(Error::BadHeader("flags"));
+    }
+    image[FLAGS_RANGE].copy_from_slice(&flags.to_le_bytes());
+    let crc = image_crc(image);
+    image[CRC_RANGE].copy_from_slice(&crc.to_le_bytes());
+    Ok(())
 }
 
 fn put_u32(out: &mut [u8], at: usize, v: u32) {

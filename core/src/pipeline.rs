@@ -66,9 +66,9 @@ use crate::error::{Error, Result};
 use crate::flash_image::FlashImage;
 use crate::kernels::KernelSet;
 use crate::nets::depth_net::DepthNet;
-use crate::nets::frame::Frame;
+use crate::nets::frame::{mirror_rgb_rows, Frame};
 use crate::nets::parallel::Parallelism;
-use crate::nets::pose_net::{Motion, PoseNet};
+use crate::nets::pose_net::{Motion, PoseNet, PoseOutput};
 use crate::pose::odometry::{FramePose, Odometry, Source};
 use crate::pose::se3::kitti_row;
 use crate::spec::NetSpec;
@@ -211,6 +211,14 @@ pub struct FrameResult {
     pub poses: PoseRuns,
 }
 
+/// The snippet `[prev, target, next]` from the store's `slots` (oldest first).
+fn snippet(store: &[u8], slots: [u8; STORE_FRAMES], frame_bytes: usize) -> [Frame<'_>; 3] {
+    slots.map(|s| {
+        let s = s as usize;
+        Frame::Rgb(&store[s * frame_bytes..(s + 1) * frame_bytes])
+    })
+}
+
 /// The VO pipeline: see the [module docs](self) for which snippet gives which
 /// pose and when poses come out.
 #[derive(Debug)]
@@ -232,6 +240,8 @@ pub struct VoPipeline<'a> {
     g0: u32,
     /// The store slots of the last good frames, oldest first (`slots[..min(good, 3)]`).
     slots: [u8; STORE_FRAMES],
+    /// Whether PoseNet's motion is averaged with its mirror-image run.
+    mirror_average: bool,
 }
 
 impl<'a> VoPipeline<'a> {
@@ -269,6 +279,7 @@ impl<'a> VoPipeline<'a> {
             finalized: 0,
             g0: 0,
             slots: [0, 1, 2],
+            mirror_average: image.pose_mirror_average(),
         })
     }
 
@@ -303,6 +314,24 @@ impl<'a> VoPipeline<'a> {
     pub fn set_parallelism(&mut self, parallelism: Parallelism) {
         self.depth.set_parallelism(parallelism);
         self.pose.set_parallelism(parallelism);
+    }
+
+    /// Runs PoseNet twice per snippet, on the frames and on their left-right
+    /// mirror image, and takes the mean of the first motion and the second
+    /// one mirrored back ([`Motion::mirrored`]). Yaw, roll and sideways
+    /// translation then change sign exactly with the scene, so a
+    /// mirror-symmetric snippet gives exactly zero yaw, roll and sideways
+    /// motion, whatever bias the weights carry. PoseNet's time doubles; the frame
+    /// store is mirrored in place and back, so no memory is added. [`VoPipeline::new`]
+    /// sets it from the image ([`FlashImage::pose_mirror_average`]); changing
+    /// it makes this pipeline's trajectory differ from other runs of the image.
+    pub fn set_mirror_average(&mut self, on: bool) {
+        self.mirror_average = on;
+    }
+
+    /// Whether [`VoPipeline::set_mirror_average`] is on.
+    pub fn mirror_average(&self) -> bool {
+        self.mirror_average
     }
 
     /// Frames pushed so far.
@@ -377,12 +406,8 @@ impl<'a> VoPipeline<'a> {
         mark(Stage::Depth);
 
         let motion = if self.good >= 2 {
-            let [a, b, c] = self.slots.map(|s| s as usize);
-            let st = &self.store;
-            let snippet =
-                [Frame::Rgb(&st[a * fb..(a + 1) * fb]), Frame::Rgb(&st[b * fb..(b + 1) * fb]), Frame::Rgb(&st[c * fb..(c + 1) * fb])];
             out.pose_ran = true;
-            Some(self.pose.run(snippet, None)?)
+            Some(self.run_pose()?)
         } else {
             None
         };
@@ -426,6 +451,22 @@ impl<'a> VoPipeline<'a> {
         }
         mark(Stage::Integration);
         Ok(out)
+    }
+
+    /// PoseNet on the snippet in the store, averaged with its mirror-image
+    /// run when [`VoPipeline::set_mirror_average`] is on. The store is
+    /// restored bit for bit before this returns, also on error.
+    fn run_pose(&mut self) -> Result<PoseOutput> {
+        let plain = self.pose.run(snippet(self.store, self.slots, self.frame_bytes), None)?;
+        if !self.mirror_average {
+            return Ok(plain);
+        }
+        let width = self.spec.width as usize;
+        mirror_rgb_rows(&mut self.store[..STORE_FRAMES * self.frame_bytes], width);
+        let mirrored = self.pose.run(snippet(self.store, self.slots, self.frame_bytes), None);
+        mirror_rgb_rows(&mut self.store[..STORE_FRAMES * self.frame_bytes], width);
+        let back = mirrored?.mirrored();
+        Ok(PoseOutput { prev: plain.prev.mean(&back.prev), next: plain.next.mean(&back.next) })
     }
 
     fn advance_next(&mut self, k: u32, next: &Motion, poses: &mut PoseRuns) {

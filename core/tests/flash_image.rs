@@ -1,11 +1,11 @@
 //! The flash-image reader on a small image: accepts the image as written,
 //! rejects every single-bit flip and every truncation with a typed error, and
-//! never panics.
+//! never panics; the header flags.
 
 mod common;
 
-use dpvo_core::flash_image::{FlashImage, CRC_RANGE, HEADER_LEN};
-use dpvo_core::flash_writer::{image_len, random_weights, write_image};
+use dpvo_core::flash_image::{FlashImage, CRC_RANGE, FLAGS_RANGE, FLAG_POSE_MIRROR_AVERAGE, HEADER_LEN};
+use dpvo_core::flash_writer::{image_len, random_weights, set_flags, write_image};
 use dpvo_core::graph::{Net, Program};
 use dpvo_core::{Error, NetSpec, Preset};
 
@@ -58,6 +58,8 @@ fn every_single_bit_flip_is_rejected() {
                 let expected_class = match byte {
                     0..=3 => e == Error::BadMagic,
                     4..=5 => matches!(e, Error::UnsupportedVersion(_)),
+                    // The one known flag bit passes the flag check; the CRC catches it.
+                    6 if bit % 8 == 0 => matches!(e, Error::CrcMismatch { .. }),
                     6..=7 => e == Error::BadHeader("flags"),
                     8..=11 => e == Error::BadHeader("header_len"),
                     12..=15 => matches!(e, Error::Truncated { .. } | Error::BadHeader("total_len")),
@@ -69,6 +71,40 @@ fn every_single_bit_flip_is_rejected() {
         bytes[bit / 8] ^= 1 << (bit % 8);
     }
     FlashImage::new_checked(&bytes).unwrap();
+}
+
+#[test]
+fn set_flags_sets_the_known_flag_and_refuses_the_others() {
+    let spec = small_spec();
+    let plain = common::random_image(&spec, 4);
+    assert!(!FlashImage::new_checked(&plain).unwrap().pose_mirror_average(), "images are written without flags");
+    let mut bytes = plain.clone();
+    set_flags(&mut bytes, FLAG_POSE_MIRROR_AVERAGE).unwrap();
+    let img = FlashImage::new_checked(&bytes).unwrap();
+    assert!(img.pose_mirror_average());
+    assert_eq!(img.flags(), FLAG_POSE_MIRROR_AVERAGE);
+    let changed: Vec<usize> = (0..plain.len()).filter(|&i| plain[i] != bytes[i]).collect();
+    assert!(changed.iter().all(|i| FLAGS_RANGE.contains(i) || CRC_RANGE.contains(i)), "only flags and CRC change: {changed:?}");
+
+    for unknown in [2u16, 0x8000, FLAG_POSE_MIRROR_AVERAGE | 4] {
+        let before = bytes.clone();
+        assert_eq!(set_flags(&mut bytes, unknown), Err(Error::BadHeader("flags")));
+        assert_eq!(bytes, before, "a refused call leaves the image as it was");
+    }
+    let flagged = bytes.clone();
+    // An unknown bit written by hand, with a correct CRC, is refused on reading.
+    bytes[FLAGS_RANGE].copy_from_slice(&2u16.to_le_bytes());
+    let crc = dpvo_core::flash_image::image_crc(&bytes);
+    bytes[CRC_RANGE].copy_from_slice(&crc.to_le_bytes());
+    assert_eq!(FlashImage::new_checked(&bytes).unwrap_err(), Error::BadHeader("flags"));
+    // And an invalid image is not patched.
+    let mut broken = plain.clone();
+    broken[100] ^= 1;
+    assert!(matches!(set_flags(&mut broken, 0), Err(Error::CrcMismatch { .. })));
+
+    let mut bytes = flagged;
+    set_flags(&mut bytes, 0).unwrap();
+    assert_eq!(bytes, plain, "clearing the flag gives the unflagged image back");
 }
 
 #[test]

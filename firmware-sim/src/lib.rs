@@ -159,6 +159,7 @@ pub fn run(a: &RunArgs) -> Result<(), FwError> {
         image_dir: &seq.image_dir,
         source_size: frames.source_size,
         threads: a.threads,
+        pose_mirror_average: image.pose_mirror_average(),
     };
     let rep = report::Report::new(&out, &cx);
     let json = serde_json::to_string_pretty(&rep).map_err(|e| FwError::Internal(format!("JSON: {e}")))?;

@@ -167,6 +167,8 @@ pub struct Report {
     pub resize_filter: &'static str,
     /// Cores the convolutions were split across.
     pub threads: usize,
+    /// Whether the image's mirror-average flag made PoseNet run twice per snippet.
+    pub pose_mirror_average: bool,
 }
 
 /// Inputs of [`Report::new`] that do not come from the run.
@@ -188,6 +190,8 @@ pub struct Context<'a> {
     pub source_size: (u32, u32),
     /// Cores the convolutions were split across.
     pub threads: usize,
+    /// The image's mirror-average flag.
+    pub pose_mirror_average: bool,
 }
 
 impl Report {
@@ -237,6 +241,7 @@ impl Report {
             source_size: cx.source_size,
             resize_filter: "dpvo_core::resize (area down, bilinear up)",
             threads: cx.threads,
+            pose_mirror_average: cx.pose_mirror_average,
         }
     }
 }

@@ -52,7 +52,8 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use burn::tensor::Device;
-use dpvo_core::flash_writer::{image_len, write_image};
+use dpvo_core::flash_image::FLAG_POSE_MIRROR_AVERAGE;
+use dpvo_core::flash_writer::{image_len, set_flags, write_image};
 use dpvo_core::graph::{Net, Program};
 use dpvo_core::{FlashImage, Intrinsics, NetSpec};
 use half::f16;
@@ -93,6 +94,13 @@ pub struct ExportArgs {
     /// → `model.depth.onnx`, `model.pose.onnx`); see `onnx_export`.
     #[arg(long, value_name = "PATH")]
     pub onnx: Option<PathBuf>,
+    /// Set the image's mirror-average flag: the core then runs PoseNet on each
+    /// snippet and on its left-right mirror image and averages the two motions,
+    /// which removes any yaw, roll or sideways bias the weights have on
+    /// symmetric scenes, at twice PoseNet's time. The ONNX files are the bare
+    /// networks either way.
+    #[arg(long)]
+    pub mirror_average: bool,
     /// Print the report as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -106,6 +114,8 @@ pub struct ExportOptions {
     pub intrinsics: Option<Intrinsics>,
     /// Dataset root replacing the run config's `data` when reading the calibration.
     pub data: Option<PathBuf>,
+    /// Set [`dpvo_core::flash_image::FLAG_POSE_MIRROR_AVERAGE`].
+    pub mirror_average: bool,
 }
 
 /// Quantisation counts of one tensor or a whole image.
@@ -269,6 +279,8 @@ pub struct ExportReport {
     pub height: u16,
     /// The stored intrinsics.
     pub intrinsics: IntrinsicsReport,
+    /// Whether the image's mirror-average flag is set.
+    pub mirror_average: bool,
     /// DepthNet's tensors.
     pub depth: NetReport,
     /// PoseNet's tensors.
@@ -419,7 +431,10 @@ pub fn export_run(run: &Path, out: &Path, opts: &ExportOptions) -> CliResult<Exp
         dst.copy_from_slice(src);
     };
     let written = write_image(&spec, k, fill, bytes).map_err(|e| internal(format!("writing the image: {e:?}")))?;
-    let bytes = &bytes[..written];
+    let bytes = &mut bytes[..written];
+    let flags = if opts.mirror_average { FLAG_POSE_MIRROR_AVERAGE } else { 0 };
+    set_flags(bytes, flags).map_err(|e| internal(format!("setting the flags: {e:?}")))?;
+    let bytes = &*bytes;
 
     // Read it back the way the device does.
     let img = FlashImage::new_checked(bytes).map_err(|e| internal(format!("the written image fails the core's checks: {e:?}")))?;
@@ -471,6 +486,7 @@ pub fn export_run(run: &Path, out: &Path, opts: &ExportOptions) -> CliResult<Exp
         width: spec.width,
         height: spec.height,
         intrinsics,
+        mirror_average: opts.mirror_average,
         depth: depth_r,
         pose: pose_r,
         quantisation: total,
@@ -513,6 +529,9 @@ impl ExportReport {
         let mut t = String::new();
         let _ = writeln!(t, "dpvo export: {} -> {}", self.run, self.out);
         let _ = writeln!(t, "  network: {} {}x{}", self.preset, self.width, self.height);
+        if self.mirror_average {
+            let _ = writeln!(t, "  pose: mirror-averaged (PoseNet runs on each snippet and on its mirror image)");
+        }
         let k = &self.intrinsics;
         let _ = writeln!(
             t,
@@ -568,7 +587,11 @@ impl ExportReport {
 
 /// `dpvo export`.
 pub fn run(args: &ExportArgs) -> CliResult {
-    let opts = ExportOptions { intrinsics: args.intrinsics.as_deref().map(parse_intrinsics).transpose()?, data: args.data.clone() };
+    let opts = ExportOptions {
+        intrinsics: args.intrinsics.as_deref().map(parse_intrinsics).transpose()?,
+        data: args.data.clone(),
+        mirror_average: args.mirror_average,
+    };
     let mut report = export_run(&args.run, &args.out, &opts)?;
     if let Some(onnx) = &args.onnx {
         report.onnx = Some(crate::onnx_export::export_onnx(&args.run, onnx)?);

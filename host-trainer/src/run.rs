@@ -200,11 +200,12 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
     let seq = Sequence::open(&data, &args.sequence, size)?;
     let n = args.frames.map_or(seq.len(), |k| k.min(seq.len()));
     eprintln!(
-        "dpvo run: {} (preset {}, {}x{}) on {} frames of {} ({}x{} {})",
+        "dpvo run: {} (preset {}, {}x{}{}) on {} frames of {} ({}x{} {})",
         flash_path.display(),
         spec.preset.name(),
         size.0,
         size.1,
+        if image.pose_mirror_average() { ", pose mirror-averaged" } else { "" },
         n,
         seq.dir().display(),
         seq.native_size().0,
@@ -332,6 +333,7 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
         "height": size.1,
         "arena_bytes": layout.total(),
         "threads": args.threads,
+        "pose_mirror_average": image.pose_mirror_average(),
         "core_ms_per_frame_mean": ms.iter().sum::<f64>() / ms.len().max(1) as f64,
         "wall_s": wall_s,
         "units": "network units (poses.txt, depth/); scale_to_gt converts to metres",

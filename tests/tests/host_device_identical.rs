@@ -3,10 +3,13 @@
 //! byte: both feed the core's `VoPipeline` with the core's resize, and encode
 //! its outputs the same way. Checked on a synthetic RGB sequence rendered at a
 //! size other than the network's (so the resize runs) and on real gray KITTI
-//! frames of real size; and with the host splitting its convolutions over
-//! several threads.
+//! frames of real size; with the host splitting its convolutions over
+//! several threads; and with the image's mirror-average flag set.
 
 use std::path::Path;
+
+use dpvo_core::flash_image::FLAG_POSE_MIRROR_AVERAGE;
+use dpvo_core::flash_writer::set_flags;
 
 use dpvo_firmware_sim as fw;
 use dpvo_tests::{arrange_kitti_gray, small_spec, tree, write_flash};
@@ -84,6 +87,16 @@ fn synthetic_rgb_sequence_resized_to_the_network() {
     assert_identical(&flash, &data, 12, 1);
     // The host splitting every convolution over 3 threads changes no byte.
     assert_identical(&flash, &data, 12, 3);
+    // So does the image's mirror-average flag, which both sides follow.
+    let mut bytes = std::fs::read(&flash).unwrap();
+    set_flags(&mut bytes, FLAG_POSE_MIRROR_AVERAGE).unwrap();
+    let mirrored = dir.path().join("mirrored.dpvo");
+    std::fs::write(&mirrored, bytes).unwrap();
+    assert_identical(&mirrored, &data, 12, 1);
+    let (plain, averaged) = (dir.path().join("p"), dir.path().join("a"));
+    host(&flash, &data, &plain, 1);
+    host(&mirrored, &data, &averaged, 1);
+    assert_ne!(std::fs::read(plain.join("poses.txt")).unwrap(), std::fs::read(averaged.join("poses.txt")).unwrap());
 }
 
 #[test]

@@ -55,6 +55,21 @@ pub(crate) fn normalise_into(spec: &NetSpec, frame: Frame<'_>, dst: &mut [f16]) 
     Ok(())
 }
 
+/// Mirrors interleaved RGB rows of `width` pixels left to right, in place
+/// (`rgb.len()` a multiple of `3 · width`; a trailing partial row is left as
+/// it is). Its own inverse, bit for bit.
+pub fn mirror_rgb_rows(rgb: &mut [u8], width: usize) {
+    if width == 0 {
+        return;
+    }
+    for row in rgb.chunks_exact_mut(3 * width) {
+        row.reverse();
+        for px in row.chunks_exact_mut(3) {
+            px.reverse();
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -81,5 +96,29 @@ mod tests {
             assert!((0..3).all(|c| dst[c * hw + i].to_bits() == want(g).to_bits()), "gray pixel {i}");
         }
         assert_eq!(normalise_into(&spec, Frame::Gray(&gray[..255]), &mut dst), Err(Error::BadLength("gray frame")));
+    }
+
+    /// Pixel `(x, y)` moves to `(w − 1 − x, y)` with its channels in order;
+    /// twice is the identity; a trailing partial row is not touched.
+    #[test]
+    fn mirroring_reverses_pixels_within_rows() {
+        let (w, h) = (5usize, 3usize);
+        let rgb: [u8; 45] = core::array::from_fn(|i| i as u8);
+        let mut buf = [0u8; 47];
+        buf[..45].copy_from_slice(&rgb);
+        buf[45..].copy_from_slice(&[200, 201]);
+        mirror_rgb_rows(&mut buf, w);
+        for y in 0..h {
+            for x in 0..w {
+                for c in 0..3 {
+                    assert_eq!(buf[3 * (y * w + x) + c], rgb[3 * (y * w + (w - 1 - x)) + c], "({x}, {y}) channel {c}");
+                }
+            }
+        }
+        assert_eq!(buf[45..], [200, 201]);
+        mirror_rgb_rows(&mut buf, w);
+        assert_eq!(buf[..45], rgb);
+        mirror_rgb_rows(&mut buf, 0);
+        assert_eq!(buf[..45], rgb);
     }
 }

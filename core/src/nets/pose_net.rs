@@ -29,6 +29,25 @@ impl Motion {
     pub fn is_finite(&self) -> bool {
         self.rotation.iter().chain(&self.translation).all(|v| v.is_finite())
     }
+
+    /// The same motion seen in left-right mirrored images: conjugation by
+    /// `S = diag(−1, 1, 1)` (camera x right, y down, z forward). `S·t` flips
+    /// `t_x`; the rotation vector, an axial vector, becomes `det(S)·S·r`,
+    /// which flips `r_y` (yaw) and `r_z` (roll) and keeps `r_x` (pitch).
+    /// Exact, and its own inverse.
+    pub fn mirrored(&self) -> Motion {
+        let [rx, ry, rz] = self.rotation;
+        let [tx, ty, tz] = self.translation;
+        Motion { rotation: [rx, -ry, -rz], translation: [-tx, ty, tz] }
+    }
+
+    /// Component-wise mean of two motions. For the small frame-to-frame
+    /// rotations of odometry the mean of two rotation vectors is their
+    /// geodesic midpoint to second order in the angle between them.
+    pub fn mean(&self, other: &Motion) -> Motion {
+        let mid = |a: [f32; 3], b: [f32; 3]| core::array::from_fn(|k| 0.5 * (a[k] + b[k]));
+        Motion { rotation: mid(self.rotation, other.rotation), translation: mid(self.translation, other.translation) }
+    }
 }
 
 /// PoseNet's ego-motion outputs for one snippet.
@@ -38,6 +57,13 @@ pub struct PoseOutput {
     pub prev: Motion,
     /// Target → next frame.
     pub next: Motion,
+}
+
+impl PoseOutput {
+    /// Both motions [`Motion::mirrored`].
+    pub fn mirrored(&self) -> PoseOutput {
+        PoseOutput { prev: self.prev.mirrored(), next: self.next.mirrored() }
+    }
 }
 
 /// A PoseNet bound to its weights and arena.
