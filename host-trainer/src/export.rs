@@ -97,8 +97,9 @@ pub struct ExportArgs {
     /// Set the image's mirror-average flag: the core then runs PoseNet on each
     /// snippet and on its left-right mirror image and averages the two motions,
     /// which removes any yaw, roll or sideways bias the weights have on
-    /// symmetric scenes, at twice PoseNet's time. The ONNX files are the bare
-    /// networks either way.
+    /// symmetric scenes, at twice PoseNet's time. Set anyway when the run's
+    /// config has `pose_mirror_average`. The ONNX files are the bare networks
+    /// either way.
     #[arg(long)]
     pub mirror_average: bool,
     /// Print the report as one JSON object on stdout.
@@ -114,7 +115,8 @@ pub struct ExportOptions {
     pub intrinsics: Option<Intrinsics>,
     /// Dataset root replacing the run config's `data` when reading the calibration.
     pub data: Option<PathBuf>,
-    /// Set [`dpvo_core::flash_image::FLAG_POSE_MIRROR_AVERAGE`].
+    /// Set [`dpvo_core::flash_image::FLAG_POSE_MIRROR_AVERAGE`] even if the
+    /// run's config (`pose_mirror_average`) does not ask for it.
     pub mirror_average: bool,
 }
 
@@ -432,7 +434,8 @@ pub fn export_run(run: &Path, out: &Path, opts: &ExportOptions) -> CliResult<Exp
     };
     let written = write_image(&spec, k, fill, bytes).map_err(|e| internal(format!("writing the image: {e:?}")))?;
     let bytes = &mut bytes[..written];
-    let flags = if opts.mirror_average { FLAG_POSE_MIRROR_AVERAGE } else { 0 };
+    let mirror_average = opts.mirror_average || config.pose_mirror_average;
+    let flags = if mirror_average { FLAG_POSE_MIRROR_AVERAGE } else { 0 };
     set_flags(bytes, flags).map_err(|e| internal(format!("setting the flags: {e:?}")))?;
     let bytes = &*bytes;
 
@@ -486,7 +489,7 @@ pub fn export_run(run: &Path, out: &Path, opts: &ExportOptions) -> CliResult<Exp
         width: spec.width,
         height: spec.height,
         intrinsics,
-        mirror_average: opts.mirror_average,
+        mirror_average,
         depth: depth_r,
         pose: pose_r,
         quantisation: total,

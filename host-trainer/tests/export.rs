@@ -368,3 +368,59 @@ fn missing_run_or_checkpoint_exits_2_naming_the_path() {
     assert!(stderr.contains("--intrinsics"), "{stderr}");
     assert!(!out.exists());
 }
+
+/// The largest distance between corresponding positions, over the poses.
+fn max_position_gap(a: &[nalgebra::Matrix4<f64>], b: &[nalgebra::Matrix4<f64>]) -> f64 {
+    a.iter().zip(b).map(|(a, b)| (a.fixed_view::<3, 1>(0, 3) - b.fixed_view::<3, 1>(0, 3)).norm()).fold(0.0, f64::max)
+}
+
+/// A run whose config has `pose_mirror_average` exports an image with the
+/// flag (nothing else differs), and the core's pipeline on it follows the
+/// mirror-averaged trajectory that validation computes in Burn, not the plain
+/// one: what was validated is what runs.
+#[test]
+fn a_mirror_averaged_run_exports_the_flag_and_the_core_follows_its_validation() {
+    use dpvo_core::pipeline::VoPipeline;
+    use dpvo_trainer::train::data::LoadedSequence;
+    use dpvo_trainer::train::validate::predict_trajectory;
+    let f = fixture();
+    let run = f.dir.join("run-mirror");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::copy(f.run.join("checkpoint.bin"), run.join("checkpoint.bin")).unwrap();
+    let mut config: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(f.run.join("config.json")).unwrap()).unwrap();
+    config["pose_mirror_average"] = serde_json::Value::Bool(true);
+    std::fs::write(run.join("config.json"), config.to_string()).unwrap();
+
+    let out = f.dir.join("mirror.dpvo");
+    let r = export_run(&run, &out, &ExportOptions::default()).unwrap();
+    assert!(r.mirror_average && r.text().contains("mirror-averaged"), "{}", r.text());
+    let bytes = std::fs::read(&out).unwrap();
+    assert_eq!(bytes.len(), f.image.len());
+    let changed: Vec<usize> = (0..bytes.len()).filter(|&i| bytes[i] != f.image[i]).collect();
+    assert!(changed.iter().all(|i| (6..8).contains(i) || (16..20).contains(i)), "only flags and CRC differ: {changed:?}");
+    let aligned = Aligned::new(&bytes);
+    let img = FlashImage::new_checked(aligned.bytes()).unwrap();
+    assert!(img.pose_mirror_average());
+
+    let seq = LoadedSequence::load(&f.root, "00", (W as u32, H as u32)).unwrap();
+    let mut arena = vec![0u8; VoPipeline::arena_layout(&img).total() + 1];
+    let mut vo = VoPipeline::new(&img, &mut arena).unwrap();
+    let mut depth = vec![0f32; W * H];
+    let mut core = vec![];
+    for frame in &seq.frames {
+        core.extend(vo.push_frame(Some(frame), &mut depth).unwrap().poses);
+    }
+    core.extend(vo.finish());
+    let core: Vec<_> = core.iter().map(|p| p.pose.to_homogeneous()).collect();
+
+    let device = Device::flex();
+    let (_, nets) = load_run(&run, &device).unwrap();
+    let averaged = predict_trajectory(&nets, &seq, &device, true);
+    let plain = predict_trajectory(&nets, &seq, &device, false);
+    let path: f64 = averaged.windows(2).map(|p| (p[1].fixed_view::<3, 1>(0, 3) - p[0].fixed_view::<3, 1>(0, 3)).norm()).sum();
+    let to_averaged = max_position_gap(&core, &averaged) / path;
+    let to_plain = max_position_gap(&core, &plain) / path;
+    eprintln!("core vs Burn, share of the path: mirror-averaged {to_averaged:.2e}, plain {to_plain:.2e}");
+    assert!(to_averaged < 5e-3, "the core drifts {to_averaged:e} of the path from Burn's mirror-averaged trajectory");
+    assert!(to_plain > 10.0 * to_averaged, "plain and averaged trajectories are too close ({to_plain:e}) for the test to tell them apart");
+}

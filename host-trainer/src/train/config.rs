@@ -273,6 +273,13 @@ pub struct TrainConfig {
     /// before this key existed used false.
     #[serde(default)]
     pub freeze_depth: bool,
+    /// Pose inference averages PoseNet on each snippet and on its left-right
+    /// mirror image (mirrored back): validation measures the trajectory that
+    /// way, and `dpvo export` sets the flash image's mirror-average flag, so
+    /// the core runs what was validated. Runs saved before this key existed
+    /// used false.
+    #[serde(default)]
+    pub pose_mirror_average: bool,
     /// Losses.
     pub loss: LossConfig,
     /// How the heads start (runs saved before this key existed used
@@ -315,6 +322,7 @@ impl TrainConfig {
             rotation_deg: 0.0,
             rotation_share: 1.0,
             freeze_depth: false,
+            pose_mirror_average: false,
             loss: LossConfig::default(),
             init: ModelInit::default(),
             checkpoint_every: 200,

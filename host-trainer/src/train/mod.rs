@@ -402,8 +402,11 @@ impl Trainer {
         }
         let eval = self.nets.valid();
         let device = self.device.clone().without_autodiff();
-        let ms: Vec<ValMetrics> =
-            self.val.iter().map(|(n, s)| validate_sequence(&eval, s, n, self.config.val_depth_frames, &device)).collect();
+        let ms: Vec<ValMetrics> = self
+            .val
+            .iter()
+            .map(|(n, s)| validate_sequence(&eval, s, n, self.config.val_depth_frames, self.config.pose_mirror_average, &device))
+            .collect();
         let path = self.run.join("val.csv");
         let new = !path.exists();
         let mut f = fs::OpenOptions::new().create(true).append(true).open(&path).with_context(|| format!("opening {}", path.display()))?;

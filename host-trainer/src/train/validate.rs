@@ -36,8 +36,11 @@ const BATCH: usize = 8;
 
 /// The camera-to-world trajectory PoseNet's ego-motion head gives for `seq`
 /// (frame 0 at the origin; `T_{i→i+1}` from the snippet centred at `i`, the
-/// first step from the "prev" slot of the snippet centred at 1).
-pub fn predict_trajectory(nets: &Nets, seq: &LoadedSequence, device: &Device) -> Vec<Matrix4<f64>> {
+/// first step from the "prev" slot of the snippet centred at 1). With
+/// `mirror_average` each snippet's motions are the mean of PoseNet on it and
+/// on its left-right flip mirrored back, as the core's pipeline computes them
+/// for an image with the mirror-average flag.
+pub fn predict_trajectory(nets: &Nets, seq: &LoadedSequence, device: &Device, mirror_average: bool) -> Vec<Matrix4<f64>> {
     let (w, h) = (seq.seq.size().0 as usize, seq.seq.size().1 as usize);
     let n = seq.frames.len();
     let mut rel: Vec<Matrix4<f64>> = Vec::new(); // rel[i]: T_{i→i+1} (maps cam i to cam i+1)
@@ -48,9 +51,20 @@ pub fn predict_trajectory(nets: &Nets, seq: &LoadedSequence, device: &Device) ->
     let mut outs: Vec<([f32; 6], [f32; 6])> = Vec::new();
     for chunk in centres.chunks(BATCH) {
         let f = |k: usize| Tensor::cat(chunk.iter().map(|&c| frame_tensor(&seq.frames[c + k - 1], w, h, device)).collect(), 0);
-        let o = nets.pose.forward_images(f(0), f(1), f(2), false);
-        let r: Vec<f32> = o.rotation.into_data().try_into_vec_as::<f32>().expect("f32");
-        let t: Vec<f32> = o.translation.into_data().try_into_vec_as::<f32>().expect("f32");
+        let motions = |frames: [Tensor<4>; 3]| {
+            let [p, t, n] = frames;
+            let o = nets.pose.forward_images(p, t, n, false);
+            let r: Vec<f32> = o.rotation.into_data().try_into_vec_as::<f32>().expect("f32");
+            let t: Vec<f32> = o.translation.into_data().try_into_vec_as::<f32>().expect("f32");
+            (r, t)
+        };
+        let (mut r, mut t) = motions([f(0), f(1), f(2)]);
+        if mirror_average {
+            let (mut rm, mut tm) = motions([f(0).flip([3]), f(1).flip([3]), f(2).flip([3])]);
+            mirror_back(&mut rm, &mut tm);
+            r.iter_mut().zip(&rm).for_each(|(a, b)| *a = 0.5 * (*a + b));
+            t.iter_mut().zip(&tm).for_each(|(a, b)| *a = 0.5 * (*a + b));
+        }
         for k in 0..chunk.len() {
             let g = |v: &[f32], s: usize| [v[k * 6 + s * 3], v[k * 6 + s * 3 + 1], v[k * 6 + s * 3 + 2]];
             let prev = [g(&r, 0), g(&t, 0)].concat();
@@ -82,12 +96,33 @@ pub fn predict_trajectory(nets: &Nets, seq: &LoadedSequence, device: &Device) ->
     poses
 }
 
+/// Rotation vectors and translations (`[.., 3]` triples) of the mirrored
+/// snippet as the unmirrored one sees them: conjugation by `diag(−1, 1, 1)`
+/// flips `r_y`, `r_z` and `t_x` (`dpvo_core::nets::pose_net::Motion::mirrored`).
+fn mirror_back(rotation: &mut [f32], translation: &mut [f32]) {
+    for r in rotation.chunks_exact_mut(3) {
+        r[1] = -r[1];
+        r[2] = -r[2];
+    }
+    for t in translation.chunks_exact_mut(3) {
+        t[0] = -t[0];
+    }
+}
+
 fn path_length(poses: &[Matrix4<f64>]) -> f64 {
     poses.windows(2).map(|p| (p[1].fixed_view::<3, 1>(0, 3) - p[0].fixed_view::<3, 1>(0, 3)).norm()).sum()
 }
 
-/// Validates `nets` (in inference mode, on `device`) on `seq`.
-pub fn validate_sequence(nets: &Nets, seq: &LoadedSequence, name: &str, depth_frames: usize, device: &Device) -> ValMetrics {
+/// Validates `nets` (in inference mode, on `device`) on `seq`; the trajectory
+/// as [`predict_trajectory`] gives it with `mirror_average`.
+pub fn validate_sequence(
+    nets: &Nets,
+    seq: &LoadedSequence,
+    name: &str,
+    depth_frames: usize,
+    mirror_average: bool,
+    device: &Device,
+) -> ValMetrics {
     let (w, h) = (seq.seq.size().0 as usize, seq.seq.size().1 as usize);
     let n = seq.frames.len();
     let mut m = ValMetrics {
@@ -124,7 +159,7 @@ pub fn validate_sequence(nets: &Nets, seq: &LoadedSequence, name: &str, depth_fr
     }
     if let Some(gt) = seq.seq.gt_poses() {
         let gt: Vec<Matrix4<f64>> = gt.iter().map(|p| p.to_homogeneous()).collect();
-        let est = predict_trajectory(nets, seq, device);
+        let est = predict_trajectory(nets, seq, device, mirror_average);
         let len = path_length(&gt);
         // Segment lengths suited to the sequence: 10 %, 20 %, …, 50 % of its path.
         let opts = OdometryOptions {
