@@ -21,13 +21,23 @@ $DPVO train --data data --sequences 10,11,20,21 --val-sequences 12,22 --preset t
 # Stage 2, PoseNet only (DepthNet and its batch-norm statistics frozen, cycle
 # terms off; half of the snippets have their source frames turned by up to 5
 # degrees, and the rotation-equivariance term holds PoseNet to those turns):
-# 1661 steps after stage 1's last, 870 s here. models/tiny.config.json is this
-# stage's config.
+# 1661 steps after stage 1's last, 870 s here.
 steps=$(python3 -c 'import json; print(json.load(open("tiny-run/summary.json"))["steps"])')
 $DPVO train --continue-from tiny-run --out tiny-stage2 --data data \
     --sequences 10,11,20,21 --val-sequences 12,22 \
     --config "$HERE/tiny.stage2.json" --steps $((steps + 1661))
-$DPVO export --run tiny-stage2 --out tiny.dpvo --onnx tiny.onnx
+# Pose mirror-averaged (PoseNet on each snippet and on its mirror image), validated
+# on six sequences: a continuation with no steps only validates. Its config is
+# models/tiny.config.json; export sets the flash image's mirror-average flag from it.
+$DPVO synth --scene tunnel --frames 400 --seed 104 --out data --sequence 13
+$DPVO synth --scene tunnel --frames 400 --seed 105 --out data --sequence 14
+$DPVO synth --scene urban --frames 400 --seed 204 --movers 3 --out data --sequence 23
+$DPVO synth --scene urban --frames 400 --seed 205 --movers 3 --out data --sequence 24
+echo '{"pose_mirror_average": true}' > mirror.json
+$DPVO train --continue-from tiny-stage2 --out tiny-final --data data \
+    --sequences 10,11,20,21 --val-sequences 12,13,14,22,23,24 \
+    --config mirror.json --steps $((steps + 1661))
+$DPVO export --run tiny-final --out tiny.dpvo --onnx tiny.onnx
 # Held-out figures (seeds never seen in training, 300 frames each).
 $DPVO synth --scene tunnel --frames 300 --seed 4242 --out heldout --sequence 30
 $DPVO synth --scene urban --frames 300 --seed 4343 --movers 3 --out heldout --sequence 40
