@@ -34,6 +34,10 @@
 //!   non-finite ([`Odometry::advance_by_net`] holds the pose); its image still
 //!   enters the snippet window.
 //!
+//! With the image's mirror-average flag ([`VoPipeline::set_mirror_average`])
+//! each snippet's motions are the mean of PoseNet on it and on its mirror
+//! image; the scheme above is the same.
+//!
 //! # When poses come out
 //!
 //! Every pushed frame gets exactly one pose, in frame order, either from the

@@ -41,9 +41,10 @@ impl Motion {
         Motion { rotation: [rx, -ry, -rz], translation: [-tx, ty, tz] }
     }
 
-    /// Component-wise mean of two motions. For the small frame-to-frame
-    /// rotations of odometry the mean of two rotation vectors is their
-    /// geodesic midpoint to second order in the angle between them.
+    /// Component-wise mean of two motions. For rotation vectors `a`, `b` the
+    /// mean differs from their geodesic midpoint by about `|a × b| / 4`, a
+    /// product of two small angles: below 1e-5 rad for 1° frame-to-frame
+    /// rotations that differ by 0.1°.
     pub fn mean(&self, other: &Motion) -> Motion {
         let mid = |a: [f32; 3], b: [f32; 3]| core::array::from_fn(|k| 0.5 * (a[k] + b[k]));
         Motion { rotation: mid(self.rotation, other.rotation), translation: mid(self.translation, other.translation) }
