@@ -10,16 +10,13 @@ the translation's length (after one global scale, the median of
 pitch, roll and yaw errors in degrees. The figures in models/README.md
 ("Mirror-averaged pose") come from this script on `dpvo run` outputs.
 """
+import os
 import sys
 
 import numpy as np
 
-
-def load(path):
-    rows = np.loadtxt(path).reshape(-1, 3, 4)
-    poses = np.tile(np.eye(4), (len(rows), 1, 1))
-    poses[:, :3, :] = rows
-    return poses
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from turn_yaw import load  # noqa: E402  (the KITTI pose-file reader)
 
 
 def angles(r):

@@ -14,38 +14,27 @@ use dpvo_core::nets::frame::mirror_rgb_rows;
 use dpvo_core::nets::pose_net::Motion;
 use dpvo_core::pose::odometry::{FramePose, Odometry, Source};
 use dpvo_core::pose::se3::isometry_from_motion;
-use dpvo_core::{FlashImage, Frame, NetSpec, PoseNet, Preset};
+use dpvo_core::{FlashImage, Frame, PoseNet};
 use nalgebra::{Isometry3, Matrix4};
 
 const FRAMES: usize = 6;
 
-/// Widths 4–8 at 64×32.
-fn spec() -> NetSpec {
-    NetSpec {
-        enc_widths: [4, 4, 8, 8, 8],
-        dec_widths: [4, 4, 4, 8, 8],
-        pose_widths: [4, 4, 8, 8, 8],
-        pose_dec_widths: [4, 4, 4, 8, 8],
-        ..NetSpec::preset(Preset::Custom).with_size(64, 32)
-    }
-}
-
 /// The same random weights without and with the mirror-average flag.
 fn images() -> (Vec<u8>, Vec<u8>) {
-    let plain = common::random_image(&spec(), 21);
+    let plain = common::random_image(&common::small_spec(), 21);
     let mut mirrored = plain.clone();
     set_flags(&mut mirrored, FLAG_POSE_MIRROR_AVERAGE).unwrap();
     (plain, mirrored)
 }
 
 fn frames(seed: u64) -> Vec<Vec<u8>> {
-    let s = spec();
+    let s = common::small_spec();
     (0..FRAMES).map(|k| common::frame(s.width as usize, s.height as usize, seed + k as u64)).collect()
 }
 
 fn mirror(frame: &[u8]) -> Vec<u8> {
     let mut m = frame.to_vec();
-    mirror_rgb_rows(&mut m, spec().width as usize);
+    mirror_rgb_rows(&mut m, common::small_spec().width as usize);
     m
 }
 
@@ -138,7 +127,7 @@ fn a_mirrored_sequence_gives_the_mirrored_trajectory() {
 #[test]
 fn a_mirror_symmetric_sequence_has_no_yaw_roll_or_sideways_motion() {
     let (plain, averaged) = images();
-    let w = spec().width as usize;
+    let w = common::small_spec().width as usize;
     // Each row made left-right symmetric: pixel x copies pixel w−1−x on the right half.
     let symmetric: Vec<Vec<u8>> = frames(110)
         .into_iter()

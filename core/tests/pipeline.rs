@@ -15,17 +15,6 @@ fn tiny_spec() -> NetSpec {
     NetSpec::preset(Preset::Tiny).with_size(96, 64)
 }
 
-/// A very small network (widths 4–8, 64×32) for the bookkeeping tests.
-fn small_spec() -> NetSpec {
-    NetSpec {
-        enc_widths: [4, 4, 8, 8, 8],
-        dec_widths: [4, 4, 4, 8, 8],
-        pose_widths: [4, 4, 8, 8, 8],
-        pose_dec_widths: [4, 4, 4, 8, 8],
-        ..NetSpec::preset(Preset::Custom).with_size(64, 32)
-    }
-}
-
 struct Run {
     poses: Vec<FramePose>,
     depth_bits: Vec<Vec<u32>>,
@@ -101,7 +90,7 @@ fn tiny_every_frame_gets_a_finite_pose_and_depth_the_same_bits_twice() {
 /// (k−2, k−1, k) → frame k by `next`.
 #[test]
 fn snippets_chain_as_documented() {
-    let spec = small_spec();
+    let spec = common::small_spec();
     let bytes = common::random_image(&spec, 3);
     let img = FlashImage::new_checked(&bytes).unwrap();
     let (w, h) = (spec.width as usize, spec.height as usize);
@@ -137,7 +126,7 @@ fn snippets_chain_as_documented() {
 
 #[test]
 fn missing_frames_hold_the_last_good_pose_and_the_window_spans_the_gap() {
-    let spec = small_spec();
+    let spec = common::small_spec();
     let bytes = common::random_image(&spec, 5);
     let img = FlashImage::new_checked(&bytes).unwrap();
     let (w, h) = (spec.width as usize, spec.height as usize);
@@ -174,7 +163,7 @@ fn missing_frames_hold_the_last_good_pose_and_the_window_spans_the_gap() {
 
 #[test]
 fn missing_frames_at_the_start_and_before_the_first_snippet() {
-    let spec = small_spec();
+    let spec = common::small_spec();
     let bytes = common::random_image(&spec, 6);
     let img = FlashImage::new_checked(&bytes).unwrap();
     let (w, h) = (spec.width as usize, spec.height as usize);
@@ -221,7 +210,7 @@ fn missing_frames_at_the_start_and_before_the_first_snippet() {
 
 #[test]
 fn arena_sizing_and_bad_lengths() {
-    let spec = small_spec();
+    let spec = common::small_spec();
     let bytes = common::random_image(&spec, 8);
     let img = FlashImage::new_checked(&bytes).unwrap();
     let layout = ArenaLayout::of(&img);

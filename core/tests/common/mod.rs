@@ -11,6 +11,17 @@ pub fn intrinsics(spec: &NetSpec) -> Intrinsics {
     Intrinsics { fx, fy: fx, cx: w / 2.0, cy: h / 2.0 }
 }
 
+/// A very small network (widths 4–8, 64×32) for the bookkeeping tests.
+pub fn small_spec() -> NetSpec {
+    NetSpec {
+        enc_widths: [4, 4, 8, 8, 8],
+        dec_widths: [4, 4, 4, 8, 8],
+        pose_widths: [4, 4, 8, 8, 8],
+        pose_dec_widths: [4, 4, 4, 8, 8],
+        ..NetSpec::preset(dpvo_core::Preset::Custom).with_size(64, 32)
+    }
+}
+
 /// A flash image with seeded random weights. `Vec<u8>` from the global
 /// allocator is at least 8-byte aligned, which the zero-copy reader needs.
 pub fn random_image(spec: &NetSpec, seed: u64) -> Vec<u8> {
