@@ -44,7 +44,7 @@ pub const PAYLOAD_ALIGN: usize = 64;
 /// dtype code of f16.
 pub const DTYPE_F16: u8 = 1;
 /// Header flag: the pipeline averages PoseNet's motion with its run on the
-/// left-right mirrored snippet ([`crate::pipeline::VoPipeline::set_mirror_average`]).
+/// left-right mirrored snippet ([`crate::pipeline::VoPipeline::mirror_average`]).
 /// It lives in the image because it changes the trajectory, so the device and
 /// the host follow what was exported.
 pub const FLAG_POSE_MIRROR_AVERAGE: u16 = 1;

@@ -34,7 +34,7 @@
 //!   non-finite ([`Odometry::advance_by_net`] holds the pose); its image still
 //!   enters the snippet window.
 //!
-//! With the image's mirror-average flag ([`VoPipeline::set_mirror_average`])
+//! With the image's mirror-average flag ([`VoPipeline::mirror_average`])
 //! each snippet's motions are the mean of PoseNet on it and on its mirror
 //! image; the scheme above is the same.
 //!
@@ -244,7 +244,7 @@ pub struct VoPipeline<'a> {
     g0: u32,
     /// The store slots of the last good frames, oldest first (`slots[..min(good, 3)]`).
     slots: [u8; STORE_FRAMES],
-    /// Whether PoseNet's motion is averaged with its mirror-image run.
+    /// The image's mirror-average flag (see [`VoPipeline::mirror_average`]).
     mirror_average: bool,
 }
 
@@ -320,20 +320,14 @@ impl<'a> VoPipeline<'a> {
         self.pose.set_parallelism(parallelism);
     }
 
-    /// Runs PoseNet twice per snippet, on the frames and on their left-right
-    /// mirror image, and takes the mean of the first motion and the second
-    /// one mirrored back ([`Motion::mirrored`]). Yaw, roll and sideways
+    /// Whether PoseNet runs twice per snippet, on the frames and on their
+    /// left-right mirror image, and the pipeline takes the mean of the first
+    /// motion and the second one mirrored back ([`Motion::mirrored`]): the
+    /// image's [`FlashImage::pose_mirror_average`] flag. Yaw, roll and sideways
     /// translation then change sign exactly with the scene, so a
     /// mirror-symmetric snippet gives exactly zero yaw, roll and sideways
-    /// motion, whatever bias the weights carry. PoseNet's time doubles; the frame
-    /// store is mirrored in place and back, so no memory is added. [`VoPipeline::new`]
-    /// sets it from the image ([`FlashImage::pose_mirror_average`]); changing
-    /// it makes this pipeline's trajectory differ from other runs of the image.
-    pub fn set_mirror_average(&mut self, on: bool) {
-        self.mirror_average = on;
-    }
-
-    /// Whether [`VoPipeline::set_mirror_average`] is on.
+    /// motion, whatever bias the weights carry. PoseNet's time doubles; the
+    /// frame store is mirrored in place and back, so no memory is added.
     pub fn mirror_average(&self) -> bool {
         self.mirror_average
     }
@@ -458,7 +452,7 @@ impl<'a> VoPipeline<'a> {
     }
 
     /// PoseNet on the snippet in the store, averaged with its mirror-image
-    /// run when [`VoPipeline::set_mirror_average`] is on. The store is
+    /// run when [`VoPipeline::mirror_average`] is on. The store is
     /// restored bit for bit before this returns, also on error.
     fn run_pose(&mut self) -> Result<PoseOutput> {
         let plain = self.pose.run(snippet(self.store, self.slots, self.frame_bytes), None)?;

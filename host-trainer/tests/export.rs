@@ -382,7 +382,7 @@ fn max_position_gap(a: &[nalgebra::Matrix4<f64>], b: &[nalgebra::Matrix4<f64>]) 
 fn a_mirror_averaged_run_exports_the_flag_and_the_core_follows_its_validation() {
     use dpvo_core::pipeline::VoPipeline;
     use dpvo_trainer::train::data::LoadedSequence;
-    use dpvo_trainer::train::validate::predict_trajectory;
+    use dpvo_trainer::train::validate::{path_length, predict_trajectory};
     let f = fixture();
     let run = f.dir.join("run-mirror");
     std::fs::create_dir_all(&run).unwrap();
@@ -417,7 +417,7 @@ fn a_mirror_averaged_run_exports_the_flag_and_the_core_follows_its_validation() 
     let (_, nets) = load_run(&run, &device).unwrap();
     let averaged = predict_trajectory(&nets, &seq, &device, true);
     let plain = predict_trajectory(&nets, &seq, &device, false);
-    let path: f64 = averaged.windows(2).map(|p| (p[1].fixed_view::<3, 1>(0, 3) - p[0].fixed_view::<3, 1>(0, 3)).norm()).sum();
+    let path = path_length(&averaged);
     let to_averaged = max_position_gap(&core, &averaged) / path;
     let to_plain = max_position_gap(&core, &plain) / path;
     eprintln!("core vs Burn, share of the path: mirror-averaged {to_averaged:.2e}, plain {to_plain:.2e}");

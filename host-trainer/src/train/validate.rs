@@ -4,6 +4,7 @@
 //! plus the score of a constant-velocity straight-line estimate for reference.
 
 use burn::tensor::{Device, Tensor};
+use dpvo_core::{Motion, PoseOutput};
 use nalgebra::{Matrix4, Rotation3, Vector3};
 use serde::Serialize;
 
@@ -48,44 +49,45 @@ pub fn predict_trajectory(nets: &Nets, seq: &LoadedSequence, device: &Device, mi
         return vec![Matrix4::identity(); n];
     }
     let centres: Vec<usize> = (1..n - 1).collect();
-    let mut outs: Vec<([f32; 6], [f32; 6])> = Vec::new();
+    let mut outs: Vec<PoseOutput> = Vec::new();
     for chunk in centres.chunks(BATCH) {
         let f = |k: usize| Tensor::cat(chunk.iter().map(|&c| frame_tensor(&seq.frames[c + k - 1], w, h, device)).collect(), 0);
-        let motions = |frames: [Tensor<4>; 3]| {
-            let [p, t, n] = frames;
+        let motions = |[p, t, n]: [Tensor<4>; 3]| -> Vec<PoseOutput> {
             let o = nets.pose.forward_images(p, t, n, false);
             let r: Vec<f32> = o.rotation.into_data().try_into_vec_as::<f32>().expect("f32");
             let t: Vec<f32> = o.translation.into_data().try_into_vec_as::<f32>().expect("f32");
-            (r, t)
+            let g = |v: &[f32], k: usize, s: usize| [v[k * 6 + s * 3], v[k * 6 + s * 3 + 1], v[k * 6 + s * 3 + 2]];
+            let m = |k: usize, s: usize| Motion { rotation: g(&r, k, s), translation: g(&t, k, s) };
+            (0..chunk.len()).map(|k| PoseOutput { prev: m(k, 0), next: m(k, 1) }).collect()
         };
-        let (mut r, mut t) = motions([f(0), f(1), f(2)]);
+        let frames = [f(0), f(1), f(2)];
+        let plain = motions(frames.clone());
         if mirror_average {
-            let (mut rm, mut tm) = motions([f(0).flip([3]), f(1).flip([3]), f(2).flip([3])]);
-            mirror_back(&mut rm, &mut tm);
-            r.iter_mut().zip(&rm).for_each(|(a, b)| *a = 0.5 * (*a + b));
-            t.iter_mut().zip(&tm).for_each(|(a, b)| *a = 0.5 * (*a + b));
-        }
-        for k in 0..chunk.len() {
-            let g = |v: &[f32], s: usize| [v[k * 6 + s * 3], v[k * 6 + s * 3 + 1], v[k * 6 + s * 3 + 2]];
-            let prev = [g(&r, 0), g(&t, 0)].concat();
-            let next = [g(&r, 1), g(&t, 1)].concat();
-            outs.push((prev.try_into().expect("6"), next.try_into().expect("6")));
+            // The core's convention (`Motion::mirrored`, `Motion::mean`), so both compute the same average.
+            let mirrored = motions(frames.map(|x| x.flip([3])));
+            outs.extend(plain.iter().zip(&mirrored).map(|(a, b)| {
+                let back = b.mirrored();
+                PoseOutput { prev: a.prev.mean(&back.prev), next: a.next.mean(&back.next) }
+            }));
+        } else {
+            outs.extend(plain);
         }
     }
-    let mat = |m: &[f32; 6]| {
-        let r = Rotation3::new(Vector3::new(m[0] as f64, m[1] as f64, m[2] as f64));
+    let mat = |m: &Motion| {
+        let [rx, ry, rz] = m.rotation.map(f64::from);
+        let r = Rotation3::new(Vector3::new(rx, ry, rz));
         let mut t = Matrix4::identity();
         t.fixed_view_mut::<3, 3>(0, 0).copy_from(r.matrix());
-        t[(0, 3)] = m[3] as f64;
-        t[(1, 3)] = m[4] as f64;
-        t[(2, 3)] = m[5] as f64;
+        for (i, v) in m.translation.iter().enumerate() {
+            t[(i, 3)] = *v as f64;
+        }
         t
     };
     // T_{0→1} = inverse of T_{1→0} (prev slot of the snippet centred at 1).
-    let t10 = mat(&outs[0].0);
+    let t10 = mat(&outs[0].prev);
     rel.push(t10.try_inverse().unwrap_or_else(Matrix4::identity));
     for o in &outs {
-        rel.push(mat(&o.1));
+        rel.push(mat(&o.next));
     }
     let mut poses = vec![Matrix4::identity()];
     for t in rel.iter().take(n - 1) {
@@ -96,20 +98,8 @@ pub fn predict_trajectory(nets: &Nets, seq: &LoadedSequence, device: &Device, mi
     poses
 }
 
-/// Rotation vectors and translations (`[.., 3]` triples) of the mirrored
-/// snippet as the unmirrored one sees them: conjugation by `diag(−1, 1, 1)`
-/// flips `r_y`, `r_z` and `t_x` (`dpvo_core::nets::pose_net::Motion::mirrored`).
-fn mirror_back(rotation: &mut [f32], translation: &mut [f32]) {
-    for r in rotation.chunks_exact_mut(3) {
-        r[1] = -r[1];
-        r[2] = -r[2];
-    }
-    for t in translation.chunks_exact_mut(3) {
-        t[0] = -t[0];
-    }
-}
-
-fn path_length(poses: &[Matrix4<f64>]) -> f64 {
+/// Length of the path through the poses' positions (network units or metres).
+pub fn path_length(poses: &[Matrix4<f64>]) -> f64 {
     poses.windows(2).map(|p| (p[1].fixed_view::<3, 1>(0, 3) - p[0].fixed_view::<3, 1>(0, 3)).norm()).sum()
 }
 
