@@ -20,8 +20,8 @@
 //!   its p50, p99 and max, and a histogram of the ULP distance between the core's
 //!   f16 depth and Burn's depth rounded to f16 (stderr);
 //! - pose: rotation error `∠(R_core⁻¹ R_burn)` in degrees and translation
-//!   relative error `‖t_core − t_burn‖ / ‖t_burn‖`, max over both motions of
-//!   every snippet;
+//!   relative error `‖t_core − t_burn‖ / max(‖t_burn‖, median ‖t_burn‖)`, max
+//!   over both motions of every snippet ([`translation_rel_err_max`]);
 //! - trajectory drift: both sets of motions chained the same way (as
 //!   [`crate::train::validate::predict_trajectory`]: the first step from the
 //!   first snippet's "prev" motion inverted, then each snippet's "next"), the
@@ -140,8 +140,11 @@ pub struct CheckDetails {
     pub depth_ulp_histogram: Vec<(String, usize)>,
     /// Per-layer errors of the core against tract, DepthNet then PoseNet ops.
     pub layers: Vec<LayerError>,
-    /// Smallest ‖t_burn‖ (the translation error's denominator).
+    /// Smallest ‖t_burn‖ over the checked motions (network units).
     pub smallest_translation: f64,
+    /// Median ‖t_burn‖ (network units): the translation error's denominator
+    /// for motions smaller than it.
+    pub median_translation: f64,
     /// Translation field `t(x, y)`: max |core − burn| / max |burn|, when the spec has it.
     pub field_rel_err_max: Option<f64>,
     /// The quantity with the largest tract vs Burn error.
@@ -195,6 +198,39 @@ fn norm(v: &[f32]) -> f64 {
 fn rot_err_deg(a: [f32; 3], b: [f32; 3]) -> f64 {
     let r = |v: [f32; 3]| Rotation3::from_scaled_axis(Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64));
     (r(a).inverse() * r(b)).angle().to_degrees()
+}
+
+/// Median of the vectors' lengths (the lower one for an even count).
+fn median_norm(v: &[[f32; 3]]) -> f64 {
+    let mut sizes: Vec<f64> = v.iter().map(|t| norm(t)).collect();
+    sizes.sort_by(f64::total_cmp);
+    percentile(&sizes, 0.5)
+}
+
+/// Translation error of the core's motions against Burn's (both network
+/// units), `max_k ‖core_k − burn_k‖ / max(‖burn_k‖, median_j ‖burn_j‖)`; NaN
+/// for no motions or different counts.
+///
+/// Why the median in the denominator: f16 rounds the head's features, not its
+/// answer, so a motion's absolute error does not shrink with the motion. Per
+/// motion, `‖Δt‖ / ‖t‖` grows without bound as the camera stands still, so a
+/// sequence with the camera at rest can fail any network. Against the median
+/// motion a standstill is judged at the sequence's own scale, while a motion
+/// at least as large as the median is still judged against itself.
+pub fn translation_rel_err_max(core: &[[f32; 3]], burn: &[[f32; 3]]) -> f64 {
+    if core.is_empty() || core.len() != burn.len() {
+        return f64::NAN;
+    }
+    let median = median_norm(burn);
+    core.iter().zip(burn).fold(0f64, |m, (c, b)| {
+        let d = [c[0] - b[0], c[1] - b[1], c[2] - b[2]];
+        let e = norm(&d) / norm(b).max(median);
+        if e.is_nan() || e > m {
+            e
+        } else {
+            m
+        }
+    })
 }
 
 /// `max |a − b| / max |b|` (0 when both are all zero).
@@ -358,7 +394,8 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
     rel.sort_by(f64::total_cmp);
 
     // PoseNet.
-    let (mut rot_max, mut trans_max, mut t_min, mut field_max) = (0f64, 0f64, f64::INFINITY, 0f64);
+    let (mut rot_max, mut field_max) = (0f64, 0f64);
+    let (mut core_t, mut burn_t) = (Vec::new(), Vec::new());
     let mut core_chain = Vec::new();
     let mut burn_chain = Vec::new();
     for c in 1..n - 1 {
@@ -392,9 +429,8 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
         for (s, m) in [core.prev, core.next].iter().enumerate() {
             let [r, tr] = burn_m[s];
             rot_max = rot_max.max(rot_err_deg(m.rotation, r));
-            let d: Vec<f32> = m.translation.iter().zip(&tr).map(|(a, b)| a - b).collect();
-            trans_max = trans_max.max(norm(&d) / norm(&tr));
-            t_min = t_min.min(norm(&tr));
+            core_t.push(m.translation);
+            burn_t.push(tr);
         }
         if with_field {
             let delta = o.delta.clone().ok_or_else(|| internal("Burn PoseNet gave no residual field"))?;
@@ -424,7 +460,7 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
         depth_rel_err_p99: percentile(&rel, 0.99),
         depth_rel_err_max: rel.last().copied().unwrap_or(f64::NAN),
         pose_rot_err_deg_max: rot_max,
-        pose_trans_rel_err_max: trans_max,
+        pose_trans_rel_err_max: translation_rel_err_max(&core_t, &burn_t),
         traj_drift_pct,
         tract_vs_burn_rel_err_max: tract_worst.0,
         opt_vs_ref_bit_exact: bit_exact,
@@ -435,7 +471,8 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
         snippets: n - 2,
         depth_ulp_histogram: ULP_BUCKETS.iter().zip(ulps).map(|(&(_, l), c)| (l.to_string(), c)).collect(),
         layers: depth_probe.errors().into_iter().chain(pose_probe.errors()).collect(),
-        smallest_translation: t_min,
+        smallest_translation: burn_t.iter().map(|t| norm(t)).fold(f64::INFINITY, f64::min),
+        median_translation: median_norm(&burn_t),
         field_rel_err_max: with_field.then_some(field_max),
         tract_worst: tract_worst.1,
         path_length,
@@ -480,8 +517,13 @@ impl CheckOutcome {
         let _ = writeln!(t, "  depth ULP distance (core f16 vs Burn rounded to f16): {}", hist.join(", "));
         let _ = writeln!(
             t,
-            "  pose: rotation max {:.3e} deg (bound {:e}), translation rel. error max {:.3e} (bound {:e}; smallest |t| {:.3e})",
-            r.pose_rot_err_deg_max, ROT_DEG_BOUND, r.pose_trans_rel_err_max, TRANS_REL_BOUND, d.smallest_translation
+            "  pose: rotation max {:.3e} deg (bound {:e}), translation rel. error max {:.3e} (bound {:e}; |t| smallest {:.3e}, median {:.3e})",
+            r.pose_rot_err_deg_max,
+            ROT_DEG_BOUND,
+            r.pose_trans_rel_err_max,
+            TRANS_REL_BOUND,
+            d.smallest_translation,
+            d.median_translation
         );
         if let Some(f) = d.field_rel_err_max {
             let _ = writeln!(t, "  translation field t(x, y): max |core - Burn| / max |Burn| {f:.3e}");

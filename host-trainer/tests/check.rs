@@ -1,7 +1,8 @@
 //! `dpvo check`: on a briefly trained tiny run and its flash image every bound
 //! of DESIGN.md §5 holds (exit 0, the `--json` keys); a flash image of another
 //! run (other weights) breaks the depth bound (exit 1 naming it); bad input
-//! exits 2 naming the file.
+//! exits 2 naming the file. The translation figure judges a standstill at the
+//! sequence's median motion.
 
 mod train_common;
 
@@ -11,7 +12,7 @@ use std::sync::OnceLock;
 
 use dpvo_core::flash_writer::{image_len, write_image};
 use dpvo_core::Intrinsics;
-use dpvo_trainer::check::{check, CheckOptions};
+use dpvo_trainer::check::{check, translation_rel_err_max, CheckOptions, TRANS_REL_BOUND};
 use dpvo_trainer::export::{export_run, ExportOptions};
 
 const FRAMES: usize = 6;
@@ -181,4 +182,38 @@ fn bad_inputs_exit_2_naming_the_file() {
     ]);
     assert_eq!(code, 2, "{stderr}");
     assert!(stderr.contains(f.root.join("sequences").join("07").to_str().unwrap()), "{stderr}");
+}
+
+/// The translation figure: a motion at least as large as the median is judged
+/// against its own length, a standstill against the median length, and a
+/// missing or mismatched set of motions gives NaN (which breaks the bound).
+#[test]
+fn the_translation_error_is_relative_to_the_motion_or_the_median_motion() {
+    let burn = [[0.02, 0.0, 0.0], [0.0, 0.03, 0.0], [0.0, 0.0, 0.04]];
+    let err = |k: usize, e: f32| {
+        let mut core = burn;
+        core[k][0] += e;
+        translation_rel_err_max(&core, &burn)
+    };
+    assert!((err(2, 0.0004) - 0.01).abs() < 1e-6, "a large motion is judged against itself");
+    assert!((err(1, 0.0003) - 0.01).abs() < 1e-6, "the median motion is judged against itself");
+    assert!((err(0, 0.0003) - 0.01).abs() < 1e-6, "a motion below the median is judged against the median");
+    assert_eq!(translation_rel_err_max(&burn, &burn), 0.0);
+
+    // The vehicle stands still in one of five snippets; the core's f16 error
+    // there is an absolute one (2e-5), as on every other motion.
+    let mut burn = vec![[0.02f32, 0.001, 0.0]; 5];
+    burn[2] = [1e-5, 0.0, 0.0];
+    let core: Vec<[f32; 3]> = burn.iter().map(|t| [t[0] + 2e-5, t[1], t[2]]).collect();
+    let e = translation_rel_err_max(&core, &burn);
+    assert!(e <= TRANS_REL_BOUND, "a standstill fails the bound: {e:e}");
+    assert!((e - 2e-5 / (0.02f64.powi(2) + 1e-6).sqrt()).abs() < 1e-6, "{e:e}");
+    let wrong: Vec<[f32; 3]> = burn.iter().map(|t| [t[0] * 1.01, t[1], t[2]]).collect();
+    assert!(translation_rel_err_max(&wrong, &burn) > TRANS_REL_BOUND, "a 1 % error on every motion passes");
+
+    assert!(translation_rel_err_max(&[], &[]).is_nan());
+    assert!(translation_rel_err_max(&core[..4], &burn).is_nan());
+    let mut bad = core.clone();
+    bad[3][1] = f32::NAN;
+    assert!(translation_rel_err_max(&bad, &burn).is_nan(), "a non-finite core motion shows as NaN");
 }

@@ -41,9 +41,14 @@ fn run_and_image(root: &Path, run: &Path, steps: u64, seed: u64) -> PathBuf {
     c.checkpoint_every = 0;
     c.val_every = 0;
     c.seed = seed;
-    let mut t = Trainer::open(c, run, false, Device::flex().autodiff()).expect("open run");
-    t.run(StopRule::Steps(steps), false, false).expect("train");
-    t.save_checkpoint().expect("checkpoint");
+    // One thread: rayon's float reductions split by timing, so on more
+    // threads the trained network (and its check figures) changes from run to run.
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().expect("thread pool");
+    pool.install(|| {
+        let mut t = Trainer::open(c, run, false, Device::flex().autodiff()).expect("open run");
+        t.run(StopRule::Steps(steps), false, false).expect("train");
+        t.save_checkpoint().expect("checkpoint");
+    });
     let image = run.join("model.dpvo");
     export_run(run, &image, &ExportOptions::default()).expect("export");
     image
@@ -57,6 +62,7 @@ fn four_paths(steps: u64, seed: u64) {
     let opts = CheckOptions { flash: image, run, data: root, sequence: "00".into(), frames: 5 };
     let outcome = check(&opts).expect("check runs");
     let text = outcome.text(&opts.flash, &opts.run);
+    eprintln!("{text}");
     assert!(outcome.broken_bounds().is_empty(), "{steps} steps: {:?}\n{text}", outcome.broken_bounds());
     assert!(outcome.report.opt_vs_ref_bit_exact, "{text}");
     let layers = &outcome.details.layers;
