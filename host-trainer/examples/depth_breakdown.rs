@@ -1,9 +1,10 @@
 //! Where a depth AbsRel comes from: the figure of `dpvo eval depth` (median
 //! scaling, 1e-3–80 m) split by ground-truth depth and by image.
 //!
-//! Each pixel's share is its `|p − g| / g` over its image's valid pixels and the
-//! number of images, so the bins' shares add up to the AbsRel that `dpvo run`
-//! reports. Images are ranked by their own AbsRel, with the share of their
+//! Each bin of an image is scored by `depth_metrics` itself, on the ground
+//! truth kept to that bin and the prediction already scaled by the whole
+//! image's median ratio; weighted by its share of the image's valid pixels and
+//! averaged over images, the bins add up to the AbsRel that `dpvo run` reports. Images are ranked by their own AbsRel, with the share of their
 //! valid pixels nearer than 5 m.
 //!
 //! `cargo run --release -p dpvo-trainer --example depth_breakdown -- GT_DIR PRED_DIR`
@@ -11,13 +12,14 @@
 
 use std::path::Path;
 
-use anyhow::{bail, Context, Result};
-use dpvo_trainer::eval::depth::{depth_metrics, read_depth_png, resize_bilinear, DepthOptions};
+use anyhow::{bail, Result};
+use dpvo_trainer::eval::depth::{depth_metrics, png_names, read_depth_png, resize_bilinear, DepthOptions};
 
 /// Upper edges of the ground-truth depth bins, metres (the last is the 80 m cap).
 const BINS_M: [f64; 5] = [5.0, 10.0, 20.0, 40.0, 80.0];
-/// Ground truth nearer than this counts as "near" in the per-image ranking, metres.
-const NEAR_M: f64 = 5.0;
+/// Ground truth nearer than this (the first bin) counts as "near" in the
+/// per-image ranking, metres.
+const NEAR_M: f64 = BINS_M[0];
 /// Images whose near share is above this are left out of the last line's mean.
 const NEAR_SHARE: f64 = 0.05;
 
@@ -33,12 +35,8 @@ fn main() -> Result<()> {
         bail!("usage: depth_breakdown GT_DIR PRED_DIR");
     };
     let opts = DepthOptions::default();
-    let mut names: Vec<String> = std::fs::read_dir(gt_dir)
-        .with_context(|| format!("{gt_dir}: cannot list"))?
-        .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
-        .filter(|n| n.ends_with(".png"))
-        .collect();
-    names.sort();
+    let unscaled = DepthOptions { median_scaling: false, ..opts };
+    let names = png_names(Path::new(gt_dir))?;
     if names.is_empty() {
         bail!("{gt_dir}: no .png depth images");
     }
@@ -51,19 +49,18 @@ fn main() -> Result<()> {
         let (w, h) = (gt.width, gt.height);
         let p = if (pred.width, pred.height) == (w, h) { pred.data } else { resize_bilinear(&pred.data, pred.width, pred.height, w, h) };
         let Some(m) = depth_metrics(&gt.data, &p, w, h, &opts) else { continue };
-        let (mut near, mut err) = (0usize, [0f64; BINS_M.len()]);
-        for (&g, &pv) in gt.data.iter().zip(&p) {
-            if !(g > opts.min_m && g < opts.max_m) {
-                continue;
+        let scaled: Vec<f32> = p.iter().map(|&v| (f64::from(v) * m.scale) as f32).collect();
+        let (mut lo, mut near) = (0.0, 0);
+        for (k, &hi) in BINS_M.iter().enumerate() {
+            let in_bin: Vec<f32> = gt.data.iter().map(|&g| if f64::from(g) >= lo && f64::from(g) < hi { g } else { 0.0 }).collect();
+            if let Some(b) = depth_metrics(&in_bin, &scaled, w, h, &unscaled) {
+                share[k] += b.abs_rel * b.valid_pixels as f64 / m.valid_pixels as f64;
+                pixels[k] += b.valid_pixels;
+                if k == 0 {
+                    near = b.valid_pixels;
+                }
             }
-            let (g, pv) = (f64::from(g), (f64::from(pv) * m.scale).clamp(f64::from(opts.min_m), f64::from(opts.max_m)));
-            let k = BINS_M.iter().position(|&b| g < b).unwrap_or(BINS_M.len() - 1);
-            err[k] += (pv - g).abs() / g;
-            pixels[k] += 1;
-            near += usize::from(g < NEAR_M);
-        }
-        for k in 0..BINS_M.len() {
-            share[k] += err[k] / m.valid_pixels as f64;
+            lo = hi;
         }
         images.push(ImageErr { name: name.clone(), abs_rel: m.abs_rel, near_share: near as f64 / m.valid_pixels as f64 });
     }

@@ -274,7 +274,8 @@ impl DepthReport {
     }
 }
 
-fn png_names(dir: &Path) -> Result<BTreeSet<String>, EvalError> {
+/// The `.png` file names in `dir` (not hidden, plain files), sorted.
+pub fn png_names(dir: &Path) -> Result<BTreeSet<String>, EvalError> {
     let rd = std::fs::read_dir(dir).map_err(|e| EvalError::file(dir, format!("cannot read directory: {e}")))?;
     let mut out = BTreeSet::new();
     for e in rd {
