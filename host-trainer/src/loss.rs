@@ -75,6 +75,35 @@ pub fn masked_mean(x: Tensor<4>, mask: Tensor<4>) -> Tensor<1> {
     (x * mask.clone()).sum() / (mask.sum() + EPS)
 }
 
+/// Per-pixel minimum of the photometric errors of one target against two
+/// sources (Godard et al. 2019, monodepth2): error maps `a`, `b` and their
+/// 0/1 masks `mask_a`, `mask_b`, all `[B, 1, H, W]`. Where both masks keep a
+/// pixel it takes the smaller error, where one does it takes that one's;
+/// the returned mask is their union. A pixel hidden in one source is then
+/// judged by the other, where the mean would charge the occluder's colour
+/// to the depth.
+///
+/// Returns `(error, mask)`; the error is 0 where the mask is.
+pub fn min_over_sources(a: Tensor<4>, mask_a: Tensor<4>, b: Tensor<4>, mask_b: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
+    // An excluded pixel's error is raised above any real one (errors are
+    // at most MAX_GAIN = 10 in L1) so that `min` takes the other source.
+    const EXCLUDED: f32 = 1e3;
+    let lift = |e: Tensor<4>, m: Tensor<4>| e + (-m + 1.0) * EXCLUDED;
+    let union = mask_a.clone() + mask_b.clone() - mask_a.clone() * mask_b.clone();
+    let err = lift(a, mask_a).min_pair(lift(b, mask_b)) * union.clone();
+    (err, union)
+}
+
+/// monodepth2's auto-mask (Godard et al. 2019): 1 where the photometric
+/// error of the warped source (`reprojection`) is below that of the source
+/// as filmed (`identity`, no warp), 0 elsewhere, ties included; `[B, 1, H,
+/// W]`, no gradient. A camera at rest, or an object moving with the camera,
+/// looks the same unwarped: without the mask those pixels are explained by
+/// zero motion or infinite depth, and teach it.
+pub fn auto_mask(reprojection: Tensor<4>, identity: Tensor<4>) -> Tensor<4> {
+    reprojection.lower(identity).float().detach()
+}
+
 /// Mean of `|∂x|` and `|∂y|` forward differences: `([B,C,H,W−1], [B,C,H−1,W])`.
 fn gradients(x: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
     let [_, _, h, w] = x.dims();

@@ -98,8 +98,10 @@ fn turned_batches_keep_the_unturned_sources_for_the_equivariance_term() {
     // With `photometric_on_turned` false the image terms see the unturned
     // sources: the smoothness term (DepthNet on the sources, edge weights from
     // the loss images) is the unaugmented run's, and the equivariance term
-    // still trains PoseNet through the turned student.
-    let smooth = |t: &mut Trainer| terms(t).smoothness.into_scalar::<f32>();
+    // still trains PoseNet through the turned student. Compared bit for bit,
+    // so on one thread (see `resume_reproduces_the_uninterrupted_losses`).
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let smooth = |t: &mut Trainer| pool.install(|| terms(t).smoothness.into_scalar::<f32>());
     let plain_smooth = smooth(&mut plain);
     assert_ne!(smooth(&mut turned), plain_smooth, "turned sources gave the unaugmented smoothness");
     let mut apart = config(dir.path());
@@ -138,6 +140,48 @@ fn the_gain_makes_the_photometric_term_exposure_invariant() {
     let (pb0, _) = terms(&bright, 0.0);
     let (pd0, _) = terms(&dark, 0.0);
     assert!((pb0 - pd0).abs() > 0.05 * pb0.abs(), "gain off: {pb0} vs {pd0}");
+}
+
+/// monodepth2's two options in the step. With the auto-mask, a snippet
+/// filmed at rest (both sources are the target frame) leaves the
+/// photometric term no pixel, so it teaches nothing; without it the same
+/// snippet keeps most pixels. The per-pixel minimum counts a target pixel
+/// when either source sees it, so it keeps at least the mean of the two
+/// sources' shares. With both on, the gradient still reaches both networks.
+#[test]
+fn the_auto_mask_drops_a_camera_at_rest_and_the_minimum_keeps_either_sources_pixels() {
+    let dir = tempfile::tempdir().unwrap();
+    dataset(dir.path());
+    let mut t = Trainer::open(config(dir.path()), &dir.path().join("run"), false, device()).unwrap();
+    let moving = t.batch(0);
+    let mut still = moving.clone();
+    still.turns = None;
+    (still.prev, still.next) = (moving.target.clone(), moving.target.clone());
+    (still.prev_in, still.next_in) = (moving.target_in.clone(), moving.target_in.clone());
+    let mut cfg = t.config.loss.clone();
+    let terms = |b: &dpvo_trainer::train::data::Batch, cfg: &dpvo_trainer::train::LossConfig| {
+        let v = compute_losses(&t.nets, b, cfg).values();
+        (v[1], v[8])
+    };
+    let (_, kept_plain) = terms(&still, &cfg);
+    assert!(kept_plain > 0.5, "without the auto-mask the still snippet keeps {kept_plain}");
+    cfg.auto_mask = true;
+    assert_eq!(terms(&still, &cfg), (0.0, 0.0), "the auto-mask on a camera at rest");
+    let (photo_auto, kept_auto) = terms(&moving, &cfg);
+    assert!(photo_auto > 0.0 && kept_auto > 0.0, "a moving snippet keeps pixels: {kept_auto}");
+    cfg.auto_mask = false;
+    let (_, kept_mean) = terms(&moving, &cfg);
+    cfg.photometric_min_over_sources = true;
+    let (photo_min, kept_min) = terms(&moving, &cfg);
+    assert!(photo_min.is_finite() && photo_min > 0.0);
+    assert!(kept_min >= kept_mean, "minimum keeps {kept_min}, the mean {kept_mean}");
+    cfg.auto_mask = true;
+    let total = compute_losses(&t.nets, &moving, &cfg).total;
+    let grads = total.backward();
+    let g = |p: &Tensor<4>| -> f32 { p.grad(&grads).expect("gradient").abs().sum().into_scalar() };
+    for (name, v) in [("depth disp", g(&t.nets.depth.disp.weight.val())), ("pose head", g(&t.nets.pose.head.weight.val()))] {
+        assert!(v.is_finite() && v > 0.0, "{name}: gradient {v}");
+    }
 }
 
 #[test]

@@ -2,7 +2,8 @@
 
 use burn::tensor::{Device, Distribution, Tensor};
 use dpvo_trainer::loss::{
-    box_blur, cycle_consistency, depth_diff, occlusion_mask, photometric_error, residual_prior, rotation_equivariance, smoothness, ssim,
+    auto_mask, box_blur, cycle_consistency, depth_diff, min_over_sources, occlusion_mask, photometric_error, residual_prior,
+    rotation_equivariance, smoothness, ssim,
 };
 use dpvo_trainer::warp::{inverse_warp, so3_exp, BatchCamera, Camera};
 
@@ -95,6 +96,44 @@ fn smoothness_and_residual_prior_vanish_on_constant_maps() {
     assert!(scalar(smoothness(disp, img)) > 0.05);
     let (sp, sm) = residual_prior(Tensor::zeros([1, 3, 8, 8], &device));
     assert_eq!((scalar(sp), scalar(sm)), (0.0, 0.0));
+}
+
+fn map(v: [f32; 4], device: &Device) -> Tensor<4> {
+    Tensor::<1>::from_floats(v, device).reshape([1, 1, 2, 2])
+}
+
+fn values(t: Tensor<4>) -> Vec<f32> {
+    t.into_data().try_into_vec_as::<f32>().unwrap()
+}
+
+/// Four pixels: both sources see the first two, only `a` the third, neither
+/// the fourth. The error is the smaller one where both count, `a`'s where
+/// only it does, and nothing where neither does; the gradient reaches only
+/// the chosen source.
+#[test]
+fn min_over_sources_takes_the_smaller_error_of_the_sources_that_see_the_pixel() {
+    let device = Device::flex().autodiff();
+    let a = map([0.2, 0.7, 0.9, 0.1], &device).require_grad();
+    let b = map([0.5, 0.3, 0.05, 0.05], &device).require_grad();
+    let (err, mask) = min_over_sources(a.clone(), map([1.0, 1.0, 1.0, 0.0], &device), b.clone(), map([1.0, 1.0, 0.0, 0.0], &device));
+    assert_eq!(values(mask), vec![1.0, 1.0, 1.0, 0.0]);
+    let e = values(err.clone());
+    for (got, want) in e.iter().zip([0.2, 0.3, 0.9, 0.0]) {
+        assert!((got - want).abs() < 1e-6, "{e:?}");
+    }
+    let grads = err.sum().backward();
+    assert_eq!(values(a.grad(&grads).unwrap().into()), vec![1.0, 0.0, 1.0, 0.0]);
+    assert_eq!(values(b.grad(&grads).unwrap().into()), vec![0.0, 1.0, 0.0, 0.0]);
+}
+
+/// The auto-mask keeps a pixel only where the warp explains it strictly
+/// better than the unwarped source; a tie (a camera at rest) is dropped.
+#[test]
+fn auto_mask_keeps_only_pixels_the_warp_explains_better() {
+    let device = Device::flex();
+    let warped = map([0.1, 0.4, 0.3, 0.0], &device);
+    let identity = map([0.2, 0.2, 0.3, 0.0], &device);
+    assert_eq!(values(auto_mask(warped, identity)), vec![1.0, 0.0, 0.0, 0.0]);
 }
 
 #[test]

@@ -95,6 +95,22 @@ pub struct LossConfig {
     /// through `rotation_equivariance`, whose teacher is the unturned answer
     /// those terms train).
     pub photometric_on_turned: bool,
+    /// In the two source-into-target directions, each target pixel's
+    /// photometric error is the smaller of the two sources' (monodepth2,
+    /// Godard et al. 2019; see [`crate::loss::min_over_sources`]) instead of
+    /// each source's counted on its own. The target-into-source directions
+    /// have one source each and are unchanged. Off by default (and in every
+    /// run saved before the key existed).
+    pub photometric_min_over_sources: bool,
+    /// monodepth2's auto-mask ([`crate::loss::auto_mask`]), per direction: a
+    /// pixel counts in the photometric term only where the warped source
+    /// explains it better than the source as filmed. Judged on the error
+    /// before any `1 − D_diff` weighting; with
+    /// `photometric_min_over_sources`, applied to each source before the
+    /// minimum (monodepth2 compares the two minima, so it also drops a
+    /// pixel whose better warp loses to the other source as filmed). Off by
+    /// default.
+    pub auto_mask: bool,
 }
 
 /// Largest loss-image gain of [`LossConfig::gain_target`].
@@ -118,6 +134,8 @@ impl Default for LossConfig {
             gain_target: 0.45,
             rotation_equivariance: 0.0,
             photometric_on_turned: true,
+            photometric_min_over_sources: false,
+            auto_mask: false,
         }
     }
 }

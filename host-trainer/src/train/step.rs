@@ -12,8 +12,10 @@
 //! - each source is warped into the target and the target into each source
 //!   (four directions): photometric error (L1 + SSIM, averaged over the full
 //!   resolution and the blurred levels of `photometric_blur`) on pixels in view and kept
-//!   by the occlusion mask, weighted by `1 − D_diff`; geometry consistency
-//!   `D_diff` on pixels in view;
+//!   by the occlusion mask (and, when configured, the auto-mask), weighted by
+//!   `1 − D_diff`; with `photometric_min_over_sources` the two
+//!   source-into-target errors count as their per-pixel minimum; geometry
+//!   consistency `D_diff` on pixels in view;
 //! - cycle consistency pairs each forward motion with its backward motion, the
 //!   backward field sampled at the forward projections, occlusion-masked;
 //! - edge-aware smoothness on the three disparities; the residual prior on the
@@ -29,7 +31,8 @@ use burn::tensor::Tensor;
 use super::config::{LossConfig, MAX_GAIN};
 use super::data::Batch;
 use crate::loss::{
-    box_blur, cycle_consistency, depth_diff, masked_mean, photometric_error, residual_prior, rotation_equivariance, smoothness, EPS,
+    auto_mask, box_blur, cycle_consistency, depth_diff, masked_mean, min_over_sources, photometric_error, residual_prior,
+    rotation_equivariance, smoothness, EPS,
 };
 use crate::model::{DepthNet, PoseNet};
 use crate::warp::{inverse_warp, sample, so3_exp, BatchCamera};
@@ -78,7 +81,8 @@ pub struct LossTerms {
     pub residual_sparsity: Tensor<1>,
     /// Residual-translation smoothness.
     pub residual_smoothness: Tensor<1>,
-    /// Fraction of pixels the in-view and occlusion masks keep (diagnostic, no gradient).
+    /// Fraction of pixels the photometric term counts on: in view, kept by
+    /// the occlusion mask and the auto-mask (diagnostic, no gradient).
     pub kept_fraction: Tensor<1>,
     /// Rotation equivariance (mean over both sources; 0 when off).
     pub equivariance: Tensor<1>,
@@ -104,14 +108,26 @@ impl LossTerms {
     }
 }
 
-/// One direction `ref ← src`: photometric, geometry, kept fraction, and the
-/// warp's grid and masks for the cycle term.
+/// One direction `ref ← src`: the photometric error map and the pixels it
+/// counts on, geometry, and the warp's grid and masks for the cycle term.
 struct Direction {
-    photo: Tensor<1>,
+    /// Photometric error `[B, 1, H, W]` (weighted by `1 − D_diff` when configured).
+    photo: Tensor<4>,
+    /// The pixels `photo` counts on: in view, the occlusion mask, the auto-mask.
+    photo_mask: Tensor<4>,
     geo: Tensor<1>,
-    kept: Tensor<1>,
     grid: Tensor<4>,
+    /// In view and the occlusion mask (the cycle term's mask).
     mask: Tensor<4>,
+}
+
+/// Photometric error of `ref_levels` against `src_levels`, averaged over the levels.
+fn level_error(ref_levels: &[Tensor<4>], src_level: impl Fn(usize) -> Tensor<4>, alpha: f32) -> Tensor<4> {
+    let mut pe = photometric_error(ref_levels[0].clone(), src_level(0), alpha);
+    for (i, r) in ref_levels.iter().enumerate().skip(1) {
+        pe = pe + photometric_error(r.clone(), src_level(i), alpha);
+    }
+    pe / ref_levels.len() as f32
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -129,21 +145,45 @@ fn direction(
     src.extend(src_levels.iter().cloned());
     let w = inverse_warp(Tensor::cat(src, 1), ref_depth.clone(), rot, trans, cam);
     let sampled_depth = w.sampled.clone().narrow(1, 0, 1);
-    let level = |i: usize| w.sampled.clone().narrow(1, 1 + 3 * i, 3);
     let diff = depth_diff(w.projected_depth, sampled_depth);
     let mut mask = w.in_view.clone();
     if cfg.occlusion_mask {
         mask = mask * diff.clone().lower_elem(cfg.d_n).float().detach();
     }
-    let mut pe = photometric_error(ref_levels[0].clone(), level(0), cfg.ssim_alpha);
-    for (i, r) in ref_levels.iter().enumerate().skip(1) {
-        pe = pe + photometric_error(r.clone(), level(i), cfg.ssim_alpha);
+    let raw = level_error(ref_levels, |i| w.sampled.clone().narrow(1, 1 + 3 * i, 3), cfg.ssim_alpha);
+    let photo_mask = if cfg.auto_mask {
+        let identity = level_error(ref_levels, |i| src_levels[i].clone(), cfg.ssim_alpha);
+        mask.clone() * auto_mask(raw.clone(), identity)
+    } else {
+        mask.clone()
+    };
+    let photo = if cfg.weight_photo_by_geometry { raw * (-diff.clone() + 1.0) } else { raw };
+    Direction { photo, photo_mask, geo: masked_mean(diff, w.in_view), grid: w.grid, mask }
+}
+
+/// The photometric term and the fraction of pixels it counts on, each the
+/// mean over the four directions. With `photometric_min_over_sources` the
+/// two source-into-target directions count as one map (their per-pixel
+/// minimum) of weight two.
+fn photometric(fwd: [&Direction; 2], back: [&Direction; 2], cfg: &LossConfig) -> (Tensor<1>, Tensor<1>) {
+    let one = |d: &Direction| (masked_mean(d.photo.clone(), d.photo_mask.clone()), d.photo_mask.clone().mean());
+    // Summed in the order of earlier binaries (backward, then forward), so
+    // that a default config's losses are theirs to the last bit.
+    let ((p0, k0), (p1, k1)) = (one(back[0]), one(back[1]));
+    let (mut photo, mut kept) = (p0 + p1, k0 + k1);
+    if cfg.photometric_min_over_sources {
+        let (err, mask) =
+            min_over_sources(fwd[0].photo.clone(), fwd[0].photo_mask.clone(), fwd[1].photo.clone(), fwd[1].photo_mask.clone());
+        kept = kept + mask.clone().mean() * 2.0;
+        photo = photo + masked_mean(err, mask) * 2.0;
+    } else {
+        for d in fwd {
+            let (p, k) = one(d);
+            photo = photo + p;
+            kept = kept + k;
+        }
     }
-    let mut pe = pe / ref_levels.len() as f32;
-    if cfg.weight_photo_by_geometry {
-        pe = pe * (-diff.clone() + 1.0);
-    }
-    Direction { photo: masked_mean(pe, mask.clone()), geo: masked_mean(diff, w.in_view), kept: mask.clone().mean(), grid: w.grid, mask }
+    (photo / 4.0, (kept / 4.0).detach())
 }
 
 /// The loss images `(p, t, n)` scaled per snippet by `gain_target /
@@ -245,24 +285,19 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
         direction(&l_p, &d_p, &l_t, &d_t, so3_exp(r_pt), t_pt, cam, cfg),
         direction(&l_n, &d_n, &l_t, &d_t, so3_exp(r_nt), t_nt, cam, cfg),
     ];
-    let mut photo = back[0].photo.clone() + back[1].photo.clone();
+    let (photo, kept) = photometric([&dirs[0].0, &dirs[1].0], [&back[0], &back[1]], cfg);
     let mut geo = back[0].geo.clone() + back[1].geo.clone();
-    let mut kept = back[0].kept.clone() + back[1].kept.clone();
     let mut cyc_r: Option<Tensor<1>> = None;
     let mut cyc_t: Option<Tensor<1>> = None;
     for (d, r_fw, t_fw, r_bw, t_bw) in dirs {
-        photo = photo + d.photo;
         geo = geo + d.geo;
-        kept = kept + d.kept;
         let [_, _, th, tw] = t_bw.dims();
         let t_bw_at = if th * tw == 1 { t_bw } else { sample(t_bw, d.grid) };
         let (cr, ct) = cycle_consistency(r_fw, t_fw, r_bw, t_bw_at, d.mask);
         cyc_r = Some(cyc_r.map_or(cr.clone(), |a| a + cr));
         cyc_t = Some(cyc_t.map_or(ct.clone(), |a| a + ct));
     }
-    let photo = photo / 4.0;
     let geo = geo / 4.0;
-    let kept = (kept / 4.0).detach();
     let cyc_r = cyc_r.expect("two directions") / 2.0;
     let cyc_t = cyc_t.expect("two directions") / 2.0;
     let disp = |d: &Tensor<4>| d.clone().clamp_min(EPS).recip();
