@@ -31,11 +31,18 @@ fn device() -> Device {
     Device::flex().autodiff()
 }
 
-#[test]
-fn gradients_reach_both_networks() {
+/// A new run `run` on the test sequences in a temporary directory (kept
+/// alive by the returned guard).
+fn fresh_trainer() -> (tempfile::TempDir, Trainer) {
     let dir = tempfile::tempdir().unwrap();
     dataset(dir.path());
-    let mut t = Trainer::open(config(dir.path()), &dir.path().join("run"), false, device()).unwrap();
+    let t = Trainer::open(config(dir.path()), &dir.path().join("run"), false, device()).unwrap();
+    (dir, t)
+}
+
+#[test]
+fn gradients_reach_both_networks() {
+    let (_dir, mut t) = fresh_trainer();
     let batch = t.batch(0);
     let terms = compute_losses(&t.nets, &batch, &t.config.loss);
     let grads = terms.total.backward();
@@ -120,9 +127,7 @@ fn turned_batches_keep_the_unturned_sources_for_the_equivariance_term() {
 /// to the same mean brightness); without it they differ.
 #[test]
 fn the_gain_makes_the_photometric_term_exposure_invariant() {
-    let dir = tempfile::tempdir().unwrap();
-    dataset(dir.path());
-    let mut t = Trainer::open(config(dir.path()), &dir.path().join("run"), false, device()).unwrap();
+    let (_dir, mut t) = fresh_trainer();
     let bright = t.batch(0);
     let mut dark = bright.clone();
     dark.prev = bright.prev.clone() * 0.5;
@@ -150,9 +155,7 @@ fn the_gain_makes_the_photometric_term_exposure_invariant() {
 /// sources' shares. With both on, the gradient still reaches both networks.
 #[test]
 fn the_auto_mask_drops_a_camera_at_rest_and_the_minimum_keeps_either_sources_pixels() {
-    let dir = tempfile::tempdir().unwrap();
-    dataset(dir.path());
-    let mut t = Trainer::open(config(dir.path()), &dir.path().join("run"), false, device()).unwrap();
+    let (_dir, mut t) = fresh_trainer();
     let moving = t.batch(0);
     let mut still = moving.clone();
     still.turns = None;
@@ -186,9 +189,7 @@ fn the_auto_mask_drops_a_camera_at_rest_and_the_minimum_keeps_either_sources_pix
 
 #[test]
 fn twenty_steps_lower_the_loss() {
-    let dir = tempfile::tempdir().unwrap();
-    dataset(dir.path());
-    let mut t = Trainer::open(config(dir.path()), &dir.path().join("run"), false, device()).unwrap();
+    let (dir, mut t) = fresh_trainer();
     let s = t.run(StopRule::Steps(20), false, false).unwrap();
     assert_eq!(s.steps, 20);
     let total: Vec<f32> = t.history.iter().map(|r| r[0]).collect();
