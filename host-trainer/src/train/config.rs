@@ -30,7 +30,10 @@ use crate::model::ModelInit;
 ///   over 25 pixels. [5, 11, 21] (without the gain) ran at about 0.5
 ///   steps/s against 0.7 for none and gave no better urban validation at 150
 ///   steps (AbsRel 0.631 against 0.576); [5] with the gain took the tunnel's
-///   validation AbsRel from 0.392 to 0.260 at 500 steps;
+///   validation AbsRel from 0.392 to 0.260 at 500 steps. [5, 21] without
+///   the occlusion mask, on the full 4513 steps, was worse than [5] without
+///   it in both scenes (validation 0.251 / 0.225 against 0.202 / 0.186,
+///   `models/README.md`);
 /// - `gain_target` 0.45 (the input normalisation's mean): see the field.
 ///
 /// These defaults are the paper's method. The shipped `models/tiny.dpvo` was
