@@ -162,8 +162,11 @@ fn the_auto_mask_drops_a_camera_at_rest_and_the_minimum_keeps_either_sources_pix
     (still.prev, still.next) = (moving.target.clone(), moving.target.clone());
     (still.prev_in, still.next_in) = (moving.target_in.clone(), moving.target_in.clone());
     let mut cfg = t.config.loss.clone();
+    // Shares from separate calls are compared, so on one thread (a pixel at
+    // a mask's threshold must not flip between them).
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
     let terms = |b: &dpvo_trainer::train::data::Batch, cfg: &dpvo_trainer::train::LossConfig| {
-        let v = compute_losses(&t.nets, b, cfg).values();
+        let v = pool.install(|| compute_losses(&t.nets, b, cfg).values());
         (v[1], v[8])
     };
     let (_, kept_plain) = terms(&still, &cfg);

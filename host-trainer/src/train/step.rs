@@ -138,6 +138,7 @@ fn direction(
     src_depth: &Tensor<4>,
     rot: Tensor<3>,
     trans: Tensor<4>,
+    identity: Option<Tensor<4>>,
     cam: &BatchCamera,
     cfg: &LossConfig,
 ) -> Direction {
@@ -151,11 +152,9 @@ fn direction(
         mask = mask * diff.clone().lower_elem(cfg.d_n).float().detach();
     }
     let raw = level_error(ref_levels, |i| w.sampled.clone().narrow(1, 1 + 3 * i, 3), cfg.ssim_alpha);
-    let photo_mask = if cfg.auto_mask {
-        let identity = level_error(ref_levels, |i| src_levels[i].clone(), cfg.ssim_alpha);
-        mask.clone() * auto_mask(raw.clone(), identity)
-    } else {
-        mask.clone()
+    let photo_mask = match identity {
+        Some(identity) => mask.clone() * auto_mask(raw.clone(), identity),
+        None => mask.clone(),
     };
     let photo = if cfg.weight_photo_by_geometry { raw * (-diff.clone() + 1.0) } else { raw };
     Direction { photo, photo_mask, geo: masked_mean(diff, w.in_view), grid: w.grid, mask }
@@ -277,13 +276,29 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
         v
     };
     let (l_p, l_t, l_n) = (levels(i_p), levels(i_t), levels(i_n));
+    // The auto-mask's unwarped errors, one per source: L1 and SSIM are
+    // symmetric, so `t ← s` and `s ← t` share one.
+    let identity = |src: &[Tensor<4>]| cfg.auto_mask.then(|| level_error(&l_t, |i| src[i].clone(), cfg.ssim_alpha));
+    let (id_p, id_n) = (identity(&l_p), identity(&l_n));
     let dirs = [
-        (direction(&l_t, &d_t, &l_p, &d_p, so3_exp(r_tp.clone()), t_tp.clone(), cam, cfg), r_tp, t_tp, r_pt.clone(), t_pt.clone()),
-        (direction(&l_t, &d_t, &l_n, &d_n, so3_exp(r_tn.clone()), t_tn.clone(), cam, cfg), r_tn, t_tn, r_nt.clone(), t_nt.clone()),
+        (
+            direction(&l_t, &d_t, &l_p, &d_p, so3_exp(r_tp.clone()), t_tp.clone(), id_p.clone(), cam, cfg),
+            r_tp,
+            t_tp,
+            r_pt.clone(),
+            t_pt.clone(),
+        ),
+        (
+            direction(&l_t, &d_t, &l_n, &d_n, so3_exp(r_tn.clone()), t_tn.clone(), id_n.clone(), cam, cfg),
+            r_tn,
+            t_tn,
+            r_nt.clone(),
+            t_nt.clone(),
+        ),
     ];
     let back = [
-        direction(&l_p, &d_p, &l_t, &d_t, so3_exp(r_pt), t_pt, cam, cfg),
-        direction(&l_n, &d_n, &l_t, &d_t, so3_exp(r_nt), t_nt, cam, cfg),
+        direction(&l_p, &d_p, &l_t, &d_t, so3_exp(r_pt), t_pt, id_p, cam, cfg),
+        direction(&l_n, &d_n, &l_t, &d_t, so3_exp(r_nt), t_nt, id_n, cam, cfg),
     ];
     let (photo, kept) = photometric([&dirs[0].0, &dirs[1].0], [&back[0], &back[1]], cfg);
     let mut geo = back[0].geo.clone() + back[1].geo.clone();
