@@ -48,8 +48,13 @@ pub const DTYPE_F16: u8 = 1;
 /// It lives in the image because it changes the trajectory, so the device and
 /// the host follow what was exported.
 pub const FLAG_POSE_MIRROR_AVERAGE: u16 = 1;
+/// Header flag: the pipeline refines each frame-to-frame motion by direct
+/// photometric alignment on DepthNet's depth ([`crate::pose::photometric_align`],
+/// [`crate::pipeline::VoPipeline::photometric_refine`]). In the image for the
+/// same reason as [`FLAG_POSE_MIRROR_AVERAGE`]; it also sizes the arena.
+pub const FLAG_POSE_PHOTOMETRIC_REFINE: u16 = 2;
 /// Every flag bit this core knows; an image with any other bit set is refused.
-pub const KNOWN_FLAGS: u16 = FLAG_POSE_MIRROR_AVERAGE;
+pub const KNOWN_FLAGS: u16 = FLAG_POSE_MIRROR_AVERAGE | FLAG_POSE_PHOTOMETRIC_REFINE;
 /// Byte range of the flags field.
 pub const FLAGS_RANGE: core::ops::Range<usize> = 6..8;
 /// Byte range of the CRC field.
@@ -195,6 +200,11 @@ impl<'a> FlashImage<'a> {
     /// Whether [`FLAG_POSE_MIRROR_AVERAGE`] is set.
     pub fn pose_mirror_average(&self) -> bool {
         self.flags & FLAG_POSE_MIRROR_AVERAGE != 0
+    }
+
+    /// Whether [`FLAG_POSE_PHOTOMETRIC_REFINE`] is set.
+    pub fn pose_photometric_refine(&self) -> bool {
+        self.flags & FLAG_POSE_PHOTOMETRIC_REFINE != 0
     }
 
     /// Camera intrinsics at network resolution.

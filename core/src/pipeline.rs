@@ -74,7 +74,8 @@ use crate::nets::frame::{mirror_rgb_rows, Frame};
 use crate::nets::parallel::Parallelism;
 use crate::nets::pose_net::{Motion, PoseNet, PoseOutput};
 use crate::pose::odometry::{FramePose, Odometry, Source};
-use crate::pose::se3::kitti_row;
+use crate::pose::photometric_align::{AlignConfig, AlignReport, PhotometricAlign};
+use crate::pose::se3::{isometry_from_motion, kitti_row};
 use crate::spec::NetSpec;
 
 /// Poses the pipeline's [`Odometry`] keeps in its window.
@@ -101,6 +102,9 @@ pub struct ArenaLayout {
     pub pose: usize,
     /// The frame store: [`STORE_FRAMES`] RGB frames at network resolution (rounded up).
     pub frames: usize,
+    /// The photometric alignment's scratch ([`PhotometricAlign::scratch_bytes`],
+    /// rounded up); 0 unless the image's refine flag is set.
+    pub align: usize,
 }
 
 impl ArenaLayout {
@@ -112,13 +116,18 @@ impl ArenaLayout {
             depth: round_up(DepthNet::arena_bytes(image)),
             pose: round_up(PoseNet::arena_bytes(image)),
             frames: round_up(STORE_FRAMES * frame),
+            align: if image.pose_photometric_refine() {
+                round_up(PhotometricAlign::scratch_bytes(spec.width as usize, spec.height as usize))
+            } else {
+                0
+            },
         }
     }
 
     /// Total bytes the pipeline uses (an arena starting at an odd address
     /// needs one more).
     pub fn total(&self) -> usize {
-        self.depth + self.pose + self.frames
+        self.depth + self.pose + self.frames + self.align
     }
 }
 
@@ -129,7 +138,8 @@ pub enum Stage {
     Depth,
     /// PoseNet on the current snippet (nothing when it did not run).
     Pose,
-    /// Pose integration and the bookkeeping of which poses are final.
+    /// The photometric refinement (with the image's refine flag), pose
+    /// integration and the bookkeeping of which poses are final.
     Integration,
 }
 
@@ -246,6 +256,10 @@ pub struct VoPipeline<'a> {
     slots: [u8; STORE_FRAMES],
     /// The image's mirror-average flag (see [`VoPipeline::mirror_average`]).
     mirror_average: bool,
+    /// The alignment, when the image's refine flag is set.
+    align: Option<PhotometricAlign<'a>>,
+    /// What the alignment did on the last motion it saw.
+    last_align: Option<AlignReport>,
 }
 
 impl<'a> VoPipeline<'a> {
@@ -267,9 +281,15 @@ impl<'a> VoPipeline<'a> {
         }
         let (depth_arena, rest) = arena.split_at_mut(layout.depth);
         let (pose_arena, rest) = rest.split_at_mut(layout.pose);
-        let store = &mut rest[..layout.frames];
+        let (store, rest) = rest.split_at_mut(layout.frames);
         let spec = *image.spec();
-        let frame_bytes = 3 * spec.width as usize * spec.height as usize;
+        let (width, height) = (spec.width as usize, spec.height as usize);
+        let frame_bytes = 3 * width * height;
+        let align = if image.pose_photometric_refine() {
+            Some(PhotometricAlign::new(image.intrinsics(), width, height, &mut rest[..layout.align])?)
+        } else {
+            None
+        };
         Ok(VoPipeline {
             depth: DepthNet::new(image, depth_arena)?,
             pose: PoseNet::new(image, pose_arena)?,
@@ -284,6 +304,8 @@ impl<'a> VoPipeline<'a> {
             g0: 0,
             slots: [0, 1, 2],
             mirror_average: image.pose_mirror_average(),
+            align,
+            last_align: None,
         })
     }
 
@@ -330,6 +352,32 @@ impl<'a> VoPipeline<'a> {
     /// frame store is mirrored in place and back, so no memory is added.
     pub fn mirror_average(&self) -> bool {
         self.mirror_average
+    }
+
+    /// Whether each frame-to-frame motion is refined by direct photometric
+    /// alignment ([`crate::pose::photometric_align`]): the image's
+    /// [`FlashImage::pose_photometric_refine`] flag. The motion of every frame
+    /// from `g2` on, `T_{g(n−1)→gn}`, is aligned on `gn`'s depth (just computed)
+    /// and the two frames' RGB in the store, after mirror-averaging; `g1`'s
+    /// motion (from the first snippet's `prev`) is not, because `g1`'s depth is
+    /// no longer held when `g2` arrives.
+    pub fn photometric_refine(&self) -> bool {
+        self.align.is_some()
+    }
+
+    /// What the alignment did in the last [`VoPipeline::push_frame`] (`None`
+    /// when it did not run in that call, or without the refine flag).
+    pub fn last_alignment(&self) -> Option<&AlignReport> {
+        self.last_align.as_ref()
+    }
+
+    /// Changes the alignment's settings (no effect without the refine flag).
+    /// For experiments only: the flag means [`AlignConfig::DEFAULT`], and a
+    /// device running the same image uses that.
+    pub fn set_align_config(&mut self, config: AlignConfig) {
+        if let Some(a) = self.align.as_mut() {
+            a.set_config(config);
+        }
     }
 
     /// Frames pushed so far.
@@ -380,6 +428,7 @@ impl<'a> VoPipeline<'a> {
             return Err(Error::BadLength("RGB frame"));
         }
         let k = self.next;
+        self.last_align = None;
         let mut out = FrameResult { frame: k, depth_written: false, pose_ran: false, poses: PoseRuns::empty() };
         let Some(px) = frame else {
             mark(Stage::Depth);
@@ -437,9 +486,9 @@ impl<'a> VoPipeline<'a> {
                     self.odometry.advance(None);
                 }
                 out.poses.push(g1 + 1, held, p1.pose, false);
-                self.advance_next(k, &m.next, &mut out.poses);
+                self.advance_next(k, &m.next, depth_out, &mut out.poses)?;
             }
-            (_, Some(m)) => self.advance_next(k, &m.next, &mut out.poses),
+            (_, Some(m)) => self.advance_next(k, &m.next, depth_out, &mut out.poses)?,
             (_, None) => {
                 // Unreachable: PoseNet runs from the third good frame on.
                 self.odometry.advance(None);
@@ -467,10 +516,24 @@ impl<'a> VoPipeline<'a> {
         Ok(PoseOutput { prev: plain.prev.mean(&back.prev), next: plain.next.mean(&back.next) })
     }
 
-    fn advance_next(&mut self, k: u32, next: &Motion, poses: &mut PoseRuns) {
-        let p = *self.odometry.advance_by_net(Some(next), Source::Next);
+    /// Frame `k` (= `gn`, depth in `depth`) from the snippet's `next` motion,
+    /// refined first when [`VoPipeline::photometric_refine`] is on.
+    fn advance_next(&mut self, k: u32, next: &Motion, depth: &[f32], poses: &mut PoseRuns) -> Result<()> {
+        let p = match self.align.as_mut().filter(|_| next.is_finite()) {
+            Some(align) => {
+                let fb = self.frame_bytes;
+                let frame = |slot: u8| &self.store[slot as usize * fb..(slot as usize + 1) * fb];
+                // M = T_{g(n−1)→gn}⁻¹ maps gn's camera into g(n−1)'s, the reference.
+                let net = isometry_from_motion(next).inverse();
+                let (m, report) = align.refine(frame(self.slots[1]), frame(self.slots[2]), depth, &net)?;
+                self.last_align = Some(report);
+                *self.odometry.advance(Some(m))
+            }
+            None => *self.odometry.advance_by_net(Some(next), Source::Next),
+        };
         poses.push(k, 1, p.pose, p.estimated);
         self.finalized = k + 1;
+        Ok(())
     }
 
     /// Frame `k` is missing.

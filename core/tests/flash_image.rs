@@ -58,8 +58,8 @@ fn every_single_bit_flip_is_rejected() {
                 let expected_class = match byte {
                     0..=3 => e == Error::BadMagic,
                     4..=5 => matches!(e, Error::UnsupportedVersion(_)),
-                    // The one known flag bit passes the flag check; the CRC catches it.
-                    6 if bit % 8 == 0 => matches!(e, Error::CrcMismatch { .. }),
+                    // The two known flag bits pass the flag check; the CRC catches them.
+                    6 if bit % 8 < 2 => matches!(e, Error::CrcMismatch { .. }),
                     6..=7 => e == Error::BadHeader("flags"),
                     8..=11 => e == Error::BadHeader("header_len"),
                     12..=15 => matches!(e, Error::Truncated { .. } | Error::BadHeader("total_len")),
@@ -86,14 +86,14 @@ fn set_flags_sets_the_known_flag_and_refuses_the_others() {
     let changed: Vec<usize> = (0..plain.len()).filter(|&i| plain[i] != bytes[i]).collect();
     assert!(changed.iter().all(|i| FLAGS_RANGE.contains(i) || CRC_RANGE.contains(i)), "only flags and CRC change: {changed:?}");
 
-    for unknown in [2u16, 0x8000, FLAG_POSE_MIRROR_AVERAGE | 4] {
+    for unknown in [4u16, 0x8000, FLAG_POSE_MIRROR_AVERAGE | 4] {
         let before = bytes.clone();
         assert_eq!(set_flags(&mut bytes, unknown), Err(Error::BadHeader("flags")));
         assert_eq!(bytes, before, "a refused call leaves the image as it was");
     }
     let flagged = bytes.clone();
     // An unknown bit written by hand, with a correct CRC, is refused on reading.
-    bytes[FLAGS_RANGE].copy_from_slice(&2u16.to_le_bytes());
+    bytes[FLAGS_RANGE].copy_from_slice(&4u16.to_le_bytes());
     let crc = dpvo_core::flash_image::image_crc(&bytes);
     bytes[CRC_RANGE].copy_from_slice(&crc.to_le_bytes());
     assert_eq!(FlashImage::new_checked(&bytes).unwrap_err(), Error::BadHeader("flags"));

@@ -8,6 +8,7 @@ pub mod cli_error;
 pub mod data;
 pub mod eval;
 pub mod export;
+pub mod flags;
 pub mod flash_file;
 pub mod layer_check;
 pub mod loss;

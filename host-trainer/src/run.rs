@@ -28,6 +28,7 @@ use clap::{Args, ValueEnum};
 use dpvo_core::nets::parallel::{ConvPart, Parallelism, MAX_PARTS};
 use dpvo_core::pipeline::{quantise_depth, KittiLine, VoPipeline};
 use dpvo_core::pose::odometry::FramePose;
+use dpvo_core::pose::photometric_align::AlignReport;
 use dpvo_core::FlashImage;
 use serde_json::json;
 
@@ -200,12 +201,13 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
     let seq = Sequence::open(&data, &args.sequence, size)?;
     let n = args.frames.map_or(seq.len(), |k| k.min(seq.len()));
     eprintln!(
-        "dpvo run: {} (preset {}, {}x{}{}) on {} frames of {} ({}x{} {})",
+        "dpvo run: {} (preset {}, {}x{}{}{}) on {} frames of {} ({}x{} {})",
         flash_path.display(),
         spec.preset.name(),
         size.0,
         size.1,
         if image.pose_mirror_average() { ", pose mirror-averaged" } else { "" },
+        if image.pose_photometric_refine() { ", photometric refinement" } else { "" },
         n,
         seq.dir().display(),
         seq.native_size().0,
@@ -234,6 +236,7 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
     let mut poses: Vec<FramePose> = Vec::with_capacity(n);
     let mut unreadable = Vec::new();
     let mut core_s = Vec::with_capacity(n);
+    let mut aligned = Alignments::default();
     let bar = progress_bar(n, args.quiet);
     let t0 = Instant::now();
     for k in 0..n {
@@ -248,6 +251,7 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
         let t = Instant::now();
         let r = vo.push_frame(frame.as_deref(), &mut depth_f).map_err(|e| anyhow::anyhow!("frame {k}: {e}"))?;
         core_s.push(t.elapsed().as_secs_f64());
+        aligned.add(vo.last_alignment());
         poses.extend(r.poses);
         if r.depth_written {
             quantise_depth(&depth_f, &mut depth_q).map_err(|e| anyhow::anyhow!("frame {k}: {e}"))?;
@@ -334,6 +338,8 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
         "arena_bytes": layout.total(),
         "threads": args.threads,
         "pose_mirror_average": image.pose_mirror_average(),
+        "pose_photometric_refine": image.pose_photometric_refine(),
+        "photometric_refine": aligned.json(),
         "core_ms_per_frame_mean": ms.iter().sum::<f64>() / ms.len().max(1) as f64,
         "wall_s": wall_s,
         "units": "network units (poses.txt, depth/); scale_to_gt converts to metres",
@@ -344,6 +350,39 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
     write_atomic(&out.join("report.json"), format!("{text}\n").as_bytes())?;
     eprintln!("dpvo run: wrote {} ({n} frames in {wall_s:.1} s)", out.display());
     Ok(RunReport { json })
+}
+
+/// What the photometric refinement did over a run.
+#[derive(Debug, Default)]
+struct Alignments {
+    ran: usize,
+    refined: usize,
+    steps: u64,
+    cost_drop: f64,
+}
+
+impl Alignments {
+    fn add(&mut self, report: Option<&AlignReport>) {
+        let Some(a) = report else { return };
+        self.ran += 1;
+        self.steps += u64::from(a.steps);
+        if a.refined {
+            self.refined += 1;
+            self.cost_drop += f64::from(1.0 - a.cost_after / a.cost_before);
+        }
+    }
+
+    fn json(&self) -> serde_json::Value {
+        if self.ran == 0 {
+            return serde_json::Value::Null;
+        }
+        json!({
+            "motions": self.ran,
+            "refined": self.refined,
+            "lm_steps_mean": self.steps as f64 / self.ran as f64,
+            "cost_drop_mean_of_refined": if self.refined > 0 { self.cost_drop / self.refined as f64 } else { 0.0 },
+        })
+    }
 }
 
 fn plot_estimate(path: &Path, est: &Trajectory) -> anyhow::Result<()> {

@@ -1,4 +1,5 @@
 //! Rigid motions and the trajectory integrator.
 
 pub mod odometry;
+pub mod photometric_align;
 pub mod se3;
