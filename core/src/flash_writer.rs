@@ -4,7 +4,8 @@
 //!
 //! Two steps: [`image_len`] says how many bytes to provide, [`write_image`]
 //! fills them, asking a callback for each tensor's values. Images come out
-//! with no header flags; [`set_flags`] sets them on a written image.
+//! with no header flags; [`set_flags`] sets them on a written image, and
+//! [`set_intrinsics`] points one at another camera.
 
 use half::f16;
 
@@ -96,6 +97,25 @@ pub fn set_flags(image: &mut [u8], flags: u16) -> Result<()> {
         return Err(Error::BadHeader("flags"));
     }
     image[FLAGS_RANGE].copy_from_slice(&flags.to_le_bytes());
+    let crc = image_crc(image);
+    image[CRC_RANGE].copy_from_slice(&crc.to_le_bytes());
+    Ok(())
+}
+
+/// Replaces the intrinsics of the image in `image` (checked first) and
+/// updates its CRC: the same weights for another camera at the same network
+/// resolution. Fails, leaving `image` as it was, on an invalid image or on
+/// intrinsics the reader would refuse ([`Error::BadHeader`]`("intrinsics")`:
+/// a value not finite, a focal length not positive).
+pub fn set_intrinsics(image: &mut [u8], intrinsics: Intrinsics) -> Result<()> {
+    FlashImage::new_checked(image)?;
+    let k = [intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy];
+    if k.iter().any(|v| !v.is_finite()) || intrinsics.fx <= 0.0 || intrinsics.fy <= 0.0 {
+        return Err(Error::BadHeader("intrinsics"));
+    }
+    for (i, v) in k.iter().enumerate() {
+        put_u32(image, 32 + 4 * i, v.to_bits());
+    }
     let crc = image_crc(image);
     image[CRC_RANGE].copy_from_slice(&crc.to_le_bytes());
     Ok(())

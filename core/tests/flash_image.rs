@@ -1,13 +1,13 @@
 //! The flash-image reader on a small image: accepts the image as written,
 //! rejects every single-bit flip and every truncation with a typed error, and
-//! never panics; the header flags.
+//! never panics; the header flags and intrinsics.
 
 mod common;
 
 use dpvo_core::flash_image::{FlashImage, CRC_RANGE, FLAGS_RANGE, FLAG_POSE_MIRROR_AVERAGE, HEADER_LEN};
-use dpvo_core::flash_writer::{image_len, random_weights, set_flags, write_image};
+use dpvo_core::flash_writer::{image_len, random_weights, set_flags, set_intrinsics, write_image};
 use dpvo_core::graph::{Net, Program};
-use dpvo_core::{Error, NetSpec, Preset};
+use dpvo_core::{Error, Intrinsics, NetSpec, Preset};
 
 /// The smallest network the spec allows: 32×32 input, 4 channels everywhere.
 fn small_spec() -> NetSpec {
@@ -180,4 +180,28 @@ fn writer_reports_a_short_output_buffer() {
     let mut out = vec![0u8; n - 1];
     let e = write_image(&spec, common::intrinsics(&spec), random_weights(0), &mut out).unwrap_err();
     assert_eq!(e, Error::OutputTooSmall { needed: n, got: n - 1 });
+}
+
+#[test]
+fn set_intrinsics_changes_only_the_camera_and_refuses_what_the_reader_would() {
+    let spec = small_spec();
+    let plain = common::random_image(&spec, 5);
+    let mut bytes = plain.clone();
+    let k = Intrinsics { fx: 40.5, fy: 44.0, cx: 31.0, cy: 15.5 };
+    set_intrinsics(&mut bytes, k).unwrap();
+    assert_eq!(FlashImage::new_checked(&bytes).unwrap().intrinsics(), k);
+    let changed: Vec<usize> = (0..plain.len()).filter(|&i| plain[i] != bytes[i]).collect();
+    assert!(changed.iter().all(|&i| (32..48).contains(&i) || CRC_RANGE.contains(&i)), "only intrinsics and CRC change: {changed:?}");
+    for bad in
+        [Intrinsics { fx: 0.0, ..k }, Intrinsics { fy: -1.0, ..k }, Intrinsics { cx: f32::NAN, ..k }, Intrinsics { cy: f32::INFINITY, ..k }]
+    {
+        let before = bytes.clone();
+        assert_eq!(set_intrinsics(&mut bytes, bad), Err(Error::BadHeader("intrinsics")));
+        assert_eq!(bytes, before, "a refused call leaves the image as it was");
+    }
+    let mut broken = plain.clone();
+    broken[200] ^= 1;
+    assert!(matches!(set_intrinsics(&mut broken, k), Err(Error::CrcMismatch { .. })));
+    set_intrinsics(&mut bytes, common::intrinsics(&spec)).unwrap();
+    assert_eq!(bytes, plain, "the old intrinsics give the old image back");
 }

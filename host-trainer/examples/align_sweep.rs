@@ -18,7 +18,13 @@ use dpvo_trainer::eval::Trajectory;
 use dpvo_trainer::flash_file::FlashBytes;
 
 /// One run: (t_err %, r_err °/100 m, ATE m, share of motions refined).
-fn score(image: &FlashImage<'_>, config: Option<AlignConfig>, frames: &[Vec<u8>], gt: &Trajectory, lengths: &[f64]) -> Result<(f64, f64, f64, f64)> {
+fn score(
+    image: &FlashImage<'_>,
+    config: Option<AlignConfig>,
+    frames: &[Vec<u8>],
+    gt: &Trajectory,
+    lengths: &[f64],
+) -> Result<(f64, f64, f64, f64)> {
     let mut arena = vec![0u8; VoPipeline::arena_layout(image).total() + 1];
     let mut vo = VoPipeline::new(image, &mut arena).map_err(|e| anyhow::anyhow!("pipeline: {e}"))?;
     if let Some(c) = config {

@@ -52,7 +52,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use burn::tensor::Device;
-use dpvo_core::flash_image::FLAG_POSE_MIRROR_AVERAGE;
+use dpvo_core::flash_image::{FLAG_POSE_MIRROR_AVERAGE, FLAG_POSE_PHOTOMETRIC_REFINE};
 use dpvo_core::flash_writer::{image_len, set_flags, write_image};
 use dpvo_core::graph::{Net, Program};
 use dpvo_core::{FlashImage, Intrinsics, NetSpec};
@@ -102,6 +102,11 @@ pub struct ExportArgs {
     /// either way.
     #[arg(long)]
     pub mirror_average: bool,
+    /// Set the image's photometric-refinement flag: the core refines each
+    /// frame-to-frame motion by direct alignment on DepthNet's depth, with the
+    /// image's intrinsics (see `dpvo configure` to change them later).
+    #[arg(long)]
+    pub photometric_refine: bool,
     /// Print the report as one JSON object on stdout.
     #[arg(long)]
     pub json: bool,
@@ -118,6 +123,8 @@ pub struct ExportOptions {
     /// Set [`dpvo_core::flash_image::FLAG_POSE_MIRROR_AVERAGE`] even if the
     /// run's config (`pose_mirror_average`) does not ask for it.
     pub mirror_average: bool,
+    /// Set [`dpvo_core::flash_image::FLAG_POSE_PHOTOMETRIC_REFINE`].
+    pub photometric_refine: bool,
 }
 
 /// Quantisation counts of one tensor or a whole image.
@@ -283,6 +290,8 @@ pub struct ExportReport {
     pub intrinsics: IntrinsicsReport,
     /// Whether the image's mirror-average flag is set.
     pub mirror_average: bool,
+    /// Whether the image's photometric-refinement flag is set.
+    pub photometric_refine: bool,
     /// DepthNet's tensors.
     pub depth: NetReport,
     /// PoseNet's tensors.
@@ -353,13 +362,20 @@ fn data_intrinsics(config: &crate::train::TrainConfig, data: Option<&Path>, spec
         .sequences
         .first()
         .ok_or_else(|| CliError::usage("the run's config.json names no training sequence; pass --intrinsics fx,fy,cx,cy"))?;
-    let size = (spec.width as u32, spec.height as u32);
     let root = data.unwrap_or(&config.data);
-    let s = crate::data::kitti::Sequence::open(root, seq, size).map_err(|e| {
+    sequence_intrinsics(root, seq, spec).map_err(|e| {
         CliError::Input(format!(
             "{e} (the intrinsics come from the run's first training sequence; if its data is elsewhere pass --data DIR, or --intrinsics fx,fy,cx,cy)"
         ))
-    })?;
+    })
+}
+
+/// The calibration of the KITTI-layout sequence `root/sequences/seq`, scaled
+/// to `spec`'s network size as the reader resizes its frames, in the flash
+/// image's continuous coordinates.
+pub fn sequence_intrinsics(root: &Path, seq: &str, spec: &NetSpec) -> CliResult<IntrinsicsReport> {
+    let size = (spec.width as u32, spec.height as u32);
+    let s = crate::data::kitti::Sequence::open(root, seq, size).map_err(|e| CliError::Input(e.to_string()))?;
     let k = s.intrinsics();
     debug_assert_eq!((k.width, k.height), size);
     let c = crate::warp::Camera::from_index_intrinsics(&k);
@@ -435,7 +451,8 @@ pub fn export_run(run: &Path, out: &Path, opts: &ExportOptions) -> CliResult<Exp
     let written = write_image(&spec, k, fill, bytes).map_err(|e| internal(format!("writing the image: {e:?}")))?;
     let bytes = &mut bytes[..written];
     let mirror_average = opts.mirror_average || config.pose_mirror_average;
-    let flags = if mirror_average { FLAG_POSE_MIRROR_AVERAGE } else { 0 };
+    let flags =
+        if mirror_average { FLAG_POSE_MIRROR_AVERAGE } else { 0 } | if opts.photometric_refine { FLAG_POSE_PHOTOMETRIC_REFINE } else { 0 };
     set_flags(bytes, flags).map_err(|e| internal(format!("setting the flags: {e:?}")))?;
     let bytes = &*bytes;
 
@@ -490,6 +507,7 @@ pub fn export_run(run: &Path, out: &Path, opts: &ExportOptions) -> CliResult<Exp
         height: spec.height,
         intrinsics,
         mirror_average,
+        photometric_refine: opts.photometric_refine,
         depth: depth_r,
         pose: pose_r,
         quantisation: total,
@@ -534,6 +552,9 @@ impl ExportReport {
         let _ = writeln!(t, "  network: {} {}x{}", self.preset, self.width, self.height);
         if self.mirror_average {
             let _ = writeln!(t, "  pose: mirror-averaged (PoseNet runs on each snippet and on its mirror image)");
+        }
+        if self.photometric_refine {
+            let _ = writeln!(t, "  pose: refined by photometric alignment on DepthNet's depth");
         }
         let k = &self.intrinsics;
         let _ = writeln!(
@@ -594,6 +615,7 @@ pub fn run(args: &ExportArgs) -> CliResult {
         intrinsics: args.intrinsics.as_deref().map(parse_intrinsics).transpose()?,
         data: args.data.clone(),
         mirror_average: args.mirror_average,
+        photometric_refine: args.photometric_refine,
     };
     let mut report = export_run(&args.run, &args.out, &opts)?;
     if let Some(onnx) = &args.onnx {

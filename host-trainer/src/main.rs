@@ -27,8 +27,8 @@ enum Command {
     Train(train::TrainArgs),
     /// Fold batch norm, quantise to f16 and write a run as a flash image for the edge core.
     Export(dpvo_trainer::export::ExportArgs),
-    /// Print or change a flash image's pipeline flags (mirror-averaged pose, photometric refinement); the weights stay as they are.
-    Flags(dpvo_trainer::flags::FlagsArgs),
+    /// Print or change a flash image's deployment settings (mirror-averaged pose, photometric refinement, camera intrinsics); the weights stay as they are.
+    Configure(dpvo_trainer::configure::ConfigureArgs),
     /// Run a sequence through the core (the device's code): poses, depth, plots, figures.
     Run(run::RunArgs),
     /// Check a flash image against its run: core (reference and optimized kernels), tract and Burn, with the bounds of DESIGN.md §5.
@@ -50,7 +50,7 @@ fn main() {
         Command::Eval(cmd) => eval::cli::run(&cmd),
         Command::Train(args) => train::run(&args),
         Command::Export(args) => dpvo_trainer::export::run(&args),
-        Command::Flags(args) => dpvo_trainer::flags::run(&args),
+        Command::Configure(args) => dpvo_trainer::configure::run(&args),
         Command::Run(args) => run::run(&args),
         Command::Check(args) => dpvo_trainer::check::run(&args),
         Command::Bench(args) => dpvo_trainer::bench::run(&args),

@@ -215,6 +215,16 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
         if seq.is_grayscale() { "gray" } else { "RGB" }
     );
 
+    let camera = intrinsics_mismatch(&image, &seq);
+    if let (true, Some(m)) = (image.pose_photometric_refine(), &camera) {
+        eprintln!(
+            "dpvo run: warning: the image's intrinsics ({}) are not this sequence's ({}); the photometric refinement uses the image's. `dpvo configure --flash F --out F2 --camera-of {},{}` sets the sequence's",
+            m.image,
+            m.sequence,
+            data.display(),
+            args.sequence
+        );
+    }
     let out = &args.out;
     let depth_dir = out.join("depth");
     let preview_dir = out.join("depth_preview");
@@ -340,6 +350,7 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
         "pose_mirror_average": image.pose_mirror_average(),
         "pose_photometric_refine": image.pose_photometric_refine(),
         "photometric_refine": aligned.json(),
+        "intrinsics_mismatch": camera.as_ref().map(|m| json!({ "image": m.image, "sequence": m.sequence })),
         "core_ms_per_frame_mean": ms.iter().sum::<f64>() / ms.len().max(1) as f64,
         "wall_s": wall_s,
         "units": "network units (poses.txt, depth/); scale_to_gt converts to metres",
@@ -350,6 +361,22 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
     write_atomic(&out.join("report.json"), format!("{text}\n").as_bytes())?;
     eprintln!("dpvo run: wrote {} ({n} frames in {wall_s:.1} s)", out.display());
     Ok(RunReport { json })
+}
+
+/// The image's and the sequence's intrinsics, as `fx fy cx cy` text, when they
+/// differ by more than 1 % of the focal length.
+struct Mismatch {
+    image: String,
+    sequence: String,
+}
+
+fn intrinsics_mismatch(image: &FlashImage<'_>, seq: &Sequence) -> Option<Mismatch> {
+    let a = image.intrinsics();
+    let b = crate::warp::Camera::from_index_intrinsics(&seq.intrinsics());
+    let (x, y) = ([a.fx, a.fy, a.cx, a.cy], [b.fx, b.fy, b.cx, b.cy]);
+    let tol = 0.01 * a.fx.min(a.fy);
+    let text = |k: [f32; 4]| format!("fx {:.2} fy {:.2} cx {:.2} cy {:.2}", k[0], k[1], k[2], k[3]);
+    x.iter().zip(&y).any(|(p, q)| (p - q).abs() > tol).then(|| Mismatch { image: text(x), sequence: text(y) })
 }
 
 /// What the photometric refinement did over a run.

@@ -20,7 +20,9 @@
 //! [`AlignConfig::huber`]) over pixels whose warp stays one pixel inside the
 //! reference image and in front of its camera.
 //!
-//! Updates are left increments `M ← exp(ξ)·M`, `ξ = (v, ω)`, solved from the
+//! Updates rotate about the current camera's centre and then step:
+//! `R ← exp(ω)·R`, `t ← t + v`, so that a rotation-only step leaves the
+//! network's translation as it was. `ξ = (v, ω)` is solved from the
 //! damped normal equations `(H + λ·diag H)·ξ = −g` (IRLS weights of the
 //! Huber norm; `H`, `g` accumulated in f64 over f32 per-pixel terms). A step
 //! that does not lower the cost is undone and `λ` grows tenfold; an accepted one
@@ -48,7 +50,7 @@
 //! ([`PhotometricAlign::scratch_bytes`]): per level, the reference and current
 //! intensity images and the current depth, f32.
 
-use nalgebra::{Isometry3, Matrix3, Matrix6, Vector3, Vector6};
+use nalgebra::{Isometry3, Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
 
 use crate::error::{Error, Result};
 use crate::flash_image::Intrinsics;
@@ -213,7 +215,13 @@ impl<'a> PhotometricAlign<'a> {
     /// current frame's depth (`width·height`, network units; pixels that are
     /// not finite and positive are skipped). Fails only with
     /// [`Error::BadLength`] on buffers of the wrong length.
-    pub fn refine(&mut self, reference: &[u8], current: &[u8], depth: &[f32], motion: &Isometry3<f64>) -> Result<(Isometry3<f64>, AlignReport)> {
+    pub fn refine(
+        &mut self,
+        reference: &[u8],
+        current: &[u8],
+        depth: &[f32],
+        motion: &Isometry3<f64>,
+    ) -> Result<(Isometry3<f64>, AlignReport)> {
         let full = self.levels[0];
         if reference.len() != 3 * full.len() {
             return Err(Error::BadLength("alignment reference frame"));
@@ -234,7 +242,7 @@ impl<'a> PhotometricAlign<'a> {
             let free = l < self.config.translation_levels as usize;
             for _ in 0..self.config.iterations[l] {
                 let Some(xi) = self.solve(&at, lambda, free) else { break };
-                let candidate = increment(&xi) * pose;
+                let candidate = increment(&xi, &pose);
                 match self.evaluate(l, &candidate) {
                     Some(next) if next.cost < at.cost => {
                         pose = candidate;
@@ -324,7 +332,8 @@ impl<'a> PhotometricAlign<'a> {
                     continue;
                 }
                 let xc = Vector3::new((u as f32 + 0.5 - cx) / fx * d, (v as f32 + 0.5 - cy) / fy * d, d);
-                let x = r * xc + t;
+                let rx = r * xc;
+                let x = rx + t;
                 if x.z <= 1e-3 {
                     continue;
                 }
@@ -341,7 +350,8 @@ impl<'a> PhotometricAlign<'a> {
                 let a = res.abs();
                 let (weight, rho) = if a <= huber { (1.0, 0.5 * res * res) } else { (huber / a, huber * (a - 0.5 * huber)) };
                 let jv = Vector3::new(gx * fx * iz, gy * fy * iz, -(gx * fx * x.x + gy * fy * x.y) * iz * iz);
-                let jw = x.cross(&jv);
+                // d(exp(ω)·R·X_c)/dω = −[R·X_c]×, so J_ω = (R·X_c) × J_v.
+                let jw = rx.cross(&jv);
                 let j = Vector6::new(jv.x, jv.y, jv.z, jw.x, jw.y, jw.z).cast::<f64>();
                 let wf = weight as f64;
                 hm += j * j.transpose() * wf;
@@ -377,10 +387,11 @@ impl<'a> PhotometricAlign<'a> {
     }
 }
 
-/// `exp(ξ)` as a rotation by `ω` followed by the translation `v` (equal to
-/// first order, which is all the Gauss–Newton step uses).
-fn increment(xi: &Vector6<f64>) -> Isometry3<f64> {
-    Isometry3::new(Vector3::new(xi[0], xi[1], xi[2]), Vector3::new(xi[3], xi[4], xi[5]))
+/// The step `ξ = (v, ω)` applied to `pose`: `R ← exp(ω)·R`, `t ← t + v`.
+fn increment(xi: &Vector6<f64>, pose: &Isometry3<f64>) -> Isometry3<f64> {
+    let turn = UnitQuaternion::from_scaled_axis(Vector3::new(xi[3], xi[4], xi[5]));
+    let t = pose.translation.vector + Vector3::new(xi[0], xi[1], xi[2]);
+    Isometry3::from_parts(Translation3::from(t), turn * pose.rotation)
 }
 
 /// Bilinear sample of a `width`-wide image at index coordinates `(x, y)`,
