@@ -37,7 +37,15 @@ echo '{"pose_mirror_average": true}' > mirror.json
 $DPVO train --continue-from tiny-stage2 --out tiny-final --data data \
     --sequences 10,11,20,21 --val-sequences 12,13,14,22,23,24 \
     --config mirror.json --steps $((steps + 1661))
-$DPVO export --run tiny-final --out tiny.dpvo --onnx tiny.onnx
+# The photometric refinement of each motion (core, at run time) is on; its
+# settings were chosen on the validation sequences 12 and 22 with
+#   cargo run --release -p dpvo-trainer --example align_sweep -- tiny.dpvo data 12 7,14,21,28,35
+#   cargo run --release -p dpvo-trainer --example align_sweep -- tiny.dpvo data 22 25,50,75,100
+# (models/README.md, section "Photometric refinement"). The shipped image was
+# made before the flag existed and then given it with
+#   dpvo configure --flash tiny.dpvo --out tiny.dpvo --photometric-refine on
+# which writes the same bytes as exporting with --photometric-refine.
+$DPVO export --run tiny-final --out tiny.dpvo --onnx tiny.onnx --photometric-refine
 # Held-out figures (seeds never seen in training, 300 frames each).
 $DPVO synth --scene tunnel --frames 300 --seed 4242 --out heldout --sequence 30
 $DPVO synth --scene urban --frames 300 --seed 4343 --movers 3 --out heldout --sequence 40

@@ -160,6 +160,7 @@ pub fn run(a: &RunArgs) -> Result<(), FwError> {
         source_size: frames.source_size,
         threads: a.threads,
         pose_mirror_average: image.pose_mirror_average(),
+        pose_photometric_refine: image.pose_photometric_refine(),
     };
     let rep = report::Report::new(&out, &cx);
     let json = serde_json::to_string_pretty(&rep).map_err(|e| FwError::Internal(format!("JSON: {e}")))?;

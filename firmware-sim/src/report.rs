@@ -169,6 +169,8 @@ pub struct Report {
     pub threads: usize,
     /// Whether the image's mirror-average flag made PoseNet run twice per snippet.
     pub pose_mirror_average: bool,
+    /// Whether the image's photometric-refinement flag made the core align each motion.
+    pub pose_photometric_refine: bool,
 }
 
 /// Inputs of [`Report::new`] that do not come from the run.
@@ -192,6 +194,8 @@ pub struct Context<'a> {
     pub threads: usize,
     /// The image's mirror-average flag.
     pub pose_mirror_average: bool,
+    /// The image's photometric-refinement flag.
+    pub pose_photometric_refine: bool,
 }
 
 impl Report {
@@ -242,6 +246,7 @@ impl Report {
             resize_filter: "dpvo_core::resize (area down, bilinear up)",
             threads: cx.threads,
             pose_mirror_average: cx.pose_mirror_average,
+            pose_photometric_refine: cx.pose_photometric_refine,
         }
     }
 }

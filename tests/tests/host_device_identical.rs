@@ -4,11 +4,12 @@
 //! its outputs the same way. Checked on a synthetic RGB sequence rendered at a
 //! size other than the network's (so the resize runs) and on real gray KITTI
 //! frames of real size; with the host splitting its convolutions over
-//! several threads; and with the image's mirror-average flag set.
+//! several threads; and with the image's mirror-average flag or its
+//! photometric-refinement flag set.
 
 use std::path::Path;
 
-use dpvo_core::flash_image::FLAG_POSE_MIRROR_AVERAGE;
+use dpvo_core::flash_image::{FLAG_POSE_MIRROR_AVERAGE, FLAG_POSE_PHOTOMETRIC_REFINE};
 use dpvo_core::flash_writer::set_flags;
 
 use dpvo_firmware_sim as fw;
@@ -97,6 +98,15 @@ fn synthetic_rgb_sequence_resized_to_the_network() {
     host(&flash, &data, &plain, 1);
     host(&mirrored, &data, &averaged, 1);
     assert_ne!(std::fs::read(plain.join("poses.txt")).unwrap(), std::fs::read(averaged.join("poses.txt")).unwrap());
+    // And the photometric refinement, which both sides run on the same bytes.
+    let mut bytes = std::fs::read(&flash).unwrap();
+    set_flags(&mut bytes, FLAG_POSE_PHOTOMETRIC_REFINE).unwrap();
+    let refined = dir.path().join("refined.dpvo");
+    std::fs::write(&refined, bytes).unwrap();
+    assert_identical(&refined, &data, 12, 1);
+    let aligned = dir.path().join("r");
+    host(&refined, &data, &aligned, 1);
+    assert_ne!(std::fs::read(plain.join("poses.txt")).unwrap(), std::fs::read(aligned.join("poses.txt")).unwrap());
 }
 
 #[test]
