@@ -4,36 +4,14 @@
 //! `--out`, and exits 2 naming the file on a bad image; `dpvo run` on a
 //! refined image reports what the alignment did.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod cli_common;
 
+use std::path::Path;
+use std::process::Output;
+
+use cli_common::{dpvo, small_flash, stderr};
 use dpvo_core::flash_image::{CRC_RANGE, FLAGS_RANGE};
-use dpvo_core::flash_writer::{image_len, random_weights, write_image};
 use dpvo_core::{FlashImage, Intrinsics, NetSpec, Preset};
-
-fn small_flash(dir: &Path) -> PathBuf {
-    let spec = NetSpec {
-        enc_widths: [4, 4, 8, 8, 8],
-        dec_widths: [4, 4, 4, 8, 8],
-        pose_widths: [4, 4, 8, 8, 8],
-        pose_dec_widths: [4, 4, 4, 8, 8],
-        ..NetSpec::preset(Preset::Custom).with_size(64, 32)
-    };
-    let k = Intrinsics { fx: 37.0, fy: 37.0, cx: 32.0, cy: 16.0 };
-    let mut bytes = vec![0u8; image_len(&spec).unwrap()];
-    write_image(&spec, k, random_weights(7), &mut bytes).unwrap();
-    let p = dir.join("small.dpvo");
-    std::fs::write(&p, bytes).unwrap();
-    p
-}
-
-fn dpvo(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dpvo")).args(args).output().expect("dpvo runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 fn json(o: &Output) -> serde_json::Value {
     assert!(o.status.success(), "{}", stderr(o));
@@ -43,10 +21,13 @@ fn json(o: &Output) -> serde_json::Value {
 #[test]
 fn flags_and_intrinsics_change_only_their_header_bytes() {
     let dir = tempfile::tempdir().unwrap();
-    let flash = small_flash(dir.path());
+    let flash = small_flash(dir.path(), 7);
     let s = |p: &Path| p.to_str().unwrap().to_string();
     let j = json(&dpvo(&["configure", "--flash", &s(&flash), "--json"]));
-    assert_eq!((j["mirror_average"].as_bool(), j["photometric_refine"].as_bool(), j["changed"].as_bool()), (Some(false), Some(false), Some(false)));
+    assert_eq!(
+        (j["mirror_average"].as_bool(), j["photometric_refine"].as_bool(), j["changed"].as_bool()),
+        (Some(false), Some(false), Some(false))
+    );
     assert_eq!(j["intrinsics"]["fx"], 37.0);
 
     let out = dir.path().join("refined.dpvo");
@@ -65,20 +46,46 @@ fn flags_and_intrinsics_change_only_their_header_bytes() {
     let img = FlashImage::new_checked(&img_bytes).unwrap();
     assert_eq!(img.intrinsics(), Intrinsics { fx: 40.0, fy: 41.0, cx: 30.5, cy: 15.5 });
     assert!(img.pose_photometric_refine(), "changing the camera keeps the flags");
-    json(&dpvo(&["configure", "--flash", &s(&out), "--out", &s(&out), "--photometric-refine", "off", "--intrinsics", "37,37,32,16", "--json"]));
+    json(&dpvo(&[
+        "configure",
+        "--flash",
+        &s(&out),
+        "--out",
+        &s(&out),
+        "--photometric-refine",
+        "off",
+        "--intrinsics",
+        "37,37,32,16",
+        "--json",
+    ]));
     assert_eq!(std::fs::read(&out).unwrap(), before, "undoing both gives the original image back");
 }
 
 #[test]
 fn the_camera_of_a_sequence_is_its_calibration_at_network_size() {
     let dir = tempfile::tempdir().unwrap();
-    let flash = small_flash(dir.path());
+    let flash = small_flash(dir.path(), 7);
     let data = dir.path().join("data");
-    let o = dpvo(&["synth", "--scene", "urban", "--frames", "3", "--seed", "2", "--size", "128x48", "--out", data.to_str().unwrap(), "--sequence", "07"]);
+    let o = dpvo(&[
+        "synth",
+        "--scene",
+        "urban",
+        "--frames",
+        "3",
+        "--seed",
+        "2",
+        "--size",
+        "128x48",
+        "--out",
+        data.to_str().unwrap(),
+        "--sequence",
+        "07",
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let out = dir.path().join("cam.dpvo");
     let camera = format!("{},07", data.display());
-    let j = json(&dpvo(&["configure", "--flash", flash.to_str().unwrap(), "--out", out.to_str().unwrap(), "--camera-of", &camera, "--json"]));
+    let j =
+        json(&dpvo(&["configure", "--flash", flash.to_str().unwrap(), "--out", out.to_str().unwrap(), "--camera-of", &camera, "--json"]));
     let spec = NetSpec::preset(Preset::Custom).with_size(64, 32);
     let want = dpvo_trainer::export::sequence_intrinsics(&data, "07", &spec).unwrap();
     let bytes = std::fs::read(&out).unwrap();
@@ -92,7 +99,7 @@ fn the_camera_of_a_sequence_is_its_calibration_at_network_size() {
 #[test]
 fn bad_requests_exit_2_and_write_nothing() {
     let dir = tempfile::tempdir().unwrap();
-    let flash = small_flash(dir.path());
+    let flash = small_flash(dir.path(), 7);
     let f = flash.to_str().unwrap();
     let o = dpvo(&["configure", "--flash", f, "--photometric-refine", "on"]);
     assert_eq!(o.status.code(), Some(2));
@@ -114,14 +121,43 @@ fn bad_requests_exit_2_and_write_nothing() {
 #[test]
 fn run_reports_the_alignment_of_a_refined_image() {
     let dir = tempfile::tempdir().unwrap();
-    let flash = small_flash(dir.path());
+    let flash = small_flash(dir.path(), 7);
     let refined = dir.path().join("refined.dpvo");
-    json(&dpvo(&["configure", "--flash", flash.to_str().unwrap(), "--out", refined.to_str().unwrap(), "--photometric-refine", "on", "--json"]));
+    json(&dpvo(&[
+        "configure",
+        "--flash",
+        flash.to_str().unwrap(),
+        "--out",
+        refined.to_str().unwrap(),
+        "--photometric-refine",
+        "on",
+        "--json",
+    ]));
     let out = dir.path().join("out");
-    let j = json(&dpvo(&["run", "--flash", refined.to_str().unwrap(), "--demo-frames", "8", "--out", out.to_str().unwrap(), "--json", "--quiet"]));
+    let j = json(&dpvo(&[
+        "run",
+        "--flash",
+        refined.to_str().unwrap(),
+        "--demo-frames",
+        "8",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+        "--quiet",
+    ]));
     assert_eq!(j["pose_photometric_refine"], true);
     assert_eq!(j["photometric_refine"]["motions"], 6, "every frame from the third on: {}", j["photometric_refine"]);
     let plain = dir.path().join("plain");
-    let j = json(&dpvo(&["run", "--flash", flash.to_str().unwrap(), "--demo-frames", "8", "--out", plain.to_str().unwrap(), "--json", "--quiet"]));
+    let j = json(&dpvo(&[
+        "run",
+        "--flash",
+        flash.to_str().unwrap(),
+        "--demo-frames",
+        "8",
+        "--out",
+        plain.to_str().unwrap(),
+        "--json",
+        "--quiet",
+    ]));
     assert!(j["photometric_refine"].is_null());
 }

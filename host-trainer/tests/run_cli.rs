@@ -3,40 +3,14 @@
 //! truth; `--format tum` writes TUM lines; bad flash images and arguments exit
 //! 2 naming the file, and leave no half-written output.
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod cli_common;
 
-use dpvo_core::flash_writer::{image_len, random_weights, write_image};
-use dpvo_core::{Intrinsics, NetSpec, Preset};
-
-fn small_flash(dir: &Path) -> std::path::PathBuf {
-    let spec = NetSpec {
-        enc_widths: [4, 4, 8, 8, 8],
-        dec_widths: [4, 4, 4, 8, 8],
-        pose_widths: [4, 4, 8, 8, 8],
-        pose_dec_widths: [4, 4, 4, 8, 8],
-        ..NetSpec::preset(Preset::Custom).with_size(64, 32)
-    };
-    let k = Intrinsics { fx: 37.0, fy: 37.0, cx: 32.0, cy: 16.0 };
-    let mut bytes = vec![0u8; image_len(&spec).unwrap()];
-    write_image(&spec, k, random_weights(3), &mut bytes).unwrap();
-    let p = dir.join("small.dpvo");
-    std::fs::write(&p, bytes).unwrap();
-    p
-}
-
-fn dpvo(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_dpvo")).args(args).output().expect("dpvo runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+use cli_common::{dpvo, small_flash, stderr};
 
 #[test]
 fn demo_writes_every_output_with_figures() {
     let dir = tempfile::tempdir().unwrap();
-    let flash = small_flash(dir.path());
+    let flash = small_flash(dir.path(), 3);
     let out = dir.path().join("out");
     let o = dpvo(&["run", "--flash", flash.to_str().unwrap(), "--demo-frames", "10", "--out", out.to_str().unwrap(), "--json", "--quiet"]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -64,7 +38,7 @@ fn demo_writes_every_output_with_figures() {
 #[test]
 fn tum_format_has_eight_columns() {
     let dir = tempfile::tempdir().unwrap();
-    let flash = small_flash(dir.path());
+    let flash = small_flash(dir.path(), 3);
     let out = dir.path().join("out");
     let o = dpvo(&[
         "run",
@@ -93,7 +67,7 @@ fn bad_flash_images_and_arguments_exit_2_naming_the_file() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains(missing.to_str().unwrap()), "{}", stderr(&o));
 
-    let flash = small_flash(dir.path());
+    let flash = small_flash(dir.path(), 3);
     let mut bytes = std::fs::read(&flash).unwrap();
     let last = bytes.len() - 1;
     bytes[last] ^= 0x10;
