@@ -335,6 +335,14 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
         }
     }
 
+    if aligned.ran > 0 {
+        eprintln!(
+            "dpvo run: photometric refinement: {} of {} motions refined ({:.1} LM steps each on average)",
+            aligned.refined,
+            aligned.ran,
+            aligned.steps as f64 / aligned.ran as f64
+        );
+    }
     let ms: Vec<f64> = core_s.iter().map(|s| s * 1e3).collect();
     let json = json!({
         "frames": n,
