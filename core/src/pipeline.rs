@@ -36,7 +36,9 @@
 //!
 //! With the image's mirror-average flag ([`VoPipeline::mirror_average`])
 //! each snippet's motions are the mean of PoseNet on it and on its mirror
-//! image; the scheme above is the same.
+//! image; with its refine flag ([`VoPipeline::photometric_refine`]) each
+//! `next` motion is then refined by photometric alignment. The scheme above
+//! is the same.
 //!
 //! # When poses come out
 //!
@@ -56,11 +58,12 @@
 //! # Arena
 //!
 //! One byte arena, start aligned to 2 bytes (one byte is skipped otherwise),
-//! split as `[DepthNet arena | PoseNet arena | frame store]`, each part a
-//! multiple of 64 bytes: see [`ArenaLayout`]. The frame store holds three RGB
-//! frames at network resolution; the pipeline copies each good frame into it,
-//! so the caller's frame buffer is free again as soon as `push_frame` returns
-//! (a camera's DMA buffer, say).
+//! split as `[DepthNet arena | PoseNet arena | frame store | alignment]`, each
+//! part a multiple of 64 bytes: see [`ArenaLayout`]. The frame store holds
+//! three RGB frames at network resolution; the pipeline copies each good frame
+//! into it, so the caller's frame buffer is free again as soon as `push_frame`
+//! returns (a camera's DMA buffer, say). The alignment part (the photometric
+//! refinement's f32 pyramids) is empty unless the image's refine flag is set.
 
 use core::fmt;
 
