@@ -1,11 +1,13 @@
 //! Fixtures shared by the end-to-end tests under `tests/tests/`: random-weight
 //! flash images from the core's writer and KITTI-layout sequences (synthetic,
-//! or the real gray KITTI sample arranged as a sequence).
+//! or the real gray KITTI sample arranged as a sequence), and `dpvo run`'s
+//! arguments.
 
 use std::path::{Path, PathBuf};
 
 use dpvo_core::flash_writer::{image_len, random_weights, write_image};
 use dpvo_core::{Intrinsics, NetSpec, Preset};
+use dpvo_trainer::run::{PoseFormat, RunArgs};
 
 /// A very small network (widths 4–8, 64×32): a frame runs in milliseconds.
 pub fn small_spec() -> NetSpec {
@@ -69,4 +71,23 @@ pub fn tree(dir: &Path) -> Vec<(String, Vec<u8>)> {
     }
     out.sort();
     out
+}
+
+/// `dpvo run --flash FLASH --data DATA --sequence SEQ --out OUT --threads T
+/// --quiet`, KITTI poses, default segment lengths.
+pub fn run_args(flash: &Path, data: &Path, seq: &str, out: &Path, threads: usize) -> RunArgs {
+    RunArgs {
+        flash: Some(flash.to_path_buf()),
+        data: Some(data.to_path_buf()),
+        sequence: seq.into(),
+        out: out.to_path_buf(),
+        frames: None,
+        format: PoseFormat::Kitti,
+        lengths: None,
+        demo_frames: 0,
+        demo_seed: 0,
+        threads,
+        json: false,
+        quiet: true,
+    }
 }

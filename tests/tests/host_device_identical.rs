@@ -13,26 +13,13 @@ use dpvo_core::flash_image::{FLAG_POSE_MIRROR_AVERAGE, FLAG_POSE_PHOTOMETRIC_REF
 use dpvo_core::flash_writer::set_flags;
 
 use dpvo_firmware_sim as fw;
-use dpvo_tests::{arrange_kitti_gray, small_spec, tree, write_flash};
+use dpvo_tests::{arrange_kitti_gray, run_args, small_spec, tree, write_flash};
 use dpvo_trainer::data::synth::{write_sequence, SceneKind, SynthConfig};
-use dpvo_trainer::run::{run_sequence, PoseFormat, RunArgs};
+use dpvo_trainer::run::run_sequence;
 
 /// Runs `dpvo run`; returns the frames it reports.
 fn host(flash: &Path, data: &Path, out: &Path, threads: usize) -> u64 {
-    let args = RunArgs {
-        flash: Some(flash.to_path_buf()),
-        data: Some(data.to_path_buf()),
-        sequence: "00".into(),
-        out: out.to_path_buf(),
-        frames: None,
-        format: PoseFormat::Kitti,
-        lengths: None,
-        demo_frames: 0,
-        demo_seed: 0,
-        threads,
-        json: false,
-        quiet: true,
-    };
+    let args = run_args(flash, data, "00", out, threads);
     let r = run_sequence(&args).expect("dpvo run succeeds");
     r.json["frames"].as_u64().expect("frames")
 }

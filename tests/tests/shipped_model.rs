@@ -12,8 +12,9 @@ use std::path::{Path, PathBuf};
 use dpvo_core::flash_image::{FLAG_POSE_MIRROR_AVERAGE, FLAG_POSE_PHOTOMETRIC_REFINE};
 use dpvo_core::flash_writer::set_flags;
 use dpvo_core::FlashImage;
+use dpvo_tests::run_args;
 use dpvo_trainer::data::synth::{write_sequence, SceneKind, SynthConfig};
-use dpvo_trainer::run::{run_sequence, PoseFormat, RunArgs};
+use dpvo_trainer::run::run_sequence;
 
 fn shipped() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/tiny.dpvo")
@@ -21,20 +22,7 @@ fn shipped() -> PathBuf {
 
 /// (t_err %, ATE m) of `dpvo run` with `flash` on sequence `seq` of `data`.
 fn figures(flash: &Path, data: &Path, seq: &str, out: &Path) -> (f64, f64) {
-    let args = RunArgs {
-        flash: Some(flash.to_path_buf()),
-        data: Some(data.to_path_buf()),
-        sequence: seq.into(),
-        out: out.to_path_buf(),
-        frames: None,
-        format: PoseFormat::Kitti,
-        lengths: None,
-        demo_frames: 0,
-        demo_seed: 0,
-        threads: 1,
-        json: false,
-        quiet: true,
-    };
+    let args = run_args(flash, data, seq, out, 1);
     let r = run_sequence(&args).expect("dpvo run succeeds");
     let o = &r.json["odometry"];
     (o["t_err_pct"].as_f64().expect("t_err"), o["ate_rmse_m"].as_f64().expect("ATE"))
