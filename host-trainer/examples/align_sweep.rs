@@ -1,7 +1,7 @@
 //! The photometric refinement's settings against the trajectory error: runs a
 //! sequence through the core's pipeline once per setting (the image's refine
 //! flag forced on) and prints t_err, r_err and ATE (7-DoF alignment) for each,
-//! with the network's motions unrefined as the first row.
+//! with the network's motions unrefined (the flag forced off) as the first row.
 //!
 //! `cargo run --release -p dpvo-trainer --example align_sweep -- FLASH DATA SEQ LENGTHS`
 //! (LENGTHS: comma-separated segment lengths, metres).
@@ -55,13 +55,16 @@ fn main() -> Result<()> {
     }
     let lengths: Vec<f64> = args[3].split(',').map(|s| s.parse().context("segment length")).collect::<Result<_>>()?;
     let flash = FlashBytes::read(std::path::Path::new(&args[0]))?;
-    let plain = FlashImage::new_checked(flash.bytes()).map_err(|e| anyhow::anyhow!("{}: {e}", args[0]))?;
-    let mut flagged = FlashBytes::read(std::path::Path::new(&args[0]))?.bytes().to_vec();
-    set_flags(&mut flagged, plain.flags() | FLAG_POSE_PHOTOMETRIC_REFINE).map_err(|e| anyhow::anyhow!("{e}"))?;
-    // An 8-byte aligned copy, as the core reads f16 in place.
-    let mut words = vec![0u64; flagged.len().div_ceil(8)];
-    bytemuck::cast_slice_mut::<u64, u8>(&mut words)[..flagged.len()].copy_from_slice(&flagged);
-    let refine = FlashImage::new_checked(&bytemuck::cast_slice::<u64, u8>(&words)[..flagged.len()]).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let flags = FlashImage::new_checked(flash.bytes()).map_err(|e| anyhow::anyhow!("{}: {e}", args[0]))?.flags();
+    // The same image with the refine flag cleared and set, whatever it had.
+    let with_flags = |f: u16| -> Result<FlashBytes> {
+        let mut bytes = flash.bytes().to_vec();
+        set_flags(&mut bytes, f).map_err(|e| anyhow::anyhow!("{e}"))?;
+        Ok(FlashBytes::copy_of(&bytes))
+    };
+    let (plain, refine) = (with_flags(flags & !FLAG_POSE_PHOTOMETRIC_REFINE)?, with_flags(flags | FLAG_POSE_PHOTOMETRIC_REFINE)?);
+    let plain = FlashImage::new_checked(plain.bytes()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let refine = FlashImage::new_checked(refine.bytes()).map_err(|e| anyhow::anyhow!("{e}"))?;
 
     let spec = *plain.spec();
     let seq = Sequence::open(std::path::Path::new(&args[1]), &args[2], (spec.width as u32, spec.height as u32))?;

@@ -17,9 +17,14 @@ impl FlashBytes {
     /// Reads `path`; exit-2 error naming it when it cannot be read.
     pub fn read(path: &Path) -> CliResult<FlashBytes> {
         let bytes = std::fs::read(path).map_err(|e| CliError::input(path, format!("cannot read flash image: {e}")))?;
+        Ok(FlashBytes::copy_of(&bytes))
+    }
+
+    /// An aligned copy of image bytes held elsewhere (an image changed in memory, say).
+    pub fn copy_of(bytes: &[u8]) -> FlashBytes {
         let mut words = vec![0u64; bytes.len().div_ceil(8)];
-        bytemuck::cast_slice_mut::<u64, u8>(&mut words)[..bytes.len()].copy_from_slice(&bytes);
-        Ok(FlashBytes { words, len: bytes.len() })
+        bytemuck::cast_slice_mut::<u64, u8>(&mut words)[..bytes.len()].copy_from_slice(bytes);
+        FlashBytes { words, len: bytes.len() }
     }
 
     /// The file's bytes.
@@ -51,6 +56,8 @@ mod tests {
         assert_eq!(f.bytes(), &[1, 2, 3, 4, 5]);
         assert_eq!(f.bytes().as_ptr() as usize % 8, 0);
         assert_eq!(f.len(), 5);
+        let c = FlashBytes::copy_of(&[9, 8, 7]);
+        assert_eq!((c.bytes(), c.bytes().as_ptr() as usize % 8), (&[9u8, 8, 7][..], 0));
         let err = FlashBytes::read(&dir.path().join("missing")).unwrap_err();
         assert_eq!(err.exit_code(), 2);
     }

@@ -255,9 +255,7 @@ fn a_given_run_agrees_within_the_bounds() {
     let data = std::env::var("DPVO_EXPORT_DATA").ok().map(PathBuf::from);
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("model.dpvo");
-    let r =
-        export_run(&run, &out, &ExportOptions { intrinsics: None, data: data.clone(), mirror_average: false, photometric_refine: false })
-            .unwrap();
+    let r = export_run(&run, &out, &ExportOptions { data: data.clone(), ..Default::default() }).unwrap();
     eprintln!("{}", r.text());
     let (config, _) = load_run(&run, &Device::flex()).unwrap();
     let spec = config.spec.to_spec().unwrap();
@@ -298,28 +296,17 @@ fn intrinsics_override() {
     let k = parse_intrinsics("50, 51,32.5,16").unwrap();
     assert!(parse_intrinsics("1,2,3").is_err() && parse_intrinsics("0,2,3,4").is_err() && parse_intrinsics("a,2,3,4").is_err());
     let out = f.dir.join("k.dpvo");
-    let r = export_run(&f.run, &out, &ExportOptions { intrinsics: Some(k), data: None, mirror_average: false, photometric_refine: false })
-        .unwrap();
+    let r = export_run(&f.run, &out, &ExportOptions { intrinsics: Some(k), ..Default::default() }).unwrap();
     assert_eq!(r.intrinsics.source, "--intrinsics");
     let a = Aligned::new(&std::fs::read(&out).unwrap());
     assert_eq!(FlashImage::new_checked(a.bytes()).unwrap().intrinsics(), k);
     // A wrong dataset root is bad input naming the missing sequence directory;
     // the right one (--data) gives the default export's bytes.
     let wrong = f.dir.join("elsewhere");
-    let e = export_run(
-        &f.run,
-        &out,
-        &ExportOptions { intrinsics: None, data: Some(wrong.clone()), mirror_average: false, photometric_refine: false },
-    )
-    .unwrap_err();
+    let e = export_run(&f.run, &out, &ExportOptions { data: Some(wrong.clone()), ..Default::default() }).unwrap_err();
     assert_eq!(e.exit_code(), 2);
     assert!(e.to_string().contains(wrong.join("sequences").join("00").to_str().unwrap()), "{e}");
-    export_run(
-        &f.run,
-        &out,
-        &ExportOptions { intrinsics: None, data: Some(f.root.clone()), mirror_average: false, photometric_refine: false },
-    )
-    .unwrap();
+    export_run(&f.run, &out, &ExportOptions { data: Some(f.root.clone()), ..Default::default() }).unwrap();
     assert!(std::fs::read(&out).unwrap() == f.image);
 }
 

@@ -236,14 +236,16 @@ impl<'a> PhotometricAlign<'a> {
 
         let mut pose = *motion;
         let mut steps = 0u32;
+        // The full-resolution evaluation at the final pose (the last level run).
+        let mut after = None;
         for l in (0..self.n_levels).rev() {
             let mut lambda = self.config.damping;
-            let Some(mut at) = self.evaluate(l, &pose) else { continue };
+            let Some(mut at) = self.evaluate(l, &pose, true) else { continue };
             let free = l < self.config.translation_levels as usize;
             for _ in 0..self.config.iterations[l] {
                 let Some(xi) = self.solve(&at, lambda, free) else { break };
                 let candidate = increment(&xi, &pose);
-                match self.evaluate(l, &candidate) {
+                match self.evaluate(l, &candidate, true) {
                     Some(next) if next.cost < at.cost => {
                         pose = candidate;
                         at = next;
@@ -253,10 +255,12 @@ impl<'a> PhotometricAlign<'a> {
                     _ => lambda *= 10.0,
                 }
             }
+            if l == 0 {
+                after = Some(at);
+            }
         }
 
-        let before = self.evaluate(0, motion);
-        let after = self.evaluate(0, &pose);
+        let before = self.evaluate(0, motion, false);
         let rotation_change = (pose.rotation * motion.rotation.inverse()).angle();
         let finite = pose.translation.vector.iter().chain(pose.rotation.coords.iter()).all(|v| v.is_finite());
         let cost = |n: &Option<Normal>| n.as_ref().map_or(f32::NAN, |n| n.cost as f32);
@@ -310,9 +314,11 @@ impl<'a> PhotometricAlign<'a> {
         }
     }
 
-    /// The cost, gradient and Gauss–Newton matrix at `pose` on level `l`;
-    /// `None` when fewer than [`AlignConfig::min_pixels`] pixels are in view.
-    fn evaluate(&self, l: usize, pose: &Isometry3<f64>) -> Option<Normal> {
+    /// The cost, gradient and Gauss–Newton matrix at `pose` on level `l`
+    /// (the cost alone, `h` and `g` zero, unless `normal`; the cost is the
+    /// same to the bit either way); `None` when fewer than
+    /// [`AlignConfig::min_pixels`] pixels are in view.
+    fn evaluate(&self, l: usize, pose: &Isometry3<f64>, normal: bool) -> Option<Normal> {
         let lv = self.levels[l];
         let (w, h) = (lv.width, lv.height);
         let n = lv.len();
@@ -343,12 +349,16 @@ impl<'a> PhotometricAlign<'a> {
                 if !(xi >= 1.0 && yi >= 1.0 && xi < xmax && yi < ymax) {
                     continue;
                 }
-                let i0 = bilinear(reference, w, xi, yi);
-                let gx = 0.5 * (bilinear(reference, w, xi + 1.0, yi) - bilinear(reference, w, xi - 1.0, yi));
-                let gy = 0.5 * (bilinear(reference, w, xi, yi + 1.0) - bilinear(reference, w, xi, yi - 1.0));
-                let res = i0 - cur[v * w + u];
+                let res = bilinear(reference, w, xi, yi) - cur[v * w + u];
                 let a = res.abs();
                 let (weight, rho) = if a <= huber { (1.0, 0.5 * res * res) } else { (huber / a, huber * (a - 0.5 * huber)) };
+                cost += rho as f64;
+                pixels += 1;
+                if !normal {
+                    continue;
+                }
+                let gx = 0.5 * (bilinear(reference, w, xi + 1.0, yi) - bilinear(reference, w, xi - 1.0, yi));
+                let gy = 0.5 * (bilinear(reference, w, xi, yi + 1.0) - bilinear(reference, w, xi, yi - 1.0));
                 let jv = Vector3::new(gx * fx * iz, gy * fy * iz, -(gx * fx * x.x + gy * fy * x.y) * iz * iz);
                 // d(exp(ω)·R·X_c)/dω = −[R·X_c]×, so J_ω = (R·X_c) × J_v.
                 let jw = rx.cross(&jv);
@@ -356,8 +366,6 @@ impl<'a> PhotometricAlign<'a> {
                 let wf = weight as f64;
                 hm += j * j.transpose() * wf;
                 g += j * (wf * res as f64);
-                cost += rho as f64;
-                pixels += 1;
             }
         }
         if (pixels as f32) < self.config.min_pixels * n as f32 || pixels == 0 {
