@@ -354,6 +354,45 @@ fn freeze_depth_updates_only_posenet() {
     assert!(moved * 2 > pose0.len(), "only {moved} of {} PoseNet parameters moved", pose0.len());
 }
 
+/// Largest absolute change between two parameter snapshots.
+fn max_change(a: &[Vec<f32>], b: &[Vec<f32>]) -> f32 {
+    a.iter().flatten().zip(b.iter().flatten()).map(|(x, y)| (x - y).abs()).fold(0.0, f32::max)
+}
+
+/// `lr_milestones`: from the milestone on Adam steps with `lr × lr_gamma`.
+/// With a factor of 1e-20 the parameters stop moving after step 2 (changes
+/// below 1e-12), while the same steps without the milestone move them;
+/// `lr_at` counts the milestones at or before the step.
+#[test]
+fn lr_milestones_scale_the_steps_after_them() {
+    let dir = tempfile::tempdir().unwrap();
+    dataset(dir.path());
+    let mut snapshots = Vec::new();
+    for milestones in [vec![2], vec![]] {
+        let mut c = config(dir.path());
+        c.lr_milestones = milestones.clone();
+        c.lr_gamma = 1e-20;
+        let run = dir.path().join(format!("run{}", milestones.len()));
+        let mut t = Trainer::open(c, &run, false, device()).unwrap();
+        t.run(StopRule::Steps(2), false, false).unwrap();
+        let at2 = (floats(&t.nets.depth, true), floats(&t.nets.pose, true));
+        t.run(StopRule::Steps(4), false, false).unwrap();
+        let at4 = (floats(&t.nets.depth, true), floats(&t.nets.pose, true));
+        snapshots.push(max_change(&at2.0, &at4.0).max(max_change(&at2.1, &at4.1)));
+    }
+    assert!(snapshots[0] < 1e-12, "parameters moved by {} after the milestone", snapshots[0]);
+    assert!(snapshots[1] > 1e-6, "without the milestone the parameters moved only by {}", snapshots[1]);
+    let mut c = config(dir.path());
+    c.lr_milestones = vec![3, 5];
+    c.lr_gamma = 0.5;
+    let lrs: Vec<f64> = [0, 2, 3, 4, 5, 9].iter().map(|&s| c.lr_at(s) / c.lr).collect();
+    assert_eq!(lrs, [1.0, 1.0, 0.5, 0.5, 0.25, 0.25]);
+    // Decreasing milestones are refused.
+    c.lr_milestones = vec![5, 3];
+    assert!(Trainer::open(c, &dir.path().join("bad"), false, device()).is_err());
+    assert!(!dir.path().join("bad").join("checkpoint.bin").exists());
+}
+
 /// `--continue-from`: the new run starts at the source's step with its
 /// weights and logs, runs with the patched config (here PoseNet alone), and
 /// leaves the source run as it was; a patch with an unknown key, an `--out`

@@ -260,8 +260,17 @@ pub struct TrainConfig {
     pub val_sequences: Vec<String>,
     /// Snippets per step.
     pub batch: usize,
-    /// Adam learning rate (constant).
+    /// Adam learning rate at step 0 (see [`TrainConfig::lr_at`]).
     pub lr: f64,
+    /// Steps at which the learning rate is multiplied by `lr_gamma`, in
+    /// increasing order (monodepth2's step schedule; empty: constant). The
+    /// rate depends on the step alone, so `--resume` continues on the same
+    /// schedule. Runs saved before this key existed used none.
+    #[serde(default)]
+    pub lr_milestones: Vec<u64>,
+    /// Factor applied at each of `lr_milestones`.
+    #[serde(default = "tenth")]
+    pub lr_gamma: f64,
     /// Adam β1.
     pub beta1: f32,
     /// Adam β2.
@@ -323,6 +332,10 @@ fn all_samples() -> f64 {
     1.0
 }
 
+fn tenth() -> f64 {
+    0.1
+}
+
 impl TrainConfig {
     /// A configuration with the documented defaults for `spec` and `data`.
     pub fn new(spec: &NetSpec, data: PathBuf, sequences: Vec<String>) -> TrainConfig {
@@ -333,6 +346,8 @@ impl TrainConfig {
             val_sequences: Vec::new(),
             batch: 4,
             lr: 1e-3,
+            lr_milestones: Vec::new(),
+            lr_gamma: tenth(),
             beta1: 0.9,
             beta2: 0.999,
             adam_eps: 1e-8,
@@ -352,6 +367,13 @@ impl TrainConfig {
             ablation: "none".to_string(),
             device: "flex".to_string(),
         }
+    }
+
+    /// The learning rate of step `step`: `lr × lr_gamma^k`, `k` the number of
+    /// milestones at or before `step`.
+    pub fn lr_at(&self, step: u64) -> f64 {
+        let k = self.lr_milestones.iter().filter(|&&m| m <= step).count();
+        self.lr * self.lr_gamma.powi(k as i32)
     }
 
     /// Applies an ablation: `no-occlusion` (no occlusion mask), `no-geometry`

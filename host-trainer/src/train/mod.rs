@@ -261,6 +261,12 @@ impl Trainer {
         if !(0.0..=30.0).contains(&config.rotation_deg) {
             return Err(CliError::usage(format!("rotation_deg {}: must be between 0 and 30 degrees", config.rotation_deg)));
         }
+        if !(config.lr_gamma.is_finite() && config.lr_gamma > 0.0) {
+            return Err(CliError::usage(format!("lr_gamma {}: must be positive", config.lr_gamma)));
+        }
+        if config.lr_milestones.windows(2).any(|w| w[0] >= w[1]) {
+            return Err(CliError::usage(format!("lr_milestones {:?}: must be increasing", config.lr_milestones)));
+        }
         if !(0.0..=1.0).contains(&config.rotation_share) {
             return Err(CliError::usage(format!("rotation_share {}: must be between 0 and 1", config.rotation_share)));
         }
@@ -364,7 +370,7 @@ impl Trainer {
         // Adam leaves it as it is.
         let grads = GradientsParams::from_grads(grads, &self.nets);
         let nets = self.nets.clone();
-        self.nets = self.optim.step(self.config.lr, nets, grads);
+        self.nets = self.optim.step(self.config.lr_at(self.step), nets, grads);
         if let Some(f) = &mut self.csv {
             let row: Vec<String> = values.iter().map(|v| v.to_string()).collect();
             writeln!(f, "{},{}", self.step, row.join(",")).context("writing losses.csv")?;
