@@ -696,11 +696,11 @@ pub fn run(args: &TrainArgs) -> CliResult {
         (None, None) => StopRule::Steps(1000),
     };
     eprintln!(
-        "dpvo train: {} snippets from {:?}, batch {}, lr {}, {}x{} ({}), starting at step {}",
+        "dpvo train: {} snippets from {:?}, batch {}, lr {} (this step), {}x{} ({}), starting at step {}",
         trainer.data.len(),
         trainer.config.sequences,
         trainer.config.batch,
-        trainer.config.lr,
+        trainer.config.lr_at(trainer.step),
         trainer.spec().width,
         trainer.spec().height,
         trainer.config.spec.preset,
