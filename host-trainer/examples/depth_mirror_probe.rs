@@ -10,7 +10,7 @@
 
 use anyhow::{bail, Context, Result};
 use dpvo_core::nets::frame::mirror_rgb_rows;
-use dpvo_core::{DepthNet, FlashImage, Frame};
+use dpvo_core::{DepthNet, Frame};
 use dpvo_trainer::data::Sequence;
 use dpvo_trainer::eval::depth::{depth_metrics, resize_bilinear, DepthMetrics, DepthOptions};
 use dpvo_trainer::flash_file::FlashBytes;
@@ -28,13 +28,10 @@ fn main() -> Result<()> {
         bail!("usage: depth_mirror_probe FLASH DATA SEQ");
     };
     let bytes = FlashBytes::read(flash.as_ref())?;
-    let image = FlashImage::new_checked(bytes.bytes()).map_err(|e| anyhow::anyhow!("{flash}: {e}"))?;
+    let image = bytes.image(flash.as_ref())?;
     let spec = *image.spec();
     let (w, h) = (spec.width as usize, spec.height as usize);
-    let seq = Sequence::open(data.as_ref(), seq, (w as u32, h as u32))?;
-    if !seq.has_depth() {
-        bail!("{}: no depth/ ground truth", seq.dir().display());
-    }
+    let seq = Sequence::open_with_depth(data.as_ref(), seq, (w as u32, h as u32))?;
     let mut arena = vec![0u8; DepthNet::arena_bytes(&image)];
     let mut net = DepthNet::new(&image, &mut arena).map_err(|e| anyhow::anyhow!("DepthNet: {e}"))?;
     let opts = DepthOptions::default();

@@ -55,7 +55,7 @@ use burn::tensor::{Device, Tensor};
 use dpvo_core::graph::Net;
 use dpvo_core::kernels::KernelSet;
 use dpvo_core::pose::se3::isometry_from_motion;
-use dpvo_core::{DepthNet, FlashImage, Frame, Motion, PoseNet, PoseOutput};
+use dpvo_core::{DepthNet, Frame, Motion, PoseNet, PoseOutput};
 use half::f16;
 use nalgebra::{Isometry3, Rotation3, Vector3};
 use serde::Serialize;
@@ -307,7 +307,7 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
         return Err(CliError::usage(format!("--frames {}: at least 3 are needed (PoseNet takes snippets of three)", opts.frames)));
     }
     let flash = FlashBytes::read(&opts.flash)?;
-    let img = FlashImage::new_checked(flash.bytes()).map_err(|e| CliError::input(&opts.flash, format!("flash image refused: {e}")))?;
+    let img = flash.image(&opts.flash)?;
     if !opts.run.is_dir() {
         return Err(CliError::input(&opts.run, "no such run directory"));
     }

@@ -10,7 +10,7 @@ use std::path::PathBuf;
 use clap::{Args, ValueEnum};
 use dpvo_core::flash_image::{FLAG_POSE_MIRROR_AVERAGE, FLAG_POSE_PHOTOMETRIC_REFINE};
 use dpvo_core::flash_writer::{set_flags, set_intrinsics};
-use dpvo_core::{FlashImage, Intrinsics};
+use dpvo_core::Intrinsics;
 use serde_json::json;
 
 use crate::atomic_write::write_atomic;
@@ -72,7 +72,7 @@ fn apply(flags: u16, bit: u16, switch: Option<Switch>) -> u16 {
 /// Runs `dpvo configure`.
 pub fn run(args: &ConfigureArgs) -> CliResult {
     let flash = FlashBytes::read(&args.flash)?;
-    let image = FlashImage::new_checked(flash.bytes()).map_err(|e| CliError::input(&args.flash, format!("flash image refused: {e}")))?;
+    let image = flash.image(&args.flash)?;
     let old = image.flags();
     let flags = apply(apply(old, FLAG_POSE_MIRROR_AVERAGE, args.mirror_average), FLAG_POSE_PHOTOMETRIC_REFINE, args.photometric_refine);
     let intrinsics = match (&args.intrinsics, &args.camera_of) {

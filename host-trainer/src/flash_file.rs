@@ -2,6 +2,8 @@
 
 use std::path::Path;
 
+use dpvo_core::FlashImage;
+
 use crate::cli_error::{CliError, CliResult};
 
 /// The bytes of a flash-image file at an 8-byte aligned address: the core
@@ -32,6 +34,12 @@ impl FlashBytes {
         &bytemuck::cast_slice::<u64, u8>(&self.words)[..self.len]
     }
 
+    /// The core's checked view of the bytes; exit-2 error naming `path`, the
+    /// file they were read from, when the core refuses them.
+    pub fn image(&self, path: &Path) -> CliResult<FlashImage<'_>> {
+        FlashImage::new_checked(self.bytes()).map_err(|e| CliError::input(path, format!("flash image refused: {e}")))
+    }
+
     /// The file's length in bytes.
     pub fn len(&self) -> usize {
         self.len
@@ -56,6 +64,8 @@ mod tests {
         assert_eq!(f.bytes(), &[1, 2, 3, 4, 5]);
         assert_eq!(f.bytes().as_ptr() as usize % 8, 0);
         assert_eq!(f.len(), 5);
+        let err = f.image(&p).unwrap_err().to_string();
+        assert!(err.contains("x.dpvo") && err.contains("flash image refused"), "{err}");
         let c = FlashBytes::copy_of(&[9, 8, 7]);
         assert_eq!((c.bytes(), c.bytes().as_ptr() as usize % 8), (&[9u8, 8, 7][..], 0));
         let err = FlashBytes::read(&dir.path().join("missing")).unwrap_err();

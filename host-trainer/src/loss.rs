@@ -125,6 +125,29 @@ pub fn smoothness(disp: Tensor<4>, image: Tensor<4>) -> Tensor<1> {
     (dx * wx).mean() + (dy * wy).mean()
 }
 
+/// Second-order edge-aware smoothness of `d* = d / mean(d)` (per image):
+/// `mean(|∂xx d*|·e^{−gx}) + mean(|∂yy d*|·e^{−gy})`, with `gx` the larger of
+/// the two image gradients `|∂x I|` the second difference spans (likewise
+/// `gy`), so that an image edge on either side relaxes it.
+///
+/// The disparity of any plane is affine in pixel coordinates
+/// (`1/Z = a·x + b·y + c`), so this term is zero on planes, where the
+/// first-order [`smoothness`] pulls a wall seen at a grazing angle towards
+/// fronto-parallel: the near end of a street facade, whose disparity ramps up
+/// fastest towards the image edge, then comes out too far.
+pub fn smoothness_second_order(disp: Tensor<4>, image: Tensor<4>) -> Tensor<1> {
+    let mean = disp.clone().mean_dims(&[2, 3]);
+    let d = disp / (mean + EPS);
+    let [_, _, h, w] = d.dims();
+    let dxx = (d.clone().narrow(3, 2, w - 2) - d.clone().narrow(3, 1, w - 2) * 2.0 + d.clone().narrow(3, 0, w - 2)).abs();
+    let dyy = (d.clone().narrow(2, 2, h - 2) - d.clone().narrow(2, 1, h - 2) * 2.0 + d.narrow(2, 0, h - 2)).abs();
+    let (ix, iy) = gradients(image);
+    let (ix, iy) = (ix.mean_dim(1), iy.mean_dim(1));
+    let gx = ix.clone().narrow(3, 0, w - 2).max_pair(ix.narrow(3, 1, w - 2));
+    let gy = iy.clone().narrow(2, 0, h - 2).max_pair(iy.narrow(2, 1, h - 2));
+    (dxx * (-gx).exp()).mean() + (dyy * (-gy).exp()).mean()
+}
+
 /// Motion-field cycle consistency between a forward motion `a→b` (`r_fw`,
 /// field `t_fw` over view a's pixels) and the backward motion `b→a` (`r_bw`,
 /// its field `t_bw_sampled` sampled at the projections of view a's pixels).

@@ -175,7 +175,7 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
         ));
     }
     let flash = FlashBytes::read(&flash_path)?;
-    let image = FlashImage::new_checked(flash.bytes()).map_err(|e| CliError::input(&flash_path, format!("flash image refused: {e}")))?;
+    let image = flash.image(&flash_path)?;
     let spec = *image.spec();
     let size = (u32::from(spec.width), u32::from(spec.height));
 

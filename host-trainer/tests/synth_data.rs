@@ -769,3 +769,16 @@ fn reader_error_pose_count() {
     assert!(matches!(e, DataError::CountMismatch { .. }), "{e:?}");
     assert_names(&msg, &times, "2 timestamps for 3 frames");
 }
+
+/// `open_with_depth` refuses a sequence without `depth/`, naming the
+/// directory it looked for, and opens the same sequence once it is there.
+#[test]
+fn open_with_depth_requires_ground_truth_depth() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = small_sequence(tmp.path());
+    let e = Sequence::open_with_depth(tmp.path(), "00", (16, 8)).unwrap_err();
+    assert!(matches!(e, DataError::MissingDir { .. }), "{e:?}");
+    assert_names(&e.to_string(), &dir.join("depth"), "ground-truth depth");
+    std::fs::create_dir_all(dir.join("depth")).unwrap();
+    assert!(Sequence::open_with_depth(tmp.path(), "00", (16, 8)).unwrap().has_depth());
+}

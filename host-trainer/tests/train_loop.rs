@@ -444,3 +444,25 @@ fn continue_from_starts_a_patched_stage_and_leaves_the_source() {
         assert!(snapshot(&src) == before, "the source run changed");
     });
 }
+
+/// `loss.smoothness_order` picks the smoothness term the step logs (2: the
+/// second-order one, which differs from the first-order one on the same
+/// weights and batch), and an order other than 1 or 2 is refused by name.
+#[test]
+fn smoothness_order_selects_the_term_and_is_checked() {
+    let dir = tempfile::tempdir().unwrap();
+    dataset(dir.path());
+    let smoothness_at_step_0 = |order: u8, run: &str| {
+        let mut c = config(dir.path());
+        c.loss.smoothness_order = order;
+        let mut t = Trainer::open(c, &dir.path().join(run), false, device()).unwrap();
+        t.run(StopRule::Steps(1), false, false).unwrap();
+        t.history[0][2]
+    };
+    let (first, second) = (smoothness_at_step_0(1, "first"), smoothness_at_step_0(2, "second"));
+    assert!(first > 0.0 && second > 0.0 && (first - second).abs() > 1e-3 * first, "{first} vs {second}");
+    let mut c = config(dir.path());
+    c.loss.smoothness_order = 3;
+    let err = Trainer::open(c, &dir.path().join("third"), false, device()).unwrap_err().to_string();
+    assert!(err.contains("smoothness_order"), "{err}");
+}

@@ -3,7 +3,7 @@
 use burn::tensor::{Device, Distribution, Tensor};
 use dpvo_trainer::loss::{
     auto_mask, box_blur, cycle_consistency, depth_diff, min_over_sources, occlusion_mask, photometric_error, residual_prior,
-    rotation_equivariance, smoothness, ssim,
+    rotation_equivariance, smoothness, smoothness_second_order, ssim,
 };
 use dpvo_trainer::warp::{inverse_warp, so3_exp, BatchCamera, Camera};
 
@@ -193,4 +193,28 @@ fn rotation_equivariance_is_zero_for_turned_rotations_and_the_turn_otherwise() {
     assert!((ignored as f64 - angle).abs() < 0.02 * angle, "ignoring the turn cost {ignored}, the mean angle is {angle}");
     let swapped = scalar(rotation_equivariance(a, r, t2(compose(false))));
     assert!(swapped > 1e-4 && swapped < 0.1 * angle as f32, "R·R_a instead of R_a·R cost {swapped}");
+}
+
+/// The disparity of a plane, `1/Z = a·x + b·y + c`, over a flat grey image:
+/// the second-order term is zero on it (the first-order one is not), and a
+/// kink in the disparity costs it something, less where an image edge runs
+/// along the kink.
+#[test]
+fn second_order_smoothness_is_zero_on_planes_and_relaxed_at_edges() {
+    let device = Device::flex();
+    let (h, w) = (8usize, 12usize);
+    let grey = Tensor::<4>::full([1, 3, h, w], 0.5, &device);
+    let map = |f: &dyn Fn(usize, usize) -> f32| {
+        let v: Vec<f32> = (0..h * w).map(|i| f(i / w, i % w)).collect();
+        Tensor::<1>::from_floats(v.as_slice(), &device).reshape([1, 1, h, w])
+    };
+    let plane = map(&|y, x| 0.2 + 0.05 * x as f32 + 0.02 * y as f32);
+    assert!(scalar(smoothness_second_order(plane.clone(), grey.clone())) < 1e-6);
+    assert!(scalar(smoothness(plane, grey.clone())) > 0.01);
+    let kink = map(&|_, x| 0.2 + 0.1 * (x as f32 - 5.5).abs());
+    let flat_cost = scalar(smoothness_second_order(kink.clone(), grey));
+    assert!(flat_cost > 0.01, "{flat_cost}");
+    let edge = map(&|_, x| if x < 6 { 0.1 } else { 0.9 }).expand([1, 3, h, w]);
+    let edge_cost = scalar(smoothness_second_order(kink, edge));
+    assert!(edge_cost < 0.8 * flat_cost, "{edge_cost} vs {flat_cost}");
 }

@@ -113,6 +113,18 @@ impl Sequence {
         Ok(Sequence { dir, images, native, size, native_k, k: native_k.scaled_to(size.0, size.1), poses, times, depth_dir, grayscale })
     }
 
+    /// [`open`](Self::open), refusing a sequence without `depth/` ground truth.
+    pub fn open_with_depth(root: &Path, sequence: &str, size: (u32, u32)) -> Result<Sequence, DataError> {
+        let seq = Sequence::open(root, sequence, size)?;
+        if seq.depth_dir.is_none() {
+            return Err(DataError::MissingDir {
+                path: seq.dir.join("depth"),
+                what: "the ground-truth depth: expected depth/ beside the frames",
+            });
+        }
+        Ok(seq)
+    }
+
     /// Number of frames.
     pub fn len(&self) -> usize {
         self.images.len()

@@ -48,6 +48,10 @@ pub struct LossConfig {
     pub photometric: f32,
     /// Weight of the edge-aware disparity smoothness.
     pub smoothness: f32,
+    /// Order of the smoothness's derivatives: 1 ([`crate::loss::smoothness`],
+    /// the default, and every run saved before the key existed) or 2
+    /// ([`crate::loss::smoothness_second_order`], zero on planes).
+    pub smoothness_order: u8,
     /// Weight of the scale-aware geometry consistency.
     pub geometry: f32,
     /// Weight of the rotation cycle consistency.
@@ -124,6 +128,7 @@ impl Default for LossConfig {
         LossConfig {
             photometric: 1.0,
             smoothness: 0.01,
+            smoothness_order: 1,
             geometry: 0.5,
             cycle_rotation: 1e-3,
             cycle_translation: 1e-2,

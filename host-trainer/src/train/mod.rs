@@ -270,6 +270,9 @@ impl Trainer {
         if !(0.0..=1.0).contains(&config.rotation_share) {
             return Err(CliError::usage(format!("rotation_share {}: must be between 0 and 1", config.rotation_share)));
         }
+        if !(1..=2).contains(&config.loss.smoothness_order) {
+            return Err(CliError::usage(format!("loss.smoothness_order {}: must be 1 or 2", config.loss.smoothness_order)));
+        }
         if let Some(k) = config.loss.photometric_blur.iter().find(|&&k| k % 2 == 0 || k >= spec.height.min(spec.width) as usize) {
             return Err(CliError::usage(format!(
                 "loss.photometric_blur: {k} must be odd and smaller than the image ({}x{})",

@@ -18,7 +18,7 @@
 //!   consistency `D_diff` on pixels in view;
 //! - cycle consistency pairs each forward motion with its backward motion, the
 //!   backward field sampled at the forward projections, occlusion-masked;
-//! - edge-aware smoothness on the three disparities; the residual prior on the
+//! - edge-aware smoothness (first or second order) on the three disparities; the residual prior on the
 //!   four residual fields;
 //! - with rotation augmentation and `rotation_equivariance > 0`, PoseNet's
 //!   call also takes `[p, t, n]` unturned (the teacher, no gradient; or,
@@ -32,7 +32,7 @@ use super::config::{LossConfig, MAX_GAIN};
 use super::data::Batch;
 use crate::loss::{
     auto_mask, box_blur, cycle_consistency, depth_diff, masked_mean, min_over_sources, photometric_error, residual_prior,
-    rotation_equivariance, smoothness, EPS,
+    rotation_equivariance, smoothness, smoothness_second_order, EPS,
 };
 use crate::model::{DepthNet, PoseNet};
 use crate::warp::{inverse_warp, sample, so3_exp, BatchCamera};
@@ -316,7 +316,8 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
     let cyc_r = cyc_r.expect("two directions") / 2.0;
     let cyc_t = cyc_t.expect("two directions") / 2.0;
     let disp = |d: &Tensor<4>| d.clone().clamp_min(EPS).recip();
-    let smooth = (smoothness(disp(&d_p), i_p.clone()) + smoothness(disp(&d_t), i_t.clone()) + smoothness(disp(&d_n), i_n.clone())) / 3.0;
+    let smooth_of = if cfg.smoothness_order == 2 { smoothness_second_order } else { smoothness };
+    let smooth = (smooth_of(disp(&d_p), i_p.clone()) + smooth_of(disp(&d_t), i_t.clone()) + smooth_of(disp(&d_n), i_n.clone())) / 3.0;
     let device = photo.device();
     let (mut sparse, mut rsmooth) = (Tensor::<1>::zeros([1], &device), Tensor::<1>::zeros([1], &device));
     for s in 0..2 {
