@@ -133,8 +133,8 @@ pub fn smoothness(disp: Tensor<4>, image: Tensor<4>) -> Tensor<1> {
 /// The disparity of any plane is affine in pixel coordinates
 /// (`1/Z = a·x + b·y + c`), so this term is zero on planes, where the
 /// first-order [`smoothness`] pulls a wall seen at a grazing angle towards
-/// fronto-parallel: the near end of a street facade, whose disparity ramps up
-/// fastest towards the image edge, then comes out too far.
+/// fronto-parallel. On the synthetic street it removed the far end's bias
+/// with two seeds; the near end stayed too far (`models/README.md`).
 pub fn smoothness_second_order(disp: Tensor<4>, image: Tensor<4>) -> Tensor<1> {
     let mean = disp.clone().mean_dims(&[2, 3]);
     let d = disp / (mean + EPS);

@@ -18,8 +18,8 @@
 //!   consistency `D_diff` on pixels in view;
 //! - cycle consistency pairs each forward motion with its backward motion, the
 //!   backward field sampled at the forward projections, occlusion-masked;
-//! - edge-aware smoothness (first or second order) on the three disparities; the residual prior on the
-//!   four residual fields;
+//! - edge-aware smoothness (first or second order) on the three disparities;
+//!   the residual prior on the four residual fields;
 //! - with rotation augmentation and `rotation_equivariance > 0`, PoseNet's
 //!   call also takes `[p, t, n]` unturned (the teacher, no gradient; or,
 //!   when the image terms see the unturned sources, turned: the student), and
