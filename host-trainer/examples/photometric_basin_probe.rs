@@ -31,7 +31,7 @@ use dpvo_trainer::data::Sequence;
 use dpvo_trainer::eval::depth::{depth_metrics, DepthOptions};
 use dpvo_trainer::flash_file::FlashBytes;
 use dpvo_trainer::loss::{box_blur, photometric_error};
-use dpvo_trainer::warp::{inverse_warp, BatchCamera, Camera};
+use dpvo_trainer::warp::{inverse_warp, sample, BatchCamera, Camera};
 
 /// Ground truth nearer than this is scaled, metres.
 const NEAR_M: f32 = 5.0;
@@ -110,6 +110,10 @@ fn main() -> Result<()> {
         frames += 1;
         let near_t = Tensor::<1>::from_floats(near.as_slice(), &device).reshape([1, 1, h, w]);
         let target = image(t)?;
+        // Each level's target and source are blurred once, not once per factor.
+        let levels_of =
+            |x: Tensor<4>| -> Vec<Tensor<4>> { LEVELS.iter().map(|&k| if k == 0 { x.clone() } else { box_blur(x.clone(), k) }).collect() };
+        let target_levels = levels_of(target);
         for s in [t - 1, t + 1] {
             // T_{t→s} = P_s⁻¹ · P_t (camera-to-world poses).
             let rel = poses[s].inverse() * poses[t];
@@ -118,20 +122,17 @@ fn main() -> Result<()> {
             let rot = Tensor::<1>::from_floats(rm.as_slice(), &device).reshape([1, 3, 3]);
             let tv = rel.translation.vector;
             let tr = Tensor::<1>::from_floats([tv.x as f32, tv.y as f32, tv.z as f32], &device).reshape([1, 3, 1, 1]);
-            let source = image(s)?;
+            let source_levels = levels_of(image(s)?);
             for (j, &f) in FACTORS.iter().enumerate() {
                 let d: Vec<f32> = depth.iter().zip(&near).map(|(&z, &n)| if n > 0.0 { z * f } else { z }).collect();
                 let d = Tensor::<1>::from_floats(d.as_slice(), &device).reshape([1, 1, h, w]);
-                let warped = inverse_warp(source.clone(), d, rot.clone(), tr.clone(), &cam);
+                let warped = inverse_warp(source_levels[0].clone(), d, rot.clone(), tr.clone(), &cam);
                 let mask = near_t.clone() * warped.in_view.clone();
                 counts[j] += f64::from(mask.clone().sum().into_scalar::<f32>());
-                for (l, &k) in LEVELS.iter().enumerate() {
-                    let (a, b) = if k == 0 {
-                        (target.clone(), warped.sampled.clone())
-                    } else {
-                        (box_blur(target.clone(), k), warped_blurred(&source, &warped, k))
-                    };
-                    let err = photometric_error(a, b, 0.85) * mask.clone();
+                for (l, (a, src)) in target_levels.iter().zip(&source_levels).enumerate() {
+                    // Blurred levels compare the blurred source sampled at the same warp.
+                    let b = if l == 0 { warped.sampled.clone() } else { sample(src.clone(), warped.grid.clone()) };
+                    let err = photometric_error(a.clone(), b, 0.85) * mask.clone();
                     sums[l][j] += f64::from(err.sum().into_scalar::<f32>());
                 }
             }
@@ -147,10 +148,4 @@ fn main() -> Result<()> {
         println!("{f:>12.2}   {:>8.4}   {:>8.4}   {:>10.4}   {:>8.0}", sums[0][j] / c, sums[1][j] / c, sums[2][j] / c, counts[j]);
     }
     Ok(())
-}
-
-/// The blurred source sampled at the warp's grid, as the training's blurred
-/// levels compare it.
-fn warped_blurred(source: &Tensor<4>, warped: &dpvo_trainer::warp::Warped, k: usize) -> Tensor<4> {
-    dpvo_trainer::warp::sample(box_blur(source.clone(), k), warped.grid.clone())
 }
