@@ -466,3 +466,38 @@ fn smoothness_order_selects_the_term_and_is_checked() {
     let err = Trainer::open(c, &dir.path().join("third"), false, device()).unwrap_err().to_string();
     assert!(err.contains("smoothness_order"), "{err}");
 }
+
+/// `loss.coarse_depth_levels` trains the coarse heads through the
+/// photometric and smoothness terms (their weights get a gradient, and the
+/// photometric term differs from the one without them on the same exported
+/// weights); the geometry term stays the exported head's; more than 4
+/// levels is refused by name; a run's own checkpoint loads back with them.
+#[test]
+fn coarse_depth_levels_train_the_coarse_heads() {
+    let dir = tempfile::tempdir().unwrap();
+    dataset(dir.path());
+    let mut c = config(dir.path());
+    c.loss.geometry = 0.5;
+    let mut plain = Trainer::open(c.clone(), &dir.path().join("plain"), false, device()).unwrap();
+    c.loss.coarse_depth_levels = 2;
+    let mut multi = Trainer::open(c.clone(), &dir.path().join("multi"), false, device()).unwrap();
+    assert_eq!(multi.nets.depth.coarse.len(), 2);
+    let batch = plain.batch(0);
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let (p, m) =
+        pool.install(|| (compute_losses(&plain.nets, &batch, &plain.config.loss), compute_losses(&multi.nets, &batch, &multi.config.loss)));
+    let (pv, mv) = (p.values(), m.values());
+    assert!(pv[3] == mv[3], "geometry: {} vs {}", pv[3], mv[3]);
+    assert!((pv[1] - mv[1]).abs() > 1e-6 * pv[1], "photometric unchanged by the coarse heads: {}", pv[1]);
+    let grads = m.total.backward();
+    for (i, head) in multi.nets.depth.coarse.iter().enumerate() {
+        let g: f32 = head.weight.val().grad(&grads).expect("gradient").abs().sum().into_scalar();
+        assert!(g.is_finite() && g > 0.0, "coarse head {i}: gradient {g}");
+    }
+    multi.run(StopRule::Steps(3), false, false).unwrap();
+    let (cfg, nets) = dpvo_trainer::train::load_run(&dir.path().join("multi"), &Device::flex()).unwrap();
+    assert_eq!((cfg.loss.coarse_depth_levels, nets.depth.coarse.len()), (2, 2));
+    c.loss.coarse_depth_levels = 5;
+    let err = Trainer::open(c, &dir.path().join("five"), false, device()).unwrap_err().to_string();
+    assert!(err.contains("coarse_depth_levels"), "{err}");
+}

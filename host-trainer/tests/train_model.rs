@@ -88,3 +88,33 @@ fn rotation_scale_sets_the_initial_rotation_scale_alone() {
     assert!((r - 0.03).abs() < 1e-6, "rotation scale {r}");
     assert!((t - default.motion_scale).abs() < 1e-6, "translation scale {t} moved");
 }
+
+/// Coarse depth heads are training-only: the exported layers and the
+/// exported head's depth are those of the same net without them, and each
+/// coarse head gives a positive depth at the input's resolution.
+#[test]
+fn coarse_depth_heads_leave_the_exported_net_as_it_is() {
+    let device = Device::flex();
+    let spec = train_common::small_spec();
+    let init = ModelInit::default();
+    let plain = DepthNet::new(&spec, &device);
+    let layers = plain.export_layers().len();
+    let x = Tensor::<4>::random([2, 3, 32, 64], burn::tensor::Distribution::Default, &device);
+    let before: Vec<f32> = plain.forward_images(x.clone()).into_data().try_into_vec_as().unwrap();
+    let multi = plain.with_coarse_heads(3, &init, &device);
+    assert_eq!(multi.coarse.len(), 3);
+    assert_eq!(multi.export_layers().len(), layers, "coarse heads reached the export");
+    let after: Vec<f32> = multi.forward_images(x.clone()).into_data().try_into_vec_as().unwrap();
+    assert!(before == after, "the exported head's depth changed");
+    let all = multi.forward_images_all_levels(x);
+    assert_eq!(all.len(), 4);
+    let full: Vec<f32> = all[0].clone().into_data().try_into_vec_as().unwrap();
+    assert!(full == before, "level 0 is not the exported head");
+    for (i, d) in all.iter().enumerate().skip(1) {
+        assert_eq!(d.dims(), [2, 1, 32, 64], "level {i}");
+        let min: f32 = d.clone().min().into_scalar();
+        assert!(min >= spec.depth_offset, "level {i}: depth {min} below the offset");
+    }
+    // At most four levels below full resolution exist.
+    assert_eq!(DepthNet::new(&spec, &device).with_coarse_heads(9, &init, &device).coarse.len(), 4);
+}

@@ -6,8 +6,8 @@
 
 use burn::module::Module;
 use burn::tensor::activation::softplus;
-use burn::tensor::module::max_pool2d;
-use burn::tensor::ops::MaxPoolOptions;
+use burn::tensor::module::{interpolate, max_pool2d};
+use burn::tensor::ops::{InterpolateMode, InterpolateOptions, MaxPoolOptions};
 use burn::tensor::{Device, Tensor};
 use dpvo_core::NetSpec;
 
@@ -69,6 +69,11 @@ pub struct DepthNet {
     pub up: Vec<UpBlock>,
     /// `depth.dec.disp`: 3×3 → 1 channel, softplus (no batch norm).
     pub disp: Conv,
+    /// Training-only depth heads on the decoder levels `up1`, `up2`, …
+    /// (½, ¼, … resolution), like `disp` (monodepth2's multi-scale
+    /// estimation; see [`DepthNet::with_coarse_heads`]). Not exported: the
+    /// core runs `disp` alone. Empty unless the training config asks.
+    pub coarse: Vec<Conv>,
     /// The spec it was built from.
     #[module(skip)]
     pub spec: NetSpec,
@@ -107,15 +112,42 @@ impl DepthNet {
             up.push(UpBlock { conv0, conv1, de });
             c = dec[i];
         }
-        DepthNet { stem, blocks, enc_de, up, disp: Conv::new(c, 1, 3, 1, Some(init.depth_bias), Init::Normal(0.01), device), spec: *spec }
+        let disp = Conv::new(c, 1, 3, 1, Some(init.depth_bias), Init::Normal(0.01), device);
+        DepthNet { stem, blocks, enc_de, up, disp, coarse: Vec::new(), spec: *spec }
+    }
+
+    /// Adds depth heads on the `levels` decoder levels below full resolution
+    /// (`up1` … `up{levels}`, at most 4), started as `disp` is. Their random
+    /// weights are drawn after everything else, so a run without them keeps
+    /// its initial weights.
+    pub fn with_coarse_heads(mut self, levels: usize, init: &ModelInit, device: &Device) -> DepthNet {
+        let dec = self.spec.dec_widths;
+        self.coarse =
+            (1..=levels.min(4)).map(|i| Conv::new(dec[i] as usize, 1, 3, 1, Some(init.depth_bias), Init::Normal(0.01), device)).collect();
+        self
     }
 
     /// Depth `[B, 1, H, W]` (network units) of normalised input `[B, 3, H, W]`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        self.decode(x, false).swap_remove(0)
+    }
+
+    /// Depth of images in `[0, 1]` (`[B, 3, H, W]`) from `disp` and from each
+    /// coarse head, finest first, each `[B, 1, H, W]` (the coarse ones
+    /// bilinearly upsampled from their level). Only `disp` without coarse heads.
+    pub fn forward_images_all_levels(&self, images: Tensor<4>) -> Vec<Tensor<4>> {
+        self.decode(normalise(images, self.spec.input_mean, self.spec.input_std), true)
+    }
+
+    /// `disp`'s depth first, then (with `coarse`) the coarse heads', finest
+    /// first, upsampled to the input's resolution.
+    fn decode(&self, x: Tensor<4>, coarse: bool) -> Vec<Tensor<4>> {
+        let [_, _, h, w] = x.dims();
         let e0 = self.stem.forward(x);
         let pool = MaxPoolOptions::new([3, 3]).with_stride([2, 2]).with_padding([1, 1]);
         let mut x = max_pool2d(e0.clone(), pool);
         let mut skips = vec![e0];
+        let mut levels = Vec::new();
         for stage in 0..4 {
             x = self.blocks[2 * stage].forward(x);
             x = self.blocks[2 * stage + 1].forward(x);
@@ -134,8 +166,21 @@ impl DepthNet {
             if let Some(de) = &blk.de {
                 x = de.forward(x);
             }
+            if let Some(head) = i.checked_sub(1).and_then(|j| self.coarse.get(j)).filter(|_| coarse) {
+                let mut opts = InterpolateOptions::new(InterpolateMode::Bilinear);
+                opts.align_corners = false;
+                opts.output_size = Some([h, w]);
+                levels.push(interpolate(self.depth_head(head, x.clone()), opts));
+            }
         }
-        softplus(self.disp.forward(x), 1.0) * self.spec.depth_scale + self.spec.depth_offset
+        levels.push(self.depth_head(&self.disp, x));
+        levels.reverse();
+        levels
+    }
+
+    /// `softplus(conv(x))·depth_scale + depth_offset`.
+    fn depth_head(&self, conv: &Conv, x: Tensor<4>) -> Tensor<4> {
+        softplus(conv.forward(x), 1.0) * self.spec.depth_scale + self.spec.depth_offset
     }
 
     /// Depth of images in `[0, 1]` (`[B, 3, H, W]`), normalised as the core does.

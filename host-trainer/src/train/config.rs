@@ -118,6 +118,18 @@ pub struct LossConfig {
     /// pixel whose better warp loses to the other source as filmed). Off by
     /// default.
     pub auto_mask: bool,
+    /// Decoder levels below full resolution (½, ¼, …; at most 4) that get a
+    /// training-only depth head ([`crate::model::DepthNet::with_coarse_heads`]):
+    /// each head's depth, bilinearly upsampled to full resolution, goes
+    /// through the same photometric and smoothness terms as the exported
+    /// head's, and those two terms are the mean over the levels (monodepth2's
+    /// multi-scale estimation, Godard et al. 2019: the bilinear sampler's
+    /// gradient reaches only a pixel around each match, and a coarse depth
+    /// moves whole regions, so large low-texture ones get pulled in from
+    /// their textured edges). The geometry and cycle terms stay on the full
+    /// resolution. 0: off (the default, and every run saved before the key
+    /// existed).
+    pub coarse_depth_levels: usize,
 }
 
 /// Largest loss-image gain of [`LossConfig::gain_target`].
@@ -144,6 +156,7 @@ impl Default for LossConfig {
             photometric_on_turned: true,
             photometric_min_over_sources: false,
             auto_mask: false,
+            coarse_depth_levels: 0,
         }
     }
 }

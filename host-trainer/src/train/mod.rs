@@ -273,6 +273,9 @@ impl Trainer {
         if !(1..=2).contains(&config.loss.smoothness_order) {
             return Err(CliError::usage(format!("loss.smoothness_order {}: must be 1 or 2", config.loss.smoothness_order)));
         }
+        if config.loss.coarse_depth_levels > 4 {
+            return Err(CliError::usage(format!("loss.coarse_depth_levels {}: at most 4", config.loss.coarse_depth_levels)));
+        }
         if let Some(k) = config.loss.photometric_blur.iter().find(|&&k| k % 2 == 0 || k >= spec.height.min(spec.width) as usize) {
             return Err(CliError::usage(format!(
                 "loss.photometric_blur: {k} must be odd and smaller than the image ({}x{})",
@@ -306,6 +309,7 @@ impl Trainer {
         device.seed(config.seed);
         let init = config.init;
         let mut nets = Nets { depth: DepthNet::with_init(&spec, &init, &device), pose: PoseNet::with_init(&spec, &init, &device) };
+        nets.depth = nets.depth.with_coarse_heads(config.loss.coarse_depth_levels, &init, &device);
         let mut optim = AdamConfig::new().with_beta_1(config.beta1).with_beta_2(config.beta2).with_epsilon(config.adam_eps).init();
         let mut step = 0;
         fs::create_dir_all(run).map_err(|e| CliError::input(run, format!("cannot create the run directory: {e}")))?;
@@ -634,7 +638,8 @@ pub fn load_run(run: &Path, device: &Device) -> CliResult<(TrainConfig, Nets)> {
     let bytes = fs::read(&ckpt).map_err(|e| CliError::input(&ckpt, format!("cannot read: {e}")))?;
     let (_, model, _) = parse_checkpoint(&bytes).map_err(|e| CliError::input(&ckpt, e))?;
     let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(model)).map_err(|e| CliError::input(&ckpt, e))?;
-    let nets = Nets { depth: DepthNet::new(&spec, device), pose: PoseNet::new(&spec, device) };
+    let depth = DepthNet::new(&spec, device).with_coarse_heads(config.loss.coarse_depth_levels, &config.init, device);
+    let nets = Nets { depth, pose: PoseNet::new(&spec, device) };
     let nets = nets.try_load_record(record).map_err(|e| CliError::input(&ckpt, e))?;
     Ok((config, nets))
 }

@@ -20,6 +20,10 @@
 //!   backward field sampled at the forward projections, occlusion-masked;
 //! - edge-aware smoothness (first or second order) on the three disparities;
 //!   the residual prior on the four residual fields;
+//! - with `coarse_depth_levels`, the photometric and smoothness terms are
+//!   the mean over the exported head's depths and each coarse head's
+//!   (upsampled to full resolution), the same occlusion mask rule applied
+//!   to each; geometry and cycle terms use the exported head's alone;
 //! - with rotation augmentation and `rotation_equivariance > 0`, PoseNet's
 //!   call also takes `[p, t, n]` unturned (the teacher, no gradient; or,
 //!   when the image terms see the unturned sources, turned: the student), and
@@ -235,12 +239,11 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
     let [b, _, _, _] = batch.target.dims();
     let turns = batch.turns.as_ref().filter(|_| cfg.rotation_equivariance > 0.0);
     let Sources { prev, next, prev_in, next_in, student_in } = sources(batch, cfg);
-    // Depth of all three frames in one call.
+    // Depth of all three frames in one call (and of the coarse heads).
     let imgs_in = Tensor::cat(vec![prev_in.clone(), batch.target_in.clone(), next_in.clone()], 0);
-    let depth = nets.depth.forward_images(imgs_in);
-    let d_p = depth.clone().narrow(0, 0, b);
-    let d_t = depth.clone().narrow(0, b, b);
-    let d_n = depth.narrow(0, 2 * b, b);
+    let depths = nets.depth.forward_images_all_levels(imgs_in);
+    let split = |d: &Tensor<4>| [d.clone().narrow(0, 0, b), d.clone().narrow(0, b, b), d.clone().narrow(0, 2 * b, b)];
+    let [d_p, d_t, d_n] = split(&depths[0]);
     // Forward [p,t,n], backward [n,p,t] and [p,n,t] in one call.
     let (pi, ti, ni) = (prev_in, batch.target_in.clone(), next_in);
     let mut first = vec![pi.clone(), ni.clone(), pi.clone()];
@@ -280,44 +283,50 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
     // symmetric, so `t ← s` and `s ← t` share one.
     let identity = |src: &[Tensor<4>]| cfg.auto_mask.then(|| level_error(&l_t, |i| src[i].clone(), cfg.ssim_alpha));
     let (id_p, id_n) = (identity(&l_p), identity(&l_n));
-    let dirs = [
-        (
-            direction(&l_t, &d_t, &l_p, &d_p, so3_exp(r_tp.clone()), t_tp.clone(), id_p.clone(), cam, cfg),
-            r_tp,
-            t_tp,
-            r_pt.clone(),
-            t_pt.clone(),
-        ),
-        (
-            direction(&l_t, &d_t, &l_n, &d_n, so3_exp(r_tn.clone()), t_tn.clone(), id_n.clone(), cam, cfg),
-            r_tn,
-            t_tn,
-            r_nt.clone(),
-            t_nt.clone(),
-        ),
-    ];
-    let back = [
-        direction(&l_p, &d_p, &l_t, &d_t, so3_exp(r_pt), t_pt, id_p, cam, cfg),
-        direction(&l_n, &d_n, &l_t, &d_t, so3_exp(r_nt), t_nt, id_n, cam, cfg),
-    ];
-    let (photo, kept) = photometric([&dirs[0].0, &dirs[1].0], [&back[0], &back[1]], cfg);
+    // The four directions under depths `[D_p, D_t, D_n]`: forward `t ← p`,
+    // `t ← n`, then backward `p ← t`, `n ← t`.
+    let four = |[d_p, d_t, d_n]: &[Tensor<4>; 3]| {
+        let fwd = [
+            direction(&l_t, d_t, &l_p, d_p, so3_exp(r_tp.clone()), t_tp.clone(), id_p.clone(), cam, cfg),
+            direction(&l_t, d_t, &l_n, d_n, so3_exp(r_tn.clone()), t_tn.clone(), id_n.clone(), cam, cfg),
+        ];
+        let back = [
+            direction(&l_p, d_p, &l_t, d_t, so3_exp(r_pt.clone()), t_pt.clone(), id_p.clone(), cam, cfg),
+            direction(&l_n, d_n, &l_t, d_t, so3_exp(r_nt.clone()), t_nt.clone(), id_n.clone(), cam, cfg),
+        ];
+        (fwd, back)
+    };
+    let disp = |d: &Tensor<4>| d.clone().clamp_min(EPS).recip();
+    let smooth_of = if cfg.smoothness_order == 2 { smoothness_second_order } else { smoothness };
+    let smooth_at = |[d_p, d_t, d_n]: &[Tensor<4>; 3]| {
+        (smooth_of(disp(d_p), i_p.clone()) + smooth_of(disp(d_t), i_t.clone()) + smooth_of(disp(d_n), i_n.clone())) / 3.0
+    };
+    let full = [d_p, d_t, d_n];
+    let (fwd, back) = four(&full);
+    let (mut photo, kept) = photometric([&fwd[0], &fwd[1]], [&back[0], &back[1]], cfg);
+    let mut smooth = smooth_at(&full);
+    // The coarse heads' depths: photometric and smoothness only.
+    for d in &depths[1..] {
+        let coarse = split(d);
+        let (f, bk) = four(&coarse);
+        photo = photo + photometric([&f[0], &f[1]], [&bk[0], &bk[1]], cfg).0;
+        smooth = smooth + smooth_at(&coarse);
+    }
+    let (photo, smooth) = (photo / depths.len() as f32, smooth / depths.len() as f32);
     let mut geo = back[0].geo.clone() + back[1].geo.clone();
     let mut cyc_r: Option<Tensor<1>> = None;
     let mut cyc_t: Option<Tensor<1>> = None;
-    for (d, r_fw, t_fw, r_bw, t_bw) in dirs {
-        geo = geo + d.geo;
+    for (d, r_fw, t_fw, r_bw, t_bw) in [(&fwd[0], r_tp, t_tp, r_pt, t_pt), (&fwd[1], r_tn, t_tn, r_nt, t_nt)] {
+        geo = geo + d.geo.clone();
         let [_, _, th, tw] = t_bw.dims();
-        let t_bw_at = if th * tw == 1 { t_bw } else { sample(t_bw, d.grid) };
-        let (cr, ct) = cycle_consistency(r_fw, t_fw, r_bw, t_bw_at, d.mask);
+        let t_bw_at = if th * tw == 1 { t_bw } else { sample(t_bw, d.grid.clone()) };
+        let (cr, ct) = cycle_consistency(r_fw, t_fw, r_bw, t_bw_at, d.mask.clone());
         cyc_r = Some(cyc_r.map_or(cr.clone(), |a| a + cr));
         cyc_t = Some(cyc_t.map_or(ct.clone(), |a| a + ct));
     }
     let geo = geo / 4.0;
     let cyc_r = cyc_r.expect("two directions") / 2.0;
     let cyc_t = cyc_t.expect("two directions") / 2.0;
-    let disp = |d: &Tensor<4>| d.clone().clamp_min(EPS).recip();
-    let smooth_of = if cfg.smoothness_order == 2 { smoothness_second_order } else { smoothness };
-    let smooth = (smooth_of(disp(&d_p), i_p.clone()) + smooth_of(disp(&d_t), i_t.clone()) + smooth_of(disp(&d_n), i_n.clone())) / 3.0;
     let device = photo.device();
     let (mut sparse, mut rsmooth) = (Tensor::<1>::zeros([1], &device), Tensor::<1>::zeros([1], &device));
     for s in 0..2 {
