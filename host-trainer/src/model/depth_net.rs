@@ -6,12 +6,12 @@
 
 use burn::module::Module;
 use burn::tensor::activation::softplus;
-use burn::tensor::module::{interpolate, max_pool2d};
-use burn::tensor::ops::{InterpolateMode, InterpolateOptions, MaxPoolOptions};
+use burn::tensor::module::max_pool2d;
+use burn::tensor::ops::MaxPoolOptions;
 use burn::tensor::{Device, Tensor};
 use dpvo_core::NetSpec;
 
-use super::{layer_name, normalise, upsample2x, Act, Conv, ConvBn, DeModule, ExportKind, ExportLayer, Init, ModelInit};
+use super::{layer_name, normalise, resize_bilinear, upsample2x, Act, Conv, ConvBn, DeModule, ExportKind, ExportLayer, Init, ModelInit};
 
 /// A ResNet basic block: conv1 (3×3/s) → conv2 (3×3) + shortcut → ReLU; the
 /// shortcut is a 1×1/s conv (`down`) when the shape changes.
@@ -166,11 +166,8 @@ impl DepthNet {
             if let Some(de) = &blk.de {
                 x = de.forward(x);
             }
-            if let Some(head) = i.checked_sub(1).and_then(|j| self.coarse.get(j)).filter(|_| coarse) {
-                let mut opts = InterpolateOptions::new(InterpolateMode::Bilinear);
-                opts.align_corners = false;
-                opts.output_size = Some([h, w]);
-                levels.push(interpolate(self.depth_head(head, x.clone()), opts));
+            if let Some(head) = i.checked_sub(1).filter(|_| coarse).and_then(|j| self.coarse.get(j)) {
+                levels.push(resize_bilinear(self.depth_head(head, x.clone()), [h, w]));
             }
         }
         levels.push(self.depth_head(&self.disp, x));

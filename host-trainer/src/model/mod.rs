@@ -261,13 +261,17 @@ pub fn upsample2x(x: Tensor<4>, mode: UpsampleMode) -> Tensor<4> {
     let [b, c, h, w] = x.dims();
     match mode {
         UpsampleMode::Nearest => x.reshape([b, c, h, 1, w, 1]).expand([b, c, h, 2, w, 2]).reshape([b, c, 2 * h, 2 * w]),
-        UpsampleMode::Bilinear => {
-            let mut opts = InterpolateOptions::new(InterpolateMode::Bilinear);
-            opts.align_corners = false;
-            opts.output_size = Some([2 * h, 2 * w]);
-            interpolate(x, opts)
-        }
+        UpsampleMode::Bilinear => resize_bilinear(x, [2 * h, 2 * w]),
     }
+}
+
+/// `[B, C, H, W]` → `[B, C, size[0], size[1]]`, bilinear, pixel centres
+/// aligned (`align_corners` false).
+pub fn resize_bilinear(x: Tensor<4>, size: [usize; 2]) -> Tensor<4> {
+    let mut opts = InterpolateOptions::new(InterpolateMode::Bilinear);
+    opts.align_corners = false;
+    opts.output_size = Some(size);
+    interpolate(x, opts)
 }
 
 /// The name the core prints for a layer (`LayerName` Display).
