@@ -1,4 +1,4 @@
-//! `dpvo check`: on a briefly trained tiny run and its flash image every bound
+//! `dpvo check`: on a briefly trained tiny run (the committed golden run) and its flash image every bound
 //! of DESIGN.md §5 holds (exit 0, the `--json` keys); a flash image of another
 //! run (other weights) breaks the depth bound (exit 1 naming it); bad input
 //! exits 2 naming the file. The translation figure judges a standstill at the
@@ -28,8 +28,12 @@ struct Fixture {
 fn fixture() -> &'static Fixture {
     static F: OnceLock<Fixture> = OnceLock::new();
     F.get_or_init(|| {
-        let (dir, root, run) = train_common::two_step_fixture("check_test", FRAMES);
-        let other = dir.join("other-run");
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("check_test");
+        let _ = std::fs::remove_dir_all(&dir);
+        let (root, run, other) = (dir.join("data"), dir.join("run"), dir.join("other-run"));
+        train_common::synth(&root, "00", dpvo_trainer::data::SceneKind::Urban, FRAMES, 5);
+        // The run judged against the bounds: fixed weights, the same on every machine.
+        train_common::golden_run(&root, &run);
         // Other weights: another seed, and a large learning rate so that two
         // steps move the depth head well away from its near-constant start.
         train_common::train_two_steps(&root, &other, 2, 5e-2);

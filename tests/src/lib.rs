@@ -5,6 +5,8 @@
 
 use std::path::{Path, PathBuf};
 
+pub mod trained_fixture;
+
 use dpvo_core::flash_writer::{image_len, random_weights, write_image};
 use dpvo_core::{Intrinsics, NetSpec, Preset};
 use dpvo_trainer::run::{PoseFormat, RunArgs};
