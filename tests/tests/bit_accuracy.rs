@@ -1,8 +1,8 @@
 //! The bit-accuracy suite: a randomly initialised and a briefly trained small
 //! network (the committed golden run, the same weights on every machine:
-//! [`dpvo_tests::trained_fixture`]) through all four paths — Burn (f32), tract (f32, from the ONNX
-//! export), the core's reference kernels and its optimized kernels (f16) — on
-//! small synthetic frames.
+//! [`dpvo_tests::trained_fixture`]) through all four paths — Burn (f32),
+//! tract (f32, from the ONNX export), the core's reference kernels and its
+//! optimized kernels (f16) — on small synthetic frames.
 //!
 //! - End to end, every bound of DESIGN.md §5 holds (`dpvo check`'s library
 //!   call) and the optimized kernels are bit-identical to the reference.
