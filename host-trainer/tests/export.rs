@@ -1,8 +1,8 @@
 //! `dpvo export`: a briefly trained tiny run becomes a flash image that the
-//! core accepts, that is byte-identical when exported again, whose tensors are
-//! the folded Burn weights rounded to f16, and on which the core's reference
-//! kernels agree with the Burn models (f32, inference mode) within the bounds
-//! of DESIGN.md §5. Bad runs exit 2 naming the file.
+//! core accepts, that is byte-identical when exported again, and whose tensors
+//! are the folded Burn weights rounded to f16; on the committed golden run
+//! the core's reference kernels agree with the Burn models (f32, inference
+//! mode) within the bounds of DESIGN.md §5. Bad runs exit 2 naming the file.
 
 mod train_common;
 
@@ -14,6 +14,7 @@ use burn::tensor::{Device, Tensor};
 use dpvo_core::graph::Net;
 use dpvo_core::kernels::KernelSet;
 use dpvo_core::{FlashImage, Frame};
+use dpvo_trainer::check::translation_rel_err_max;
 use dpvo_trainer::data::kitti::Sequence;
 use dpvo_trainer::export::{export_run, parse_intrinsics, quantise, to_f16, ExportOptions};
 use dpvo_trainer::model::folded_tensors;
@@ -200,7 +201,8 @@ fn agreement(image: &[u8], run: &Path, frames: &[Vec<u8>], depth_frames: &[usize
     let mut pn = dpvo_core::PoseNet::new(&img, &mut arena).unwrap();
     pn.set_kernels(KernelSet::Reference);
     let with_field = pn.has_field();
-    let (mut rot_max, mut trans_max, mut field_max, mut t_norm_min) = (0f64, 0f64, 0f64, f64::INFINITY);
+    let (mut rot_max, mut field_max, mut t_norm_min) = (0f64, 0f64, f64::INFINITY);
+    let (mut core_t, mut burn_t) = (Vec::new(), Vec::new());
     for &i in pose_centres {
         let mut field = vec![0f32; 6 * w * h];
         let snippet = [Frame::Rgb(&frames[i - 1]), Frame::Rgb(&frames[i]), Frame::Rgb(&frames[i + 1])];
@@ -211,8 +213,8 @@ fn agreement(image: &[u8], run: &Path, frames: &[Vec<u8>], depth_frames: &[usize
         for (s, m) in [core.prev, core.next].iter().enumerate() {
             let (r, tr) = (v(o.rot(s)), v(o.trans(s)));
             rot_max = rot_max.max(rot_err_deg(m.rotation, [r[0], r[1], r[2]]));
-            let d: Vec<f32> = m.translation.iter().zip(&tr).map(|(a, b)| a - b).collect();
-            trans_max = trans_max.max(norm(&d) / norm(&tr));
+            core_t.push(m.translation);
+            burn_t.push([tr[0], tr[1], tr[2]]);
             t_norm_min = t_norm_min.min(norm(&tr));
             if with_field {
                 let bf: Vec<f32> = o.translation_field(s).into_data().try_into_vec_as::<f32>().unwrap();
@@ -229,19 +231,26 @@ fn agreement(image: &[u8], run: &Path, frames: &[Vec<u8>], depth_frames: &[usize
         depth_p99: percentile(&errs, 0.99),
         depth_max: *errs.last().unwrap(),
         rot_max_deg: rot_max,
-        trans_rel_max: trans_max,
+        // `dpvo check`'s figure: against max(|t|, median |t|).
+        trans_rel_max: translation_rel_err_max(&core_t, &burn_t),
         smallest_t: t_norm_min,
         field_rel_max: field_max,
     }
 }
 
+/// On the committed golden run (fixed weights: a run trained here would be
+/// another network on another CPU, `train_common::golden_run`).
 #[test]
 fn core_reference_kernels_agree_with_burn_within_the_bounds() {
     let f = fixture();
+    let run = f.dir.join("golden-run");
+    train_common::golden_run(&f.root, &run);
+    let out = run.join("model.dpvo");
+    export_run(&run, &out, &ExportOptions::default()).expect("export the golden run");
     let seq = Sequence::open(&f.root, "00", (W as u32, H as u32)).unwrap();
     let frames: Vec<Vec<u8>> = (0..FRAMES).map(|i| seq.frame_rgb8(i).unwrap()).collect();
-    let a = agreement(&f.image, &f.run, &frames, &[0, 2, 4, 6], &[1, 3, 5]);
-    a.print("2-step run");
+    let a = agreement(&std::fs::read(&out).unwrap(), &run, &frames, &[0, 2, 4, 6], &[1, 3, 5]);
+    a.print("golden 3-step run");
     a.assert_bounds();
 }
 
