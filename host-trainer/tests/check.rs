@@ -1,8 +1,8 @@
 //! `dpvo check`: on a briefly trained tiny run (the committed golden run) and
 //! its flash image every bound of DESIGN.md §5 holds (exit 0, the `--json`
 //! keys); a flash image of another run (other weights) breaks the depth bound
-//! (exit 1 naming it); bad input exits 2 naming the file. The translation figure judges a standstill at the
-//! sequence's median motion.
+//! (exit 1 naming it); bad input exits 2 naming the file. The translation
+//! figure judges a standstill at the sequence's median motion.
 
 mod train_common;
 

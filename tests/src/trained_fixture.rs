@@ -22,7 +22,7 @@ use dpvo_trainer::train::{StopRule, TrainConfig, Trainer};
 
 use crate::small_spec;
 
-/// Steps and seed of the golden run.
+/// Training steps of the golden run.
 pub const GOLDEN_STEPS: u64 = 3;
 /// Training seed of the golden run.
 pub const GOLDEN_SEED: u64 = 4;
