@@ -13,10 +13,13 @@
 //!   the step counter; data order and augmentation are functions of
 //!   `(seed, step)` (see [`data`]), so this is all a resumed run needs to give the
 //!   same losses as an uninterrupted one;
+//! - `best/`: the checkpoint of the best validation so far, a run directory
+//!   of its own ([`best`]);
 //! - `losses.png`, `val.png`, `summary.json` at the end.
 //!
 //! Ctrl-C stops after the current step, saves a checkpoint and exits cleanly.
 
+pub mod best;
 pub mod config;
 pub mod continuation;
 pub mod data;
@@ -64,7 +67,8 @@ pub struct TrainArgs {
     /// Network preset: paper, edge or tiny.
     #[arg(long, default_value = "tiny")]
     pub preset: String,
-    /// Run directory (config, losses, checkpoints, plots).
+    /// Run directory (config, losses, checkpoints, plots; RUN/best/ holds the
+    /// checkpoint of the best validation, a run directory of its own).
     #[arg(long)]
     pub out: PathBuf,
     /// Train until this many steps in total (default 1000 without --minutes).
@@ -190,6 +194,8 @@ pub struct RunSummary {
     pub validation: Vec<ValMetrics>,
     /// Whether Ctrl-C stopped it.
     pub interrupted: bool,
+    /// The best validation so far (`RUN/best/`), if any scored.
+    pub best: Option<best::BestRecord>,
 }
 
 static STOP: AtomicBool = AtomicBool::new(false);
@@ -221,6 +227,7 @@ pub struct Trainer {
     /// Losses of this session's steps.
     pub history: Vec<Vec<f32>>,
     last_val: Vec<ValMetrics>,
+    best: Option<best::BestRecord>,
 }
 
 impl std::fmt::Debug for Trainer {
@@ -330,6 +337,9 @@ impl Trainer {
             write_atomic(&run.join("losses.csv"), header.as_bytes())?;
             let _ = fs::remove_file(run.join("val.csv"));
         }
+        let best =
+            best::on_open(run, resume, step, |p| fs::read(p).ok().and_then(|b| parse_checkpoint(&b).ok()).map(|(state, _, _)| state.step))
+                .map_err(CliError::Internal)?;
         // `Module::freeze` also stops batch norm's running statistics, which a
         // plain gradient filter would leave following the batches. Unfreezing
         // otherwise undoes a frozen stage restored from its checkpoint.
@@ -350,6 +360,7 @@ impl Trainer {
             csv: Some(csv),
             history: Vec::new(),
             last_val: Vec::new(),
+            best,
         })
     }
 
@@ -393,6 +404,14 @@ impl Trainer {
             f.flush().context("flushing losses.csv")?;
             f.sync_all().context("syncing losses.csv")?;
         }
+        let out = self.checkpoint_bytes()?;
+        write_atomic(&self.run.join("checkpoint.bin"), &out)?;
+        Ok(())
+    }
+
+    /// The checkpoint of the current state: magic, version, then the state
+    /// (JSON), the networks and Adam's state, each after its u64 length.
+    fn checkpoint_bytes(&self) -> CliResult<Vec<u8>> {
         let model = self.nets.clone().into_record().into_bytes().map_err(internal)?;
         let opt = self.optim.into_bytes().map_err(internal)?;
         let state = CkptState { step: self.step, seed: self.config.seed };
@@ -404,7 +423,29 @@ impl Trainer {
             out.extend_from_slice(&(part.len() as u64).to_le_bytes());
             out.extend_from_slice(part);
         }
-        write_atomic(&self.run.join("checkpoint.bin"), &out)?;
+        Ok(out)
+    }
+
+    /// The best validation so far (`RUN/best/`).
+    pub fn best(&self) -> Option<&best::BestRecord> {
+        self.best.as_ref()
+    }
+
+    /// Replaces `RUN/best/` with the current state if `ms` scores better.
+    fn keep_if_best(&mut self, ms: &[ValMetrics]) -> CliResult {
+        let Some((metric, score)) = best::score(ms) else { return Ok(()) };
+        if !best::improves(self.best.as_ref(), metric, score) {
+            return Ok(());
+        }
+        let record = best::BestRecord {
+            step: self.step,
+            score,
+            metric: metric.to_string(),
+            sequences: ms.iter().map(|m| m.sequence.clone()).collect(),
+        };
+        let config = serde_json::to_string_pretty(&self.config).map_err(internal)?;
+        best::write(&self.run, config.as_bytes(), &self.checkpoint_bytes()?, &record).map_err(CliError::Internal)?;
+        self.best = Some(record);
         Ok(())
     }
 
@@ -434,6 +475,8 @@ impl Trainer {
             )
             .context("writing val.csv")?;
         }
+        drop(f);
+        self.keep_if_best(&ms)?;
         self.last_val = ms.clone();
         Ok(ms)
     }
@@ -526,6 +569,7 @@ impl Trainer {
             last_losses: means(&self.history[self.history.len() - tenth..]),
             validation: self.last_val.clone(),
             interrupted,
+            best: self.best.clone(),
         };
         let json = serde_json::to_string_pretty(&summary).map_err(internal)?;
         write_atomic(&self.run.join("summary.json"), json.as_bytes())?;
@@ -724,6 +768,15 @@ pub fn run(args: &TrainArgs) -> CliResult {
         eprintln!(
             "dpvo train: val {}: AbsRel {:.3}, t_err {:.2}% (constant velocity {:.2}%), r_err {:.2}°/100m",
             m.sequence, m.abs_rel, m.t_err_pct, m.cv_t_err_pct, m.r_err_deg_per_100m
+        );
+    }
+    if let Some(b) = &s.best {
+        eprintln!(
+            "dpvo train: best validation at step {} (mean {} {:.3}): {}",
+            b.step,
+            b.metric,
+            b.score,
+            best::best_dir(&args.out).display()
         );
     }
     Ok(())
