@@ -10,7 +10,9 @@
 //!
 //! The score of a validation is the mean depth AbsRel over the validation
 //! sequences when all of them have depth ground truth, else the mean t_err
-//! when all have poses; lower is better. A validation with neither writes
+//! when all have poses; lower is better. A run with DepthNet frozen
+//! (`freeze_depth`, a PoseNet stage) is scored by t_err alone, since its
+//! AbsRel cannot change. A validation with neither writes
 //! nothing. The directory is replaced when a validation scores strictly
 //! lower than `best.json`'s. A fresh run removes a `RUN/best/` left in its
 //! directory; a resumed run keeps it only if it was written at or before the
@@ -48,15 +50,16 @@ pub fn best_dir(run: &Path) -> PathBuf {
 }
 
 /// The score of one validation: `(metric, mean)`, or `None` when no metric
-/// is finite on every sequence.
-pub fn score(ms: &[ValMetrics]) -> Option<(&'static str, f64)> {
+/// is finite on every sequence; `depth_frozen` skips AbsRel.
+pub fn score(ms: &[ValMetrics], depth_frozen: bool) -> Option<(&'static str, f64)> {
     if ms.is_empty() {
         return None;
     }
     let mean = |f: fn(&ValMetrics) -> f64| -> Option<f64> {
         ms.iter().all(|m| f(m).is_finite()).then(|| ms.iter().map(f).sum::<f64>() / ms.len() as f64)
     };
-    mean(|m| m.abs_rel).map(|s| ("abs_rel", s)).or_else(|| mean(|m| m.t_err_pct).map(|s| ("t_err_pct", s)))
+    let depth = if depth_frozen { None } else { mean(|m| m.abs_rel) };
+    depth.map(|s| ("abs_rel", s)).or_else(|| mean(|m| m.t_err_pct).map(|s| ("t_err_pct", s)))
 }
 
 /// Reads `RUN/best/best.json`; `None` if there is none or it does not parse.
@@ -118,11 +121,13 @@ mod tests {
 
     #[test]
     fn the_score_is_the_mean_abs_rel_else_the_mean_t_err() {
-        assert_eq!(score(&[m(0.2, 5.0), m(0.4, 7.0)]), Some(("abs_rel", 0.30000000000000004)));
+        assert_eq!(score(&[m(0.2, 5.0), m(0.4, 7.0)], false), Some(("abs_rel", 0.30000000000000004)));
         // One sequence without depth: AbsRel is not comparable across sequences, t_err is.
-        assert_eq!(score(&[m(0.2, 5.0), m(f64::NAN, 7.0)]), Some(("t_err_pct", 6.0)));
-        assert_eq!(score(&[m(f64::NAN, f64::NAN)]), None);
-        assert_eq!(score(&[]), None);
+        assert_eq!(score(&[m(0.2, 5.0), m(f64::NAN, 7.0)], false), Some(("t_err_pct", 6.0)));
+        assert_eq!(score(&[m(f64::NAN, f64::NAN)], false), None);
+        assert_eq!(score(&[], false), None);
+        // DepthNet frozen: its AbsRel cannot move, the trajectory can.
+        assert_eq!(score(&[m(0.2, 5.0), m(0.4, 7.0)], true), Some(("t_err_pct", 6.0)));
     }
 
     #[test]

@@ -433,7 +433,7 @@ impl Trainer {
 
     /// Replaces `RUN/best/` with the current state if `ms` scores better.
     fn keep_if_best(&mut self, ms: &[ValMetrics]) -> CliResult {
-        let Some((metric, score)) = best::score(ms) else { return Ok(()) };
+        let Some((metric, score)) = best::score(ms, self.config.freeze_depth) else { return Ok(()) };
         if !best::improves(self.best.as_ref(), metric, score) {
             return Ok(());
         }
