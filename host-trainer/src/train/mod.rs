@@ -9,8 +9,8 @@
 //!   shortest round-trip decimals;
 //! - `val.csv`: validation metrics per sequence at every validation;
 //! - `checkpoint.bin`: the latest checkpoint, replaced atomically (temporary
-//!   file, then rename): both networks (burnpack), the Adam state (burnpack) and
-//!   the step counter; data order and augmentation are functions of
+//!   file, then rename; format in [`checkpoint`]): both networks, the Adam
+//!   state and the step counter; data order and augmentation are functions of
 //!   `(seed, step)` (see [`data`]), so this is all a resumed run needs to give the
 //!   same losses as an uninterrupted one;
 //! - `best/`: the checkpoint of the best validation so far, a run directory
@@ -20,6 +20,7 @@
 //! Ctrl-C stops after the current step, saves a checkpoint and exits cleanly.
 
 pub mod best;
+pub mod checkpoint;
 pub mod config;
 pub mod continuation;
 pub mod data;
@@ -43,6 +44,7 @@ use dpvo_core::spec::Preset;
 use dpvo_core::NetSpec;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
+use checkpoint::CkptState;
 pub use config::{LossConfig, SpecConfig, TrainConfig};
 use data::{Augmentation, LoadedSequence, SnippetSet};
 pub use step::{compute_losses, LossTerms, Nets, TERMS};
@@ -201,15 +203,6 @@ pub struct RunSummary {
 static STOP: AtomicBool = AtomicBool::new(false);
 static HANDLER: std::sync::Once = std::sync::Once::new();
 
-const CKPT_MAGIC: &[u8; 8] = b"DPVOCKPT";
-const CKPT_VERSION: u32 = 1;
-
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-struct CkptState {
-    step: u64,
-    seed: u64,
-}
-
 /// A training session over one run directory.
 pub struct Trainer {
     /// The configuration.
@@ -322,7 +315,7 @@ impl Trainer {
         fs::create_dir_all(run).map_err(|e| CliError::input(run, format!("cannot create the run directory: {e}")))?;
         if resume {
             let bytes = fs::read(&ckpt).map_err(|e| CliError::input(&ckpt, format!("cannot read the checkpoint: {e}")))?;
-            let (state, model, opt) = parse_checkpoint(&bytes).map_err(|e| CliError::input(&ckpt, e))?;
+            let (state, model, opt) = checkpoint::parse(&bytes).map_err(|e| CliError::input(&ckpt, e))?;
             let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(model)).map_err(|e| CliError::input(&ckpt, e))?;
             nets = nets.try_load_record(record).map_err(|e| CliError::input(&ckpt, e))?;
             optim = optim.from_bytes(Bytes::from_bytes_vec(opt)).map_err(|e| CliError::input(&ckpt, e))?;
@@ -338,7 +331,7 @@ impl Trainer {
             let _ = fs::remove_file(run.join("val.csv"));
         }
         let best =
-            best::on_open(run, resume, step, |p| fs::read(p).ok().and_then(|b| parse_checkpoint(&b).ok()).map(|(state, _, _)| state.step))
+            best::on_open(run, resume, step, |p| fs::read(p).ok().and_then(|b| checkpoint::parse(&b).ok()).map(|(state, _, _)| state.step))
                 .map_err(CliError::Internal)?;
         // `Module::freeze` also stops batch norm's running statistics, which a
         // plain gradient filter would leave following the batches. Unfreezing
@@ -409,21 +402,12 @@ impl Trainer {
         Ok(())
     }
 
-    /// The checkpoint of the current state: magic, version, then the state
-    /// (JSON), the networks and Adam's state, each after its u64 length.
+    /// The checkpoint of the current state ([`checkpoint`]).
     fn checkpoint_bytes(&self) -> CliResult<Vec<u8>> {
         let model = self.nets.clone().into_record().into_bytes().map_err(internal)?;
         let opt = self.optim.into_bytes().map_err(internal)?;
         let state = CkptState { step: self.step, seed: self.config.seed };
-        let json = serde_json::to_vec(&state).map_err(internal)?;
-        let mut out = Vec::with_capacity(64 + json.len() + model.len() + opt.len());
-        out.extend_from_slice(CKPT_MAGIC);
-        out.extend_from_slice(&CKPT_VERSION.to_le_bytes());
-        for part in [&json[..], &model[..], &opt[..]] {
-            out.extend_from_slice(&(part.len() as u64).to_le_bytes());
-            out.extend_from_slice(part);
-        }
-        Ok(out)
+        checkpoint::encode(&state, &model, &opt).map_err(internal)
     }
 
     /// The best validation so far (`RUN/best/`).
@@ -614,34 +598,6 @@ impl Trainer {
     }
 }
 
-fn parse_checkpoint(b: &[u8]) -> Result<(CkptState, Vec<u8>, Vec<u8>), String> {
-    if b.len() < 12 || &b[..8] != CKPT_MAGIC {
-        return Err("not a dpvo checkpoint (bad magic)".into());
-    }
-    let version = u32::from_le_bytes(b[8..12].try_into().expect("4 bytes"));
-    if version != CKPT_VERSION {
-        return Err(format!("checkpoint version {version}, expected {CKPT_VERSION}"));
-    }
-    let mut at = 12;
-    let mut parts = Vec::new();
-    for what in ["state", "model", "optimizer"] {
-        if b.len() < at + 8 {
-            return Err(format!("truncated before the {what} section"));
-        }
-        let n = u64::from_le_bytes(b[at..at + 8].try_into().expect("8 bytes")) as usize;
-        at += 8;
-        if b.len() < at.saturating_add(n) {
-            return Err(format!("truncated {what} section"));
-        }
-        parts.push(b[at..at + n].to_vec());
-        at += n;
-    }
-    let state: CkptState = serde_json::from_slice(&parts[0]).map_err(|e| format!("state: {e}"))?;
-    let opt = parts.pop().expect("3 parts");
-    let model = parts.pop().expect("3 parts");
-    Ok((state, model, opt))
-}
-
 /// Keeps the header and the rows whose first column (a step) satisfies `keep`.
 fn truncate_csv(path: &Path, keep: impl Fn(u64) -> bool) -> anyhow::Result<()> {
     let Ok(text) = fs::read_to_string(path) else {
@@ -680,7 +636,7 @@ pub fn load_run(run: &Path, device: &Device) -> CliResult<(TrainConfig, Nets)> {
     let spec = config.spec.to_spec().map_err(|e| CliError::input(&p, e))?;
     let ckpt = run.join("checkpoint.bin");
     let bytes = fs::read(&ckpt).map_err(|e| CliError::input(&ckpt, format!("cannot read: {e}")))?;
-    let (_, model, _) = parse_checkpoint(&bytes).map_err(|e| CliError::input(&ckpt, e))?;
+    let (_, model, _) = checkpoint::parse(&bytes).map_err(|e| CliError::input(&ckpt, e))?;
     let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(model)).map_err(|e| CliError::input(&ckpt, e))?;
     let depth = DepthNet::new(&spec, device).with_coarse_heads(config.loss.coarse_depth_levels, &config.init, device);
     let nets = Nets { depth, pose: PoseNet::new(&spec, device) };

@@ -1,0 +1,80 @@
+//! `RUN/checkpoint.bin` (and `RUN/best/checkpoint.bin`): magic `DPVOCKPT`,
+//! a u32 version, then three sections, each a u64 length and its bytes: the
+//! state ([`CkptState`] as JSON), both networks (Burn's burnpack record) and
+//! Adam's state (burnpack). All integers little-endian.
+
+use serde::{Deserialize, Serialize};
+
+const MAGIC: &[u8; 8] = b"DPVOCKPT";
+const VERSION: u32 = 1;
+
+/// What a checkpoint stores beside the weights and Adam's state: data order
+/// and augmentation are functions of `(seed, step)`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CkptState {
+    /// Training steps done.
+    pub step: u64,
+    /// The run's seed.
+    pub seed: u64,
+}
+
+/// The bytes of a checkpoint of `state`, the networks' record `model` and the
+/// optimizer's `opt`.
+pub fn encode(state: &CkptState, model: &[u8], opt: &[u8]) -> serde_json::Result<Vec<u8>> {
+    let json = serde_json::to_vec(state)?;
+    let mut out = Vec::with_capacity(64 + json.len() + model.len() + opt.len());
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&VERSION.to_le_bytes());
+    for part in [&json[..], model, opt] {
+        out.extend_from_slice(&(part.len() as u64).to_le_bytes());
+        out.extend_from_slice(part);
+    }
+    Ok(out)
+}
+
+/// Splits a checkpoint into its state, networks and optimizer sections; the
+/// error names what is wrong (magic, version, a truncated section, the state).
+pub fn parse(b: &[u8]) -> Result<(CkptState, Vec<u8>, Vec<u8>), String> {
+    if b.len() < 12 || &b[..8] != MAGIC {
+        return Err("not a dpvo checkpoint (bad magic)".into());
+    }
+    let version = u32::from_le_bytes(b[8..12].try_into().expect("4 bytes"));
+    if version != VERSION {
+        return Err(format!("checkpoint version {version}, expected {VERSION}"));
+    }
+    let mut at = 12;
+    let mut parts = Vec::new();
+    for what in ["state", "model", "optimizer"] {
+        if b.len() < at + 8 {
+            return Err(format!("truncated before the {what} section"));
+        }
+        let n = u64::from_le_bytes(b[at..at + 8].try_into().expect("8 bytes")) as usize;
+        at += 8;
+        if b.len() < at.saturating_add(n) {
+            return Err(format!("truncated {what} section"));
+        }
+        parts.push(b[at..at + n].to_vec());
+        at += n;
+    }
+    let state: CkptState = serde_json::from_slice(&parts[0]).map_err(|e| format!("state: {e}"))?;
+    let opt = parts.pop().expect("3 parts");
+    let model = parts.pop().expect("3 parts");
+    Ok((state, model, opt))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn encode_then_parse_gives_the_sections_back_and_damage_is_named() {
+        let bytes = encode(&CkptState { step: 7, seed: 3 }, b"model", b"adam").unwrap();
+        let (state, model, opt) = parse(&bytes).unwrap();
+        assert_eq!((state.step, state.seed, &model[..], &opt[..]), (7, 3, &b"model"[..], &b"adam"[..]));
+        assert!(parse(&bytes[..bytes.len() - 1]).unwrap_err().contains("optimizer"));
+        assert!(parse(b"DPVOCKPX\x01\0\0\0").unwrap_err().contains("magic"));
+        let mut v2 = bytes.clone();
+        v2[8] = 2;
+        assert!(parse(&v2).unwrap_err().contains("version 2"));
+    }
+}
