@@ -5,7 +5,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build -p dpvo-core --target thumbv7em-none-eabihf
-dir=target/thumbv7em-none-eabihf/debug/deps
+dir="${CARGO_TARGET_DIR:-target}/thumbv7em-none-eabihf/debug/deps"
 defined=$(nm "$dir"/libdpvo_core-*.rlib 2>/dev/null | grep -c ' T ' || true)
 if [ "${defined:-0}" -eq 0 ]; then
   echo "check-no-alloc: nm read no symbols from the core's rlib; cannot check" >&2
