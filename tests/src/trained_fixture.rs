@@ -18,6 +18,7 @@ use std::path::{Path, PathBuf};
 
 use burn::tensor::Device;
 use dpvo_trainer::data::synth::{write_sequence, SceneKind, SynthConfig};
+use dpvo_trainer::train::continuation::{self, Data};
 use dpvo_trainer::train::{StopRule, TrainConfig, Trainer};
 
 use crate::small_spec;
@@ -66,20 +67,13 @@ pub fn train_small_run(root: &Path, run: &Path, steps: u64, seed: u64) {
     });
 }
 
-/// Copies the golden run's files into `run` with its `data` pointed at
-/// `root` (where [`fixture_sequence`] is written): the run's calibration is
-/// read from there by the export.
+/// Copies the golden run into `run` with its `data` pointed at `root`
+/// (where [`fixture_sequence`] is written), as `dpvo train --continue-from`
+/// starts a run: the export reads the run's calibration from there.
 pub fn install_golden_run(root: &Path, run: &Path) {
     fixture_sequence(root);
-    fs::create_dir_all(run).expect("run directory");
-    let golden = golden_run_dir();
-    for name in RUN_FILES {
-        fs::copy(golden.join(name), run.join(name)).unwrap_or_else(|e| panic!("{}: {e}", golden.join(name).display()));
-    }
-    let p = run.join("config.json");
-    let mut config: serde_json::Value = serde_json::from_str(&fs::read_to_string(&p).expect("config.json")).expect("config.json is JSON");
-    config["data"] = serde_json::Value::String(root.to_str().expect("UTF-8 temporary path").to_owned());
-    fs::write(&p, serde_json::to_string_pretty(&config).expect("config.json")).expect("config.json written");
+    let data = Data { root: root.to_path_buf(), sequences: vec!["00".into()], val_sequences: Vec::new() };
+    continuation::prepare(&golden_run_dir(), run, None, &data).expect("golden run copied");
 }
 
 /// Trains the golden run afresh and writes its files into `dir` (the

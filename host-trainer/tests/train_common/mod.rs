@@ -56,20 +56,16 @@ pub fn two_step_fixture(name: &str, frames: usize) -> (std::path::PathBuf, std::
 
 /// Copies the project's golden trained run (`tests/fixtures/trained-3-steps`:
 /// [`small_spec`] after 3 steps, written by `cargo run -p dpvo-tests
-/// --example trained_fixture`) into `run`, its `data` pointed at `root`.
+/// --example trained_fixture`) into `run`, its `data` pointed at `root`, as
+/// `dpvo train --continue-from` starts a run.
 ///
 /// A run trained in the test would be a different network on each CPU
 /// (Burn's kernels round sums by the CPU's SIMD width, and Adam's first steps
 /// turn that into lr-sized weight changes), so figures judged against bounds
 /// are measured on these fixed weights.
 pub fn golden_run(root: &Path, run: &Path) {
+    use dpvo_trainer::train::continuation::{prepare, Data};
     let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/trained-3-steps");
-    std::fs::create_dir_all(run).expect("run directory");
-    for name in ["config.json", "checkpoint.bin"] {
-        std::fs::copy(golden.join(name), run.join(name)).unwrap_or_else(|e| panic!("{}: {e}", golden.join(name).display()));
-    }
-    let p = run.join("config.json");
-    let mut config: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&p).expect("config.json")).expect("JSON");
-    config["data"] = serde_json::Value::String(root.to_str().expect("UTF-8 path").to_owned());
-    std::fs::write(&p, serde_json::to_string_pretty(&config).expect("config.json")).expect("config.json written");
+    let data = Data { root: root.to_path_buf(), sequences: vec!["00".into()], val_sequences: Vec::new() };
+    prepare(&golden, run, None, &data).expect("golden run copied");
 }
