@@ -1,11 +1,13 @@
 //! The training configuration, saved as `RUN/config.json`.
 
-use std::path::PathBuf;
+use std::fs;
+use std::path::{Path, PathBuf};
 
 use dpvo_core::spec::{Preset, RotationParam, UpsampleMode};
 use dpvo_core::NetSpec;
 use serde::{Deserialize, Serialize};
 
+use crate::cli_error::{CliError, CliResult};
 use crate::model::ModelInit;
 
 /// Loss weights and parameters.
@@ -411,4 +413,35 @@ impl TrainConfig {
         self.ablation = name.to_string();
         Ok(())
     }
+}
+
+/// Overlays the JSON object `over` on `base`, key by key (nested objects
+/// merge); a key `base` does not have is refused, named by its dotted path.
+fn overlay(base: &mut serde_json::Value, over: serde_json::Value, prefix: &str) -> Result<(), String> {
+    match (base, over) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
+            for (k, v) in o {
+                let path = format!("{prefix}{k}");
+                let slot = b.get_mut(&k).ok_or_else(|| path.clone())?;
+                overlay(slot, v, &format!("{path}."))?;
+            }
+            Ok(())
+        }
+        (slot, v) => {
+            *slot = v;
+            Ok(())
+        }
+    }
+}
+
+/// `config` with the overrides of the JSON file `path` (unknown keys refused).
+pub(crate) fn apply_config_file(config: TrainConfig, path: &Path) -> CliResult<TrainConfig> {
+    let text = fs::read_to_string(path).map_err(|e| CliError::input(path, format!("cannot read the config file: {e}")))?;
+    let over: serde_json::Value = serde_json::from_str(&text).map_err(|e| CliError::input(path, e))?;
+    if !over.is_object() {
+        return Err(CliError::input(path, "expected a JSON object of config keys"));
+    }
+    let mut base = serde_json::to_value(&config).map_err(|e| CliError::Internal(e.into()))?;
+    overlay(&mut base, over, "").map_err(|k| CliError::input(path, format!("unknown config key {k:?}")))?;
+    serde_json::from_value(base).map_err(|e| CliError::input(path, e))
 }

@@ -12,7 +12,7 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use super::{apply_config_file, TrainConfig};
+use super::config::{apply_config_file, TrainConfig};
 use crate::atomic_write::write_atomic;
 use crate::cli_error::{CliError, CliResult};
 

@@ -7,7 +7,8 @@
 //! - `losses.csv`: one row per step, `step` then one column per term of
 //!   [`step::TERMS`] (unweighted terms, `total` weighted), values printed as
 //!   shortest round-trip decimals;
-//! - `val.csv`: validation metrics per sequence at every validation;
+//! - `val.csv`: validation metrics per sequence at every validation (both
+//!   logs in [`logs`]);
 //! - `checkpoint.bin`: the latest checkpoint, replaced atomically (temporary
 //!   file, then rename; format in [`checkpoint`]): both networks, the Adam
 //!   state and the step counter; data order and augmentation are functions of
@@ -18,12 +19,15 @@
 //! - `losses.png`, `val.png`, `summary.json` at the end.
 //!
 //! Ctrl-C stops after the current step, saves a checkpoint and exits cleanly.
+//! The command line is in [`command`].
 
 pub mod best;
 pub mod checkpoint;
+pub mod command;
 pub mod config;
 pub mod continuation;
 pub mod data;
+pub mod logs;
 pub mod plot;
 pub mod rotation_aug;
 pub mod step;
@@ -40,11 +44,11 @@ use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::store::ModuleRecord;
 use burn::tensor::{Bytes, Device};
-use dpvo_core::spec::Preset;
 use dpvo_core::NetSpec;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use checkpoint::CkptState;
+pub use command::{make_device, run, TrainArgs};
 pub use config::{LossConfig, SpecConfig, TrainConfig};
 use data::{Augmentation, LoadedSequence, SnippetSet};
 pub use step::{compute_losses, LossTerms, Nets, TERMS};
@@ -53,120 +57,6 @@ use validate::{validate_sequence, ValMetrics};
 use crate::atomic_write::write_atomic;
 use crate::cli_error::{CliError, CliResult};
 use crate::model::{DepthNet, PoseNet};
-
-/// `dpvo train` arguments.
-#[derive(Debug, Clone, clap::Args)]
-pub struct TrainArgs {
-    /// Dataset root in KITTI layout (DIR/sequences/NN/...).
-    #[arg(long)]
-    pub data: PathBuf,
-    /// Training sequences, comma-separated (e.g. 00,01).
-    #[arg(long, value_delimiter = ',', required = true)]
-    pub sequences: Vec<String>,
-    /// Held-out validation sequences, comma-separated.
-    #[arg(long, value_delimiter = ',')]
-    pub val_sequences: Vec<String>,
-    /// Network preset: paper, edge or tiny.
-    #[arg(long, default_value = "tiny")]
-    pub preset: String,
-    /// Run directory (config, losses, checkpoints, plots; RUN/best/ holds the
-    /// checkpoint of the best validation, a run directory of its own).
-    #[arg(long)]
-    pub out: PathBuf,
-    /// Train until this many steps in total (default 1000 without --minutes).
-    #[arg(long, conflicts_with = "minutes")]
-    pub steps: Option<u64>,
-    /// Train for this many minutes of wall time (this invocation).
-    #[arg(long)]
-    pub minutes: Option<f64>,
-    /// Continue the run in --out from its last checkpoint (with its own
-    /// config: the flags that set training options are ignored).
-    #[arg(long)]
-    pub resume: bool,
-    /// Start --out as a copy of run RUN at its last checkpoint (weights,
-    /// Adam's state, step, logs) and continue it there, with --config's keys
-    /// laid over RUN's config and --data, --sequences and --val-sequences
-    /// replacing RUN's (the other flags are ignored): a second training
-    /// stage, e.g. PoseNet alone. RUN is not modified.
-    #[arg(long, value_name = "RUN", conflicts_with = "resume")]
-    pub continue_from: Option<PathBuf>,
-    /// Snippets per step (default 4).
-    #[arg(long)]
-    pub batch: Option<usize>,
-    /// Adam learning rate (default 1e-3).
-    #[arg(long)]
-    pub lr: Option<f64>,
-    /// Seed of weights, data order and augmentation (default 1).
-    #[arg(long)]
-    pub seed: Option<u64>,
-    /// Ablation: no-occlusion, no-geometry or no-de.
-    #[arg(long)]
-    pub ablation: Option<String>,
-    /// Compute device: flex (CPU), or wgpu / cuda when built with those features.
-    #[arg(long, default_value = "flex")]
-    pub device: String,
-    /// Steps between checkpoints (default 200).
-    #[arg(long)]
-    pub checkpoint_every: Option<u64>,
-    /// Steps between validations (default 500; 0: only at the end).
-    #[arg(long)]
-    pub val_every: Option<u64>,
-    /// JSON file whose keys override the default config (the keys of
-    /// `RUN/config.json`, e.g. `{"loss": {"smoothness": 0.01}, "init": {"depth_bias": -1.5}}`);
-    /// the flags above override it in turn, except --preset, whose spec a
-    /// `spec` key in the file replaces.
-    #[arg(long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
-}
-
-/// Overlays the JSON object `over` on `base`, key by key (nested objects
-/// merge); a key `base` does not have is refused, named by its dotted path.
-fn overlay(base: &mut serde_json::Value, over: serde_json::Value, prefix: &str) -> Result<(), String> {
-    match (base, over) {
-        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
-            for (k, v) in o {
-                let path = format!("{prefix}{k}");
-                let slot = b.get_mut(&k).ok_or_else(|| path.clone())?;
-                overlay(slot, v, &format!("{path}."))?;
-            }
-            Ok(())
-        }
-        (slot, v) => {
-            *slot = v;
-            Ok(())
-        }
-    }
-}
-
-/// `config` with the overrides of the JSON file `path` (unknown keys refused).
-pub(crate) fn apply_config_file(config: TrainConfig, path: &Path) -> CliResult<TrainConfig> {
-    let text = fs::read_to_string(path).map_err(|e| CliError::input(path, format!("cannot read the config file: {e}")))?;
-    let over: serde_json::Value = serde_json::from_str(&text).map_err(|e| CliError::input(path, e))?;
-    if !over.is_object() {
-        return Err(CliError::input(path, "expected a JSON object of config keys"));
-    }
-    let mut base = serde_json::to_value(&config).map_err(internal)?;
-    overlay(&mut base, over, "").map_err(|k| CliError::input(path, format!("unknown config key {k:?}")))?;
-    serde_json::from_value(base).map_err(|e| CliError::input(path, e))
-}
-
-/// Makes the compute device named `name` (with autodiff).
-pub fn make_device(name: &str) -> CliResult<Device> {
-    let d = match name {
-        "flex" | "cpu" => Device::flex(),
-        #[cfg(feature = "wgpu")]
-        "wgpu" => Device::wgpu(burn::tensor::DeviceKind::DefaultDevice),
-        #[cfg(feature = "cuda")]
-        "cuda" => Device::cuda(0),
-        "wgpu" | "cuda" => {
-            return Err(CliError::usage(format!(
-                "--device {name}: this dpvo was built without GPU support (rebuild with --features {name})"
-            )))
-        }
-        other => return Err(CliError::usage(format!("--device {other:?}: expected flex, wgpu or cuda"))),
-    };
-    Ok(d.autodiff())
-}
 
 /// When a run stops.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -320,15 +210,11 @@ impl Trainer {
             nets = nets.try_load_record(record).map_err(|e| CliError::input(&ckpt, e))?;
             optim = optim.from_bytes(Bytes::from_bytes_vec(opt)).map_err(|e| CliError::input(&ckpt, e))?;
             step = state.step;
-            truncate_csv(&run.join("losses.csv"), |s| s < step).map_err(CliError::Internal)?;
-            extend_losses_header(&run.join("losses.csv")).map_err(CliError::Internal)?;
-            truncate_csv(&run.join("val.csv"), |s| s <= step).map_err(CliError::Internal)?;
+            logs::resume_at(run, step).map_err(CliError::Internal)?;
         } else {
             let json = serde_json::to_string_pretty(&config).map_err(internal)?;
             write_atomic(&run.join("config.json"), json.as_bytes())?;
-            let header = format!("step,{}\n", TERMS.join(","));
-            write_atomic(&run.join("losses.csv"), header.as_bytes())?;
-            let _ = fs::remove_file(run.join("val.csv"));
+            logs::start(run).map_err(CliError::Internal)?;
         }
         let best =
             best::on_open(run, resume, step, |p| fs::read(p).ok().and_then(|b| checkpoint::parse(&b).ok()).map(|(state, _, _)| state.step))
@@ -415,6 +301,12 @@ impl Trainer {
         self.best.as_ref()
     }
 
+    /// `losses.png` and `val.png` from the run's logs ([`logs::write_plots`]).
+    pub fn write_plots(&self) -> anyhow::Result<()> {
+        let names: Vec<String> = self.val.iter().map(|(n, _)| n.clone()).collect();
+        logs::write_plots(&self.run, &names)
+    }
+
     /// Replaces `RUN/best/` with the current state if `ms` scores better.
     fn keep_if_best(&mut self, ms: &[ValMetrics]) -> CliResult {
         let Some((metric, score)) = best::score(ms, self.config.freeze_depth) else { return Ok(()) };
@@ -445,21 +337,7 @@ impl Trainer {
             .iter()
             .map(|(n, s)| validate_sequence(&eval, s, n, self.config.val_depth_frames, self.config.pose_mirror_average, &device))
             .collect();
-        let path = self.run.join("val.csv");
-        let new = !path.exists();
-        let mut f = fs::OpenOptions::new().create(true).append(true).open(&path).with_context(|| format!("opening {}", path.display()))?;
-        if new {
-            writeln!(f, "step,sequence,abs_rel,rmse,a1,t_err_pct,r_err_deg_per_100m,ate_rmse_m,cv_t_err_pct").context("writing val.csv")?;
-        }
-        for m in &ms {
-            writeln!(
-                f,
-                "{},{},{},{},{},{},{},{},{}",
-                self.step, m.sequence, m.abs_rel, m.rmse, m.a1, m.t_err_pct, m.r_err_deg_per_100m, m.ate_rmse_m, m.cv_t_err_pct
-            )
-            .context("writing val.csv")?;
-        }
-        drop(f);
+        logs::append_validation(&self.run, self.step, &ms).map_err(CliError::Internal)?;
         self.keep_if_best(&ms)?;
         self.last_val = ms.clone();
         Ok(ms)
@@ -559,73 +437,6 @@ impl Trainer {
         write_atomic(&self.run.join("summary.json"), json.as_bytes())?;
         Ok(summary)
     }
-
-    /// `losses.png` from `losses.csv` and `val.png` from `val.csv`.
-    pub fn write_plots(&self) -> anyhow::Result<()> {
-        let text = fs::read_to_string(self.run.join("losses.csv"))?;
-        let rows: Vec<Vec<f64>> = text.lines().skip(1).map(|l| l.split(',').map(|v| v.parse().unwrap_or(f64::NAN)).collect()).collect();
-        let curves: Vec<plot::Curve> = TERMS
-            .iter()
-            .enumerate()
-            .map(|(k, n)| plot::Curve {
-                name: n.to_string(),
-                points: rows.iter().filter(|r| r.len() > k + 1).map(|r| (r[0], r[k + 1])).collect(),
-            })
-            .collect();
-        if !rows.is_empty() {
-            plot::plot_curves(&self.run.join("losses.png"), &curves)?;
-        }
-        if let Ok(text) = fs::read_to_string(self.run.join("val.csv")) {
-            let mut curves = Vec::new();
-            let names = ["abs_rel", "rmse", "a1", "t_err_pct", "r_err_deg_per_100m", "ate_rmse_m"];
-            for (k, n) in names.iter().enumerate() {
-                for (seq, _) in &self.val {
-                    let points: Vec<(f64, f64)> = text
-                        .lines()
-                        .skip(1)
-                        .map(|l| l.split(',').collect::<Vec<_>>())
-                        .filter(|c| c.len() > k + 2 && c[1] == seq)
-                        .map(|c| (c[0].parse().unwrap_or(f64::NAN), c[k + 2].parse().unwrap_or(f64::NAN)))
-                        .collect();
-                    curves.push(plot::Curve { name: format!("{n} ({seq})"), points });
-                }
-            }
-            if !curves.is_empty() {
-                plot::plot_curves(&self.run.join("val.png"), &curves)?;
-            }
-        }
-        Ok(())
-    }
-}
-
-/// Keeps the header and the rows whose first column (a step) satisfies `keep`.
-fn truncate_csv(path: &Path, keep: impl Fn(u64) -> bool) -> anyhow::Result<()> {
-    let Ok(text) = fs::read_to_string(path) else {
-        return Ok(());
-    };
-    let mut out = String::new();
-    for (i, line) in text.lines().enumerate() {
-        let step = line.split(',').next().and_then(|s| s.parse::<u64>().ok());
-        if i == 0 || step.is_some_and(&keep) {
-            out.push_str(line);
-            out.push('\n');
-        }
-    }
-    write_atomic(path, out.as_bytes())
-}
-
-/// A run written before the last terms of [`TERMS`] existed gets the current
-/// header; its old rows keep their (fewer) columns, which the plot reads.
-fn extend_losses_header(path: &Path) -> anyhow::Result<()> {
-    let Ok(text) = fs::read_to_string(path) else {
-        return Ok(());
-    };
-    let header = format!("step,{}", TERMS.join(","));
-    let (first, rest) = text.split_once('\n').unwrap_or((text.as_str(), ""));
-    if first == header || !header.starts_with(&format!("{first},")) {
-        return Ok(());
-    }
-    write_atomic(path, format!("{header}\n{rest}").as_bytes())
 }
 
 /// Loads the networks of a run (for export and checks): `(config, nets)` on `device`.
@@ -642,98 +453,4 @@ pub fn load_run(run: &Path, device: &Device) -> CliResult<(TrainConfig, Nets)> {
     let nets = Nets { depth, pose: PoseNet::new(&spec, device) };
     let nets = nets.try_load_record(record).map_err(|e| CliError::input(&ckpt, e))?;
     Ok((config, nets))
-}
-
-/// `dpvo train`.
-pub fn run(args: &TrainArgs) -> CliResult {
-    let preset = Preset::from_name(&args.preset)
-        .ok_or_else(|| CliError::usage(format!("--preset {:?}: expected paper, edge or tiny", args.preset)))?;
-    let spec = NetSpec::preset(preset);
-    if !args.data.is_dir() {
-        return Err(CliError::input(&args.data, "no such dataset directory"));
-    }
-    // Absolute, so that `dpvo export` finds the calibration from any directory.
-    let data = std::fs::canonicalize(&args.data).map_err(|e| CliError::input(&args.data, e))?;
-    let mut config = TrainConfig::new(&spec, data.clone(), args.sequences.clone());
-    if let Some(path) = &args.config {
-        config = apply_config_file(config, path)?;
-        config.data = data.clone();
-        config.sequences = args.sequences.clone();
-    }
-    if !args.val_sequences.is_empty() || args.config.is_none() {
-        config.val_sequences = args.val_sequences.clone();
-    }
-    if let Some(b) = args.batch {
-        config.batch = b;
-    }
-    if let Some(lr) = args.lr {
-        if !(lr.is_finite() && lr > 0.0) {
-            return Err(CliError::usage(format!("--lr {lr}: must be positive")));
-        }
-        config.lr = lr;
-    }
-    if let Some(s) = args.seed {
-        config.seed = s;
-    }
-    if let Some(n) = args.checkpoint_every {
-        config.checkpoint_every = n;
-    }
-    if let Some(n) = args.val_every {
-        config.val_every = n;
-    }
-    if let Some(a) = &args.ablation {
-        config.apply_ablation(a).map_err(CliError::usage)?;
-    }
-    config.device = args.device.clone();
-    let device = make_device(&args.device)?;
-    let resume = match &args.continue_from {
-        Some(src) => {
-            let data =
-                continuation::Data { root: data.clone(), sequences: args.sequences.clone(), val_sequences: args.val_sequences.clone() };
-            continuation::prepare(src, &args.out, args.config.as_deref(), &data)?;
-            eprintln!("dpvo train: {} continues {} from its last checkpoint", args.out.display(), src.display());
-            true
-        }
-        None => args.resume,
-    };
-    let mut trainer = Trainer::open(config, &args.out, resume, device)?;
-    let stop = match (args.steps, args.minutes) {
-        (_, Some(m)) if !(m.is_finite() && m > 0.0) => return Err(CliError::usage(format!("--minutes {m}: must be positive"))),
-        (_, Some(m)) => StopRule::Seconds(m * 60.0),
-        (Some(n), None) => StopRule::Steps(n),
-        (None, None) => StopRule::Steps(1000),
-    };
-    eprintln!(
-        "dpvo train: {} snippets from {:?}, batch {}, lr {} (this step), {}x{} ({}), starting at step {}",
-        trainer.data.len(),
-        trainer.config.sequences,
-        trainer.config.batch,
-        trainer.config.lr_at(trainer.step),
-        trainer.spec().width,
-        trainer.spec().height,
-        trainer.config.spec.preset,
-        trainer.step
-    );
-    let s = trainer.run(stop, true, true)?;
-    let losses = match (s.steps_this_run, s.first_losses.first(), s.last_losses.first()) {
-        (1.., Some(a), Some(b)) => format!("; loss {:.4} → {:.4}", a.1, b.1),
-        _ => String::new(),
-    };
-    eprintln!("dpvo train: {} steps ({} now) in {:.0} s, {:.3} steps/s{losses}", s.steps, s.steps_this_run, s.train_seconds, s.steps_per_s);
-    for m in &s.validation {
-        eprintln!(
-            "dpvo train: val {}: AbsRel {:.3}, t_err {:.2}% (constant velocity {:.2}%), r_err {:.2}°/100m",
-            m.sequence, m.abs_rel, m.t_err_pct, m.cv_t_err_pct, m.r_err_deg_per_100m
-        );
-    }
-    if let Some(b) = &s.best {
-        eprintln!(
-            "dpvo train: best validation at step {} (mean {} {:.3}): {}",
-            b.step,
-            b.metric,
-            b.score,
-            best::best_dir(&args.out).display()
-        );
-    }
-    Ok(())
 }

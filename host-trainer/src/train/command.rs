@@ -1,0 +1,190 @@
+//! The `dpvo train` command: its flags, the config they make (defaults, then
+//! `--config FILE`, then the flags), the device, and the run (new, `--resume`
+//! or `--continue-from`), with a summary on stderr.
+
+use std::path::PathBuf;
+
+use burn::tensor::Device;
+use dpvo_core::spec::Preset;
+use dpvo_core::NetSpec;
+
+use super::config::{apply_config_file, TrainConfig};
+use super::{best, continuation, StopRule, Trainer};
+use crate::cli_error::{CliError, CliResult};
+
+/// `dpvo train` arguments.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TrainArgs {
+    /// Dataset root in KITTI layout (DIR/sequences/NN/...).
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Training sequences, comma-separated (e.g. 00,01).
+    #[arg(long, value_delimiter = ',', required = true)]
+    pub sequences: Vec<String>,
+    /// Held-out validation sequences, comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    pub val_sequences: Vec<String>,
+    /// Network preset: paper, edge or tiny.
+    #[arg(long, default_value = "tiny")]
+    pub preset: String,
+    /// Run directory (config, losses, checkpoints, plots; RUN/best/ holds the
+    /// checkpoint of the best validation, a run directory of its own).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Train until this many steps in total (default 1000 without --minutes).
+    #[arg(long, conflicts_with = "minutes")]
+    pub steps: Option<u64>,
+    /// Train for this many minutes of wall time (this invocation).
+    #[arg(long)]
+    pub minutes: Option<f64>,
+    /// Continue the run in --out from its last checkpoint (with its own
+    /// config: the flags that set training options are ignored).
+    #[arg(long)]
+    pub resume: bool,
+    /// Start --out as a copy of run RUN at its last checkpoint (weights,
+    /// Adam's state, step, logs) and continue it there, with --config's keys
+    /// laid over RUN's config and --data, --sequences and --val-sequences
+    /// replacing RUN's (the other flags are ignored): a second training
+    /// stage, e.g. PoseNet alone. RUN is not modified.
+    #[arg(long, value_name = "RUN", conflicts_with = "resume")]
+    pub continue_from: Option<PathBuf>,
+    /// Snippets per step (default 4).
+    #[arg(long)]
+    pub batch: Option<usize>,
+    /// Adam learning rate (default 1e-3).
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// Seed of weights, data order and augmentation (default 1).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Ablation: no-occlusion, no-geometry or no-de.
+    #[arg(long)]
+    pub ablation: Option<String>,
+    /// Compute device: flex (CPU), or wgpu / cuda when built with those features.
+    #[arg(long, default_value = "flex")]
+    pub device: String,
+    /// Steps between checkpoints (default 200).
+    #[arg(long)]
+    pub checkpoint_every: Option<u64>,
+    /// Steps between validations (default 500; 0: only at the end).
+    #[arg(long)]
+    pub val_every: Option<u64>,
+    /// JSON file whose keys override the default config (the keys of
+    /// `RUN/config.json`, e.g. `{"loss": {"smoothness": 0.01}, "init": {"depth_bias": -1.5}}`);
+    /// the flags above override it in turn, except --preset, whose spec a
+    /// `spec` key in the file replaces.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+}
+
+/// Makes the compute device named `name` (with autodiff).
+pub fn make_device(name: &str) -> CliResult<Device> {
+    let d = match name {
+        "flex" | "cpu" => Device::flex(),
+        #[cfg(feature = "wgpu")]
+        "wgpu" => Device::wgpu(burn::tensor::DeviceKind::DefaultDevice),
+        #[cfg(feature = "cuda")]
+        "cuda" => Device::cuda(0),
+        "wgpu" | "cuda" => {
+            return Err(CliError::usage(format!(
+                "--device {name}: this dpvo was built without GPU support (rebuild with --features {name})"
+            )))
+        }
+        other => return Err(CliError::usage(format!("--device {other:?}: expected flex, wgpu or cuda"))),
+    };
+    Ok(d.autodiff())
+}
+
+/// `dpvo train`.
+pub fn run(args: &TrainArgs) -> CliResult {
+    let preset = Preset::from_name(&args.preset)
+        .ok_or_else(|| CliError::usage(format!("--preset {:?}: expected paper, edge or tiny", args.preset)))?;
+    let spec = NetSpec::preset(preset);
+    if !args.data.is_dir() {
+        return Err(CliError::input(&args.data, "no such dataset directory"));
+    }
+    // Absolute, so that `dpvo export` finds the calibration from any directory.
+    let data = std::fs::canonicalize(&args.data).map_err(|e| CliError::input(&args.data, e))?;
+    let mut config = TrainConfig::new(&spec, data.clone(), args.sequences.clone());
+    if let Some(path) = &args.config {
+        config = apply_config_file(config, path)?;
+        config.data = data.clone();
+        config.sequences = args.sequences.clone();
+    }
+    if !args.val_sequences.is_empty() || args.config.is_none() {
+        config.val_sequences = args.val_sequences.clone();
+    }
+    if let Some(b) = args.batch {
+        config.batch = b;
+    }
+    if let Some(lr) = args.lr {
+        if !(lr.is_finite() && lr > 0.0) {
+            return Err(CliError::usage(format!("--lr {lr}: must be positive")));
+        }
+        config.lr = lr;
+    }
+    if let Some(s) = args.seed {
+        config.seed = s;
+    }
+    if let Some(n) = args.checkpoint_every {
+        config.checkpoint_every = n;
+    }
+    if let Some(n) = args.val_every {
+        config.val_every = n;
+    }
+    if let Some(a) = &args.ablation {
+        config.apply_ablation(a).map_err(CliError::usage)?;
+    }
+    config.device = args.device.clone();
+    let device = make_device(&args.device)?;
+    let resume = match &args.continue_from {
+        Some(src) => {
+            let data =
+                continuation::Data { root: data.clone(), sequences: args.sequences.clone(), val_sequences: args.val_sequences.clone() };
+            continuation::prepare(src, &args.out, args.config.as_deref(), &data)?;
+            eprintln!("dpvo train: {} continues {} from its last checkpoint", args.out.display(), src.display());
+            true
+        }
+        None => args.resume,
+    };
+    let mut trainer = Trainer::open(config, &args.out, resume, device)?;
+    let stop = match (args.steps, args.minutes) {
+        (_, Some(m)) if !(m.is_finite() && m > 0.0) => return Err(CliError::usage(format!("--minutes {m}: must be positive"))),
+        (_, Some(m)) => StopRule::Seconds(m * 60.0),
+        (Some(n), None) => StopRule::Steps(n),
+        (None, None) => StopRule::Steps(1000),
+    };
+    eprintln!(
+        "dpvo train: {} snippets from {:?}, batch {}, lr {} (this step), {}x{} ({}), starting at step {}",
+        trainer.data.len(),
+        trainer.config.sequences,
+        trainer.config.batch,
+        trainer.config.lr_at(trainer.step),
+        trainer.spec().width,
+        trainer.spec().height,
+        trainer.config.spec.preset,
+        trainer.step
+    );
+    let s = trainer.run(stop, true, true)?;
+    let losses = match (s.steps_this_run, s.first_losses.first(), s.last_losses.first()) {
+        (1.., Some(a), Some(b)) => format!("; loss {:.4} → {:.4}", a.1, b.1),
+        _ => String::new(),
+    };
+    eprintln!("dpvo train: {} steps ({} now) in {:.0} s, {:.3} steps/s{losses}", s.steps, s.steps_this_run, s.train_seconds, s.steps_per_s);
+    for m in &s.validation {
+        eprintln!(
+            "dpvo train: val {}: AbsRel {:.3}, t_err {:.2}% (constant velocity {:.2}%), r_err {:.2}°/100m",
+            m.sequence, m.abs_rel, m.t_err_pct, m.cv_t_err_pct, m.r_err_deg_per_100m
+        );
+    }
+    if let Some(b) = &s.best {
+        eprintln!(
+            "dpvo train: best validation at step {} (mean {} {:.3}): {}",
+            b.step,
+            b.metric,
+            b.score,
+            best::best_dir(&args.out).display()
+        );
+    }
+    Ok(())
+}
