@@ -26,6 +26,7 @@ pub mod flash_writer;
 pub mod graph;
 pub mod kernels;
 pub mod nets;
+pub mod output_format;
 pub mod pipeline;
 pub mod pose;
 pub mod resize;

@@ -3,7 +3,8 @@
 //! run's config, as a run directory that `dpvo export` takes; a resumed run
 //! keeps it (a lower score replaces it, a higher one does not), a fresh run
 //! removes a leftover one, and a resumed run drops one written after the step
-//! it resumes from.
+//! it resumes from; `--continue-from RUN/best` starts at the best step with
+//! the run's logs cut back there.
 
 mod train_common;
 
@@ -15,7 +16,7 @@ use burn::tensor::Device;
 use dpvo_trainer::data::SceneKind;
 use dpvo_trainer::export::{export_run, ExportOptions};
 use dpvo_trainer::train::best::BestRecord;
-use dpvo_trainer::train::{StopRule, TrainConfig, Trainer};
+use dpvo_trainer::train::{continuation, StopRule, TrainConfig, Trainer};
 
 fn config(root: &Path) -> TrainConfig {
     let mut c = TrainConfig::new(&train_common::small_spec(), root.to_path_buf(), vec!["00".into()]);
@@ -83,6 +84,23 @@ fn best_holds_the_checkpoint_of_the_lowest_validation_and_exports() {
     assert_eq!(summary["best"]["step"].as_u64(), Some(record(&run).step));
     let report = export_run(&run.join("best"), &root.join("best.dpvo"), &ExportOptions::default()).expect("export RUN/best");
     assert!(report.bytes > 0);
+
+    // Continued from best/ (which holds no logs): the new run starts at the
+    // best step with the run's logs cut back there, and trains on.
+    let best_step = record(&run).step;
+    let stage = root.join("stage");
+    let data = continuation::Data { root: root.to_path_buf(), sequences: vec!["00".into()], val_sequences: Vec::new() };
+    continuation::prepare(&run.join("best"), &stage, None, &data).expect("continue from RUN/best");
+    let steps = |p: &Path| -> Vec<u64> {
+        fs::read_to_string(p).unwrap().lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect()
+    };
+    assert_eq!(steps(&stage.join("losses.csv")), (0..best_step).collect::<Vec<_>>());
+    assert_eq!(steps(&stage.join("val.csv")), (1..=best_step).collect::<Vec<_>>(), "one validation sequence per step");
+    let mut s = open(root, &stage, true);
+    assert_eq!(s.step, best_step);
+    s.run(StopRule::Steps(best_step + 1), false, false).unwrap();
+    assert_eq!(steps(&stage.join("losses.csv")), (0..=best_step).collect::<Vec<_>>());
+    drop(s);
 
     // Resumed: the record is kept and the run goes on from it. Its score
     // decides the next validation whatever the training did: made worse than

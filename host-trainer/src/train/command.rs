@@ -45,7 +45,8 @@ pub struct TrainArgs {
     /// Adam's state, step, logs) and continue it there, with --config's keys
     /// laid over RUN's config and --data, --sequences and --val-sequences
     /// replacing RUN's (the other flags are ignored): a second training
-    /// stage, e.g. PoseNet alone. RUN is not modified.
+    /// stage, e.g. PoseNet alone. RUN is not modified. RUN may be a run's
+    /// best/ (its logs are then the run's up to the best step).
     #[arg(long, value_name = "RUN", conflicts_with = "resume")]
     pub continue_from: Option<PathBuf>,
     /// Snippets per step (default 4).

@@ -32,11 +32,30 @@ pub fn start(run: &Path) -> anyhow::Result<()> {
 }
 
 /// Cuts a resumed run's logs back to the checkpoint at `step`: the losses of
-/// steps before it and the validations at or before it stay.
+/// steps before it and the validations at or before it stay. A run without a
+/// `losses.csv` gets one with only the header.
 pub fn resume_at(run: &Path, step: u64) -> anyhow::Result<()> {
-    truncate_csv(&run.join("losses.csv"), |s| s < step)?;
-    extend_losses_header(&run.join("losses.csv"))?;
+    let losses = run.join("losses.csv");
+    if !losses.exists() {
+        write_atomic(&losses, format!("{}\n", losses_header()).as_bytes())?;
+    }
+    truncate_csv(&losses, |s| s < step)?;
+    extend_losses_header(&losses)?;
     truncate_csv(&run.join("val.csv"), |s| s <= step)
+}
+
+/// The rows of a log's `text` (the header and every row whose step, its first
+/// column, satisfies `keep`), one per line.
+pub fn keep_rows(text: &str, keep: impl Fn(u64) -> bool) -> String {
+    let mut out = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let step = line.split(',').next().and_then(|s| s.parse::<u64>().ok());
+        if i == 0 || step.is_some_and(&keep) {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    out
 }
 
 /// Appends one row per sequence of `ms` to `run/val.csv` (created with its
@@ -103,15 +122,7 @@ fn truncate_csv(path: &Path, keep: impl Fn(u64) -> bool) -> anyhow::Result<()> {
     let Ok(text) = fs::read_to_string(path) else {
         return Ok(());
     };
-    let mut out = String::new();
-    for (i, line) in text.lines().enumerate() {
-        let step = line.split(',').next().and_then(|s| s.parse::<u64>().ok());
-        if i == 0 || step.is_some_and(&keep) {
-            out.push_str(line);
-            out.push('\n');
-        }
-    }
-    write_atomic(path, out.as_bytes())
+    write_atomic(path, keep_rows(&text, keep).as_bytes())
 }
 
 /// A run written before the last terms of [`TERMS`] existed gets the current
