@@ -62,13 +62,8 @@ use serde::Serialize;
 use crate::atomic_write::write_atomic;
 use crate::cli_error::{CliError, CliResult};
 use crate::model::{check_against_program, folded_tensors, FoldedTensor};
+pub use crate::quantize::{quantise, to_f16, QuantStats, F16_MAX, REL_PRECISION};
 use crate::train::load_run;
-
-/// Relative rounding error above which a value counts as having lost precision.
-pub const REL_PRECISION: f64 = 1e-3;
-
-/// The largest finite f16, the saturation value of overflowing weights.
-pub const F16_MAX: f32 = 65504.0;
 
 /// `dpvo export` arguments.
 #[derive(Debug, Clone, clap::Args)]
@@ -125,107 +120,6 @@ pub struct ExportOptions {
     pub mirror_average: bool,
     /// Set [`dpvo_core::flash_image::FLAG_POSE_PHOTOMETRIC_REFINE`].
     pub photometric_refine: bool,
-}
-
-/// Quantisation counts of one tensor or a whole image.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
-pub struct QuantStats {
-    /// Values.
-    pub values: usize,
-    /// Nonzero values.
-    pub nonzero: usize,
-    /// `|w| > 65504`, saturated to `±65504`.
-    pub overflow: usize,
-    /// Nonzero values that became `±0`.
-    pub underflow_to_zero: usize,
-    /// Nonzero values that became f16 subnormals.
-    pub underflow_to_subnormal: usize,
-    /// Nonzero values with relative rounding error above [`REL_PRECISION`].
-    pub lost_precision: usize,
-    /// Largest `|w|` (f32, before rounding).
-    pub max_abs: f32,
-    /// Largest relative rounding error over all nonzero values.
-    pub max_rel_err: f64,
-    /// Largest relative rounding error over the values whose f16 is normal and
-    /// not saturated (at most 2⁻¹¹).
-    pub max_rel_err_normal: f64,
-    /// Mean relative rounding error over the nonzero values.
-    pub mean_rel_err: f64,
-}
-
-impl QuantStats {
-    /// Whether any value overflowed, underflowed or lost precision.
-    pub fn flagged(&self) -> bool {
-        self.overflow + self.underflow_to_zero + self.underflow_to_subnormal + self.lost_precision > 0
-    }
-
-    /// Adds `o`'s counts to these.
-    pub fn merge(&mut self, o: &QuantStats) {
-        let n = self.nonzero + o.nonzero;
-        if n > 0 {
-            self.mean_rel_err = (self.mean_rel_err * self.nonzero as f64 + o.mean_rel_err * o.nonzero as f64) / n as f64;
-        }
-        self.values += o.values;
-        self.nonzero = n;
-        self.overflow += o.overflow;
-        self.underflow_to_zero += o.underflow_to_zero;
-        self.underflow_to_subnormal += o.underflow_to_subnormal;
-        self.lost_precision += o.lost_precision;
-        self.max_abs = self.max_abs.max(o.max_abs);
-        self.max_rel_err = self.max_rel_err.max(o.max_rel_err);
-        self.max_rel_err_normal = self.max_rel_err_normal.max(o.max_rel_err_normal);
-    }
-}
-
-/// f16 of `w`: round to nearest even, saturating at `±65504`.
-pub fn to_f16(w: f32) -> f16 {
-    if w.abs() > F16_MAX {
-        f16::from_f32(F16_MAX.copysign(w))
-    } else {
-        f16::from_f32(w)
-    }
-}
-
-/// Quantises `values` to f16 ([`to_f16`]) with their statistics; `Err` with the
-/// number of non-finite values when there are any.
-pub fn quantise(values: &[f32]) -> Result<(Vec<f16>, QuantStats), usize> {
-    let bad = values.iter().filter(|v| !v.is_finite()).count();
-    if bad > 0 {
-        return Err(bad);
-    }
-    let mut s = QuantStats { values: values.len(), ..QuantStats::default() };
-    let mut sum_rel = 0.0f64;
-    let q: Vec<f16> = values
-        .iter()
-        .map(|&w| {
-            let h = to_f16(w);
-            s.max_abs = s.max_abs.max(w.abs());
-            if w != 0.0 {
-                s.nonzero += 1;
-                let rel = ((h.to_f32() as f64 - w as f64) / w as f64).abs();
-                sum_rel += rel;
-                s.max_rel_err = s.max_rel_err.max(rel);
-                let saturated = w.abs() > F16_MAX;
-                if saturated {
-                    s.overflow += 1;
-                } else if !h.is_normal() && h.to_f32() != 0.0 {
-                    s.underflow_to_subnormal += 1;
-                } else if h.to_f32() == 0.0 {
-                    s.underflow_to_zero += 1;
-                } else {
-                    s.max_rel_err_normal = s.max_rel_err_normal.max(rel);
-                }
-                if rel > REL_PRECISION {
-                    s.lost_precision += 1;
-                }
-            }
-            h
-        })
-        .collect();
-    if s.nonzero > 0 {
-        s.mean_rel_err = sum_rel / s.nonzero as f64;
-    }
-    Ok((q, s))
 }
 
 /// One tensor's line in the report.

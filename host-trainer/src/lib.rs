@@ -14,6 +14,7 @@ pub mod layer_check;
 pub mod loss;
 pub mod model;
 pub mod onnx_export;
+pub mod quantize;
 pub mod run;
 pub mod train;
 pub mod warp;

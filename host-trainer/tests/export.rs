@@ -16,7 +16,7 @@ use dpvo_core::kernels::KernelSet;
 use dpvo_core::{FlashImage, Frame};
 use dpvo_trainer::check::translation_rel_err_max;
 use dpvo_trainer::data::kitti::Sequence;
-use dpvo_trainer::export::{export_run, parse_intrinsics, quantise, to_f16, ExportOptions};
+use dpvo_trainer::export::{export_run, parse_intrinsics, to_f16, ExportOptions};
 use dpvo_trainer::model::folded_tensors;
 use dpvo_trainer::train::data::frame_tensor;
 use dpvo_trainer::train::load_run;
@@ -274,29 +274,6 @@ fn a_given_run_agrees_within_the_bounds() {
     let a = agreement(&std::fs::read(&out).unwrap(), &run, &frames, &[0, 3, 6], &[1, 4, 6]);
     a.print(&run.display().to_string());
     a.assert_bounds();
-}
-
-#[test]
-fn quantisation_statistics_count_overflow_underflow_and_precision() {
-    let v = [0.0, 1.0, -70000.0, 65510.0, 1e-9, 5e-5, -1e-6, 0.1, 1.0e-4];
-    let (q, s) = quantise(&v).unwrap();
-    assert_eq!(q[2].to_f32(), -65504.0, "saturated, not -inf");
-    assert_eq!(q[3].to_f32(), 65504.0);
-    assert_eq!((s.values, s.nonzero), (9, 8));
-    assert_eq!(s.overflow, 2);
-    assert_eq!(s.underflow_to_zero, 1); // 1e-9
-    assert_eq!(s.underflow_to_subnormal, 2); // 5e-5, -1e-6
-    let sub = |h: half::f16| !h.is_normal() && h.to_f32() != 0.0;
-    assert!(sub(q[5]) && sub(q[6]));
-    // -70000 (6 %), 1e-9 (100 %) and -1e-6 (1.3 %) lose more than 1e-3; 65510
-    // (9e-5), 5e-5 (≤ 6e-4 with subnormal spacing 2^-24) and the normal values do not.
-    assert_eq!(s.lost_precision, 3);
-    assert!(s.max_rel_err_normal <= 2f64.powi(-11));
-    assert_eq!(s.max_rel_err, 1.0);
-    assert_eq!(quantise(&[1.0, f32::NAN, f32::INFINITY]), Err(2));
-    // Round to nearest even: 1 + 2^-11 is halfway between 1 and 1 + 2^-10.
-    assert_eq!(to_f16(1.0 + 2f32.powi(-11)).to_f32(), 1.0);
-    assert_eq!(to_f16(1.0 + 3.0 * 2f32.powi(-11)).to_f32(), 1.0 + 2.0 * 2f32.powi(-10));
 }
 
 #[test]
