@@ -186,6 +186,16 @@ mod tests {
         assert_eq!(fs::read_to_string(run.join("losses.csv")).unwrap(), format!("{}\n0,1\n", losses_header()));
     }
 
+    /// A resumed run without logs (a run directory copied by hand) gets a
+    /// `losses.csv` with only the header, and no `val.csv`.
+    #[test]
+    fn resume_without_logs_starts_them() {
+        let dir = tempfile::tempdir().unwrap();
+        resume_at(dir.path(), 5).unwrap();
+        assert_eq!(fs::read_to_string(dir.path().join("losses.csv")).unwrap(), format!("{}\n", losses_header()));
+        assert!(!dir.path().join("val.csv").exists());
+    }
+
     /// A fresh start removes an earlier run's `val.csv`; the rows written
     /// after it carry the header and every metric.
     #[test]
