@@ -94,10 +94,10 @@ fn best_holds_the_checkpoint_of_the_lowest_validation_and_exports() {
     let steps = |p: &Path| -> Vec<u64> {
         fs::read_to_string(p).unwrap().lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect()
     };
-    assert_eq!(steps(&stage.join("losses.csv")), (0..best_step).collect::<Vec<_>>());
-    assert_eq!(steps(&stage.join("val.csv")), (1..=best_step).collect::<Vec<_>>(), "one validation sequence per step");
     let mut s = open(root, &stage, true);
     assert_eq!(s.step, best_step);
+    assert_eq!(steps(&stage.join("losses.csv")), (0..best_step).collect::<Vec<_>>());
+    assert_eq!(steps(&stage.join("val.csv")), (1..=best_step).collect::<Vec<_>>(), "one validation sequence per step");
     s.run(StopRule::Steps(best_step + 1), false, false).unwrap();
     assert_eq!(steps(&stage.join("losses.csv")), (0..=best_step).collect::<Vec<_>>());
     drop(s);

@@ -6,16 +6,15 @@
 //! `--config FILE` laid over `RUN/config.json`, and then resumes. `--data`,
 //! `--sequences` and (when given) `--val-sequences` replace the source's, so
 //! a stage may train on other footage. `RUN` is left as it was. `RUN` may be
-//! a run's `best/`: its logs are then the run's, cut back to the best step. Used for
+//! a run's `best/`: its logs are then the run's, which the resume cuts back to
+//! the best step. Used for
 //! PoseNet-only stages (`freeze_depth`, `rotation_deg`) after a joint run;
 //! see `models/README.md`.
 
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use super::best::BestRecord;
 use super::config::{apply_config_file, TrainConfig};
-use super::logs::keep_rows;
 use crate::atomic_write::write_atomic;
 use crate::cli_error::{CliError, CliResult};
 
@@ -65,16 +64,17 @@ pub fn prepare(src: &Path, out: &Path, patch: Option<&Path>, data: &Data) -> Cli
     if !ckpt.is_file() {
         return Err(CliError::input(&ckpt, "no checkpoint to continue from"));
     }
+    // A `RUN/best/` keeps no logs (see [`super::best`]): its run's are
+    // copied whole, and the resume that follows cuts them back to the best
+    // step as it cuts any run's logs to its checkpoint.
+    let logs = if !src.join(COPIED[1]).is_file() && src.join("best.json").is_file() { src.parent().unwrap_or(src) } else { src };
     let read = |p: &Path| fs::read(p).map_err(|e| CliError::input(p, format!("cannot read: {e}")));
     let mut files = vec![(COPIED[0], read(&ckpt)?)];
     for &name in &COPIED[1..] {
-        let p = src.join(name);
+        let p = logs.join(name);
         if p.is_file() {
             files.push((name, read(&p)?));
         }
-    }
-    if files.len() == 1 {
-        files.extend(logs_of_best(src)?);
     }
     fs::create_dir_all(out).map_err(|e| CliError::input(out, format!("cannot create the run directory: {e}")))?;
     // The checkpoint goes last: until it is in place, `out` holds no run.
@@ -84,27 +84,6 @@ pub fn prepare(src: &Path, out: &Path, patch: Option<&Path>, data: &Data) -> Cli
         write_atomic(&out.join(name), bytes)?;
     }
     Ok(new)
-}
-
-/// For a `RUN/best/` (which keeps no logs, see [`super::best`]): `RUN`'s
-/// `losses.csv` and `val.csv` cut back to the best step, as `--resume` would
-/// cut them there. Nothing for any other directory without logs.
-fn logs_of_best(src: &Path) -> CliResult<Vec<(&'static str, Vec<u8>)>> {
-    let record_path = src.join("best.json");
-    let Some(run) = src.parent().filter(|_| record_path.is_file()) else {
-        return Ok(Vec::new());
-    };
-    let text = fs::read_to_string(&record_path).map_err(|e| CliError::input(&record_path, format!("cannot read: {e}")))?;
-    let record: BestRecord = serde_json::from_str(&text).map_err(|e| CliError::input(&record_path, e))?;
-    let mut files = Vec::new();
-    // losses.csv holds the steps before the checkpoint, val.csv the validations up to it.
-    for (name, before) in [(COPIED[1], true), (COPIED[2], false)] {
-        if let Ok(text) = fs::read_to_string(run.join(name)) {
-            let rows = keep_rows(&text, |s| s < record.step || (!before && s == record.step));
-            files.push((name, rows.into_bytes()));
-        }
-    }
-    Ok(files)
 }
 
 /// Whether `a` and `b` are the same existing directory.

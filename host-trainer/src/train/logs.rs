@@ -44,20 +44,6 @@ pub fn resume_at(run: &Path, step: u64) -> anyhow::Result<()> {
     truncate_csv(&run.join("val.csv"), |s| s <= step)
 }
 
-/// The rows of a log's `text` (the header and every row whose step, its first
-/// column, satisfies `keep`), one per line.
-pub fn keep_rows(text: &str, keep: impl Fn(u64) -> bool) -> String {
-    let mut out = String::new();
-    for (i, line) in text.lines().enumerate() {
-        let step = line.split(',').next().and_then(|s| s.parse::<u64>().ok());
-        if i == 0 || step.is_some_and(&keep) {
-            out.push_str(line);
-            out.push('\n');
-        }
-    }
-    out
-}
-
 /// Appends one row per sequence of `ms` to `run/val.csv` (created with its
 /// header when missing).
 pub fn append_validation(run: &Path, step: u64, ms: &[ValMetrics]) -> anyhow::Result<()> {
@@ -122,7 +108,15 @@ fn truncate_csv(path: &Path, keep: impl Fn(u64) -> bool) -> anyhow::Result<()> {
     let Ok(text) = fs::read_to_string(path) else {
         return Ok(());
     };
-    write_atomic(path, keep_rows(&text, keep).as_bytes())
+    let mut out = String::new();
+    for (i, line) in text.lines().enumerate() {
+        let step = line.split(',').next().and_then(|s| s.parse::<u64>().ok());
+        if i == 0 || step.is_some_and(&keep) {
+            out.push_str(line);
+            out.push('\n');
+        }
+    }
+    write_atomic(path, out.as_bytes())
 }
 
 /// A run written before the last terms of [`TERMS`] existed gets the current
