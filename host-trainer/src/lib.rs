@@ -2,6 +2,7 @@
 //! the community-compatible evaluation (`eval`), and the pieces of the `dpvo` CLI.
 
 pub mod atomic_write;
+pub mod average;
 pub mod bench;
 pub mod check;
 pub mod cli_error;

@@ -25,6 +25,8 @@ enum Command {
     Eval(eval::cli::EvalCommand),
     /// Train DepthNet and PoseNet without labels on KITTI-layout sequences (resumable).
     Train(train::TrainArgs),
+    /// Average the weights of a run's kept checkpoints (--keep-checkpoints) into a new run directory.
+    Average(dpvo_trainer::average::AverageArgs),
     /// Fold batch norm, quantise to f16 and write a run as a flash image for the edge core.
     Export(dpvo_trainer::export::ExportArgs),
     /// Print or change a flash image's deployment settings (mirror-averaged pose, photometric refinement, camera intrinsics); the weights stay as they are.
@@ -49,6 +51,7 @@ fn main() {
         Command::Synth(args) => data::synth_cli::run(&args),
         Command::Eval(cmd) => eval::cli::run(&cmd),
         Command::Train(args) => train::run(&args),
+        Command::Average(args) => dpvo_trainer::average::run(&args),
         Command::Export(args) => dpvo_trainer::export::run(&args),
         Command::Configure(args) => dpvo_trainer::configure::run(&args),
         Command::Run(args) => run::run(&args),

@@ -2,6 +2,13 @@
 //! a u32 version, then three sections, each a u64 length and its bytes: the
 //! state ([`CkptState`] as JSON), both networks (Burn's burnpack record) and
 //! Adam's state (burnpack). All integers little-endian.
+//!
+//! A run with `keep_checkpoints` also keeps every checkpoint it writes as
+//! `RUN/checkpoints/step-NNNNNN.bin` (the step, six digits or more), for
+//! `dpvo average`.
+
+use std::fs;
+use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
@@ -62,9 +69,57 @@ pub fn parse(b: &[u8]) -> Result<(CkptState, Vec<u8>, Vec<u8>), String> {
     Ok((state, model, opt))
 }
 
+/// The directory of kept checkpoints under a run.
+pub const KEPT_DIR: &str = "checkpoints";
+
+/// `RUN/checkpoints/step-NNNNNN.bin`: the kept checkpoint of `step`.
+pub fn kept_path(run: &Path, step: u64) -> PathBuf {
+    run.join(KEPT_DIR).join(format!("step-{step:06}.bin"))
+}
+
+/// The kept checkpoints of `run` as `(step, path)`, by step; empty when the
+/// run keeps none. Files not named `step-N.bin` are ignored.
+pub fn kept(run: &Path) -> std::io::Result<Vec<(u64, PathBuf)>> {
+    let dir = run.join(KEPT_DIR);
+    if !dir.is_dir() {
+        return Ok(Vec::new());
+    }
+    let mut out = Vec::new();
+    for entry in fs::read_dir(&dir)? {
+        let path = entry?.path();
+        let step = path
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.strip_prefix("step-"))
+            .and_then(|n| n.strip_suffix(".bin"))
+            .and_then(|n| n.parse::<u64>().ok());
+        if let Some(step) = step {
+            out.push((step, path));
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn kept_lists_step_files_by_step_and_ignores_others() {
+        let dir = tempfile::tempdir().unwrap();
+        assert!(kept(dir.path()).unwrap().is_empty(), "no checkpoints/ directory: none kept");
+        for step in [1000, 250, 1_000_000] {
+            let p = kept_path(dir.path(), step);
+            fs::create_dir_all(p.parent().unwrap()).unwrap();
+            fs::write(&p, b"x").unwrap();
+        }
+        fs::write(dir.path().join(KEPT_DIR).join("step-12.bin.tmp"), b"x").unwrap();
+        fs::write(dir.path().join(KEPT_DIR).join("notes.txt"), b"x").unwrap();
+        let steps: Vec<u64> = kept(dir.path()).unwrap().into_iter().map(|(s, _)| s).collect();
+        assert_eq!(steps, vec![250, 1000, 1_000_000]);
+        assert_eq!(kept_path(dir.path(), 250).file_name().unwrap(), "step-000250.bin");
+    }
 
     #[test]
     fn encode_then_parse_gives_the_sections_back_and_damage_is_named() {

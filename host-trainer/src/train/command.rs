@@ -67,6 +67,11 @@ pub struct TrainArgs {
     /// Steps between checkpoints (default 200).
     #[arg(long)]
     pub checkpoint_every: Option<u64>,
+    /// Keep every checkpoint as RUN/checkpoints/step-NNNNNN.bin, not only
+    /// the latest (about 13 MB each at `tiny`), so that `dpvo average` can
+    /// average the weights of the last ones.
+    #[arg(long)]
+    pub keep_checkpoints: bool,
     /// Steps between validations (default 500; 0: only at the end).
     #[arg(long)]
     pub val_every: Option<u64>,
@@ -129,6 +134,9 @@ pub fn run(args: &TrainArgs) -> CliResult {
     }
     if let Some(n) = args.checkpoint_every {
         config.checkpoint_every = n;
+    }
+    if args.keep_checkpoints {
+        config.keep_checkpoints = true;
     }
     if let Some(n) = args.val_every {
         config.val_every = n;

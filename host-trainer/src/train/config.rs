@@ -338,6 +338,10 @@ pub struct TrainConfig {
     pub init: ModelInit,
     /// Steps between checkpoints.
     pub checkpoint_every: u64,
+    /// Keep every checkpoint as `RUN/checkpoints/step-NNNNNN.bin` (for
+    /// `dpvo average`), not only the latest.
+    #[serde(default)]
+    pub keep_checkpoints: bool,
     /// Steps between validations (0: only at the end).
     pub val_every: u64,
     /// Most frames per validation sequence used for depth metrics.
@@ -382,6 +386,7 @@ impl TrainConfig {
             loss: LossConfig::default(),
             init: ModelInit::default(),
             checkpoint_every: 200,
+            keep_checkpoints: false,
             val_every: 500,
             val_depth_frames: 60,
             ablation: "none".to_string(),

@@ -14,6 +14,8 @@
 //!   state and the step counter; data order and augmentation are functions of
 //!   `(seed, step)` (see [`data`]), so this is all a resumed run needs to give the
 //!   same losses as an uninterrupted one;
+//! - `checkpoints/step-NNNNNN.bin`: every checkpoint, with `keep_checkpoints`
+//!   (for `dpvo average`; a fresh run removes the directory);
 //! - `best/`: the checkpoint of the best validation so far, a run directory
 //!   of its own ([`best`]);
 //! - `losses.png`, `val.png`, `summary.json` at the end.
@@ -215,6 +217,10 @@ impl Trainer {
             let json = serde_json::to_string_pretty(&config).map_err(internal)?;
             write_atomic(&run.join("config.json"), json.as_bytes())?;
             logs::start(run).map_err(CliError::Internal)?;
+            let kept = run.join(checkpoint::KEPT_DIR);
+            if kept.is_dir() {
+                fs::remove_dir_all(&kept).map_err(|e| CliError::input(&kept, format!("cannot remove the last run's checkpoints: {e}")))?;
+            }
         }
         let best =
             best::on_open(run, resume, step, |p| fs::read(p).ok().and_then(|b| checkpoint::parse(&b).ok()).map(|(state, _, _)| state.step))
@@ -285,6 +291,9 @@ impl Trainer {
         }
         let out = self.checkpoint_bytes()?;
         write_atomic(&self.run.join("checkpoint.bin"), &out)?;
+        if self.config.keep_checkpoints {
+            write_atomic(&checkpoint::kept_path(&self.run, self.step), &out)?;
+        }
         Ok(())
     }
 
@@ -445,12 +454,19 @@ pub fn load_run(run: &Path, device: &Device) -> CliResult<(TrainConfig, Nets)> {
     let text = fs::read_to_string(&p).map_err(|e| CliError::input(&p, format!("cannot read ({e}); is this a run directory?")))?;
     let config: TrainConfig = serde_json::from_str(&text).map_err(|e| CliError::input(&p, e))?;
     let spec = config.spec.to_spec().map_err(|e| CliError::input(&p, e))?;
-    let ckpt = run.join("checkpoint.bin");
-    let bytes = fs::read(&ckpt).map_err(|e| CliError::input(&ckpt, format!("cannot read: {e}")))?;
-    let (_, model, _) = checkpoint::parse(&bytes).map_err(|e| CliError::input(&ckpt, e))?;
-    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(model)).map_err(|e| CliError::input(&ckpt, e))?;
-    let depth = DepthNet::new(&spec, device).with_coarse_heads(config.loss.coarse_depth_levels, &config.init, device);
-    let nets = Nets { depth, pose: PoseNet::new(&spec, device) };
-    let nets = nets.try_load_record(record).map_err(|e| CliError::input(&ckpt, e))?;
+    let (_, nets, _) = load_checkpoint(&config, &spec, &run.join("checkpoint.bin"), device)?;
     Ok((config, nets))
+}
+
+/// Loads checkpoint file `ckpt` of a run with `config` (whose spec is
+/// `spec`): its state, its networks on `device`, and Adam's state as stored
+/// (burnpack bytes).
+pub fn load_checkpoint(config: &TrainConfig, spec: &NetSpec, ckpt: &Path, device: &Device) -> CliResult<(CkptState, Nets, Vec<u8>)> {
+    let bytes = fs::read(ckpt).map_err(|e| CliError::input(ckpt, format!("cannot read: {e}")))?;
+    let (state, model, opt) = checkpoint::parse(&bytes).map_err(|e| CliError::input(ckpt, e))?;
+    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(model)).map_err(|e| CliError::input(ckpt, e))?;
+    let depth = DepthNet::new(spec, device).with_coarse_heads(config.loss.coarse_depth_levels, &config.init, device);
+    let nets = Nets { depth, pose: PoseNet::new(spec, device) };
+    let nets = nets.try_load_record(record).map_err(|e| CliError::input(ckpt, e))?;
+    Ok((state, nets, opt))
 }

@@ -1,0 +1,191 @@
+//! `dpvo average`: the mean of the weights of a run's kept checkpoints
+//! (`dpvo train --keep-checkpoints`), written as a run directory that
+//! `dpvo export`, `dpvo check` and `dpvo train --continue-from` take.
+//!
+//! Why: at the `tiny` recipe's rate, one run's validation AbsRel moves by up
+//! to 0.1 from one checkpoint to the next (models/README.md), the mark of
+//! weights that wander around a minimum rather than settle in it. Their mean
+//! lies nearer its centre (Izmailov et al., 2018, "Averaging weights leads
+//! to wider optima and better generalization"), at no training cost.
+//!
+//! Every float tensor of both networks is averaged, batch norm's running
+//! mean and variance included. The mean of running statistics is not the
+//! statistics of the mean network, so validate the result
+//! (`dpvo train --continue-from AVG --steps S`, S its step: no step is
+//! trained, it only validates).
+//!
+//! `AVG/` holds the run's `config.json`, `checkpoint.bin` (the mean weights,
+//! with the step and Adam's state of the last averaged checkpoint, so that a
+//! continuation goes on from there) and `average.json` (which checkpoints).
+
+use std::fs;
+use std::path::{Path, PathBuf};
+
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
+use burn::tensor::{Device, Tensor, TensorData};
+use clap::Args;
+use serde::Serialize;
+
+use crate::atomic_write::write_atomic;
+use crate::cli_error::{CliError, CliResult};
+use crate::train::checkpoint::{self, CkptState};
+use crate::train::{load_checkpoint, TrainConfig};
+
+/// Every float tensor of a module, in visiting order: `(dims, values)`.
+#[derive(Default)]
+struct Collect {
+    tensors: Vec<(Vec<usize>, Vec<f32>)>,
+    error: Option<String>,
+}
+
+impl ModuleVisitor for Collect {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let t = param.val();
+        let dims = t.dims().to_vec();
+        match t.into_data().try_into_vec_as::<f32>() {
+            Ok(v) => self.tensors.push((dims, v)),
+            Err(e) => self.error = Some(format!("{e:?}")),
+        }
+    }
+}
+
+/// Replaces every float tensor, in visiting order, by the next of `values`.
+struct Replace {
+    values: std::vec::IntoIter<(Vec<usize>, Vec<f32>)>,
+}
+
+impl ModuleMapper for Replace {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        // `mean` checked that there is one tensor of these dims per parameter.
+        let Some((dims, v)) = self.values.next() else { return param };
+        param.map(|t| Tensor::from_data(TensorData::new(v, dims), &t.device()))
+    }
+}
+
+/// Every float tensor of `module` (parameters and batch norm's running
+/// statistics), in Burn's visiting order: `(dims, values)`.
+pub fn float_tensors<M: Module>(module: &M) -> Result<Vec<(Vec<usize>, Vec<f32>)>, String> {
+    let mut c = Collect::default();
+    module.visit(&mut c);
+    c.error.map_or(Ok(c.tensors), Err)
+}
+
+/// The module whose every float tensor is the mean of `modules`' (all of
+/// one architecture); an error names the first module that differs.
+pub fn mean<M: Module>(modules: Vec<M>) -> Result<M, String> {
+    let mut iter = modules.into_iter();
+    let first = iter.next().ok_or("nothing to average")?;
+    let collect = float_tensors::<M>;
+    let base = collect(&first)?;
+    let mut sums: Vec<Vec<f64>> = base.iter().map(|(_, v)| v.iter().map(|&x| x as f64).collect()).collect();
+    let mut n = 1usize;
+    for (k, m) in iter.enumerate() {
+        let t = collect(&m)?;
+        let same = t.len() == base.len() && t.iter().zip(&base).all(|(a, b)| a.0 == b.0);
+        if !same {
+            return Err(format!("module {} has other tensors than module 0", k + 1));
+        }
+        for (s, (_, v)) in sums.iter_mut().zip(&t) {
+            s.iter_mut().zip(v).for_each(|(s, &x)| *s += x as f64);
+        }
+        n += 1;
+    }
+    let values: Vec<(Vec<usize>, Vec<f32>)> =
+        base.into_iter().zip(sums).map(|((dims, _), s)| (dims, s.into_iter().map(|x| (x / n as f64) as f32).collect())).collect();
+    Ok(first.map(&mut Replace { values: values.into_iter() }))
+}
+
+/// `AVG/average.json`.
+#[derive(Debug, Clone, Serialize)]
+pub struct AverageReport {
+    /// The run whose checkpoints were averaged.
+    pub run: String,
+    /// The averaged checkpoints' steps.
+    pub steps: Vec<u64>,
+    /// The output run directory.
+    pub out: String,
+}
+
+/// Averages the kept checkpoints of `run` with steps in `from..=to` into
+/// the run directory `out` (see the module doc). Fails, with nothing
+/// written, if `out` holds a run, `run` keeps fewer than one checkpoint in
+/// the range, or one of them does not load.
+pub fn average_run(run: &Path, from: u64, to: u64, out: &Path) -> CliResult<AverageReport> {
+    if out.join("checkpoint.bin").exists() {
+        return Err(CliError::input(out, "already holds a run (checkpoint.bin); choose another --out"));
+    }
+    let cfg_path = run.join("config.json");
+    let text =
+        fs::read_to_string(&cfg_path).map_err(|e| CliError::input(&cfg_path, format!("cannot read ({e}); is this a run directory?")))?;
+    let config: TrainConfig = serde_json::from_str(&text).map_err(|e| CliError::input(&cfg_path, e))?;
+    let spec = config.spec.to_spec().map_err(|e| CliError::input(&cfg_path, e))?;
+    let kept_dir = run.join(checkpoint::KEPT_DIR);
+    let all = checkpoint::kept(run).map_err(|e| CliError::input(&kept_dir, format!("cannot list: {e}")))?;
+    let chosen: Vec<(u64, PathBuf)> = all.iter().filter(|(s, _)| (from..=to).contains(s)).cloned().collect();
+    if chosen.is_empty() {
+        let have: Vec<u64> = all.iter().map(|(s, _)| *s).collect();
+        let why = if have.is_empty() {
+            "no kept checkpoints (train with --keep-checkpoints)".to_string()
+        } else {
+            format!("no kept checkpoint with a step in {from}..={to} (kept: {have:?})")
+        };
+        return Err(CliError::input(&kept_dir, why));
+    }
+    let device = Device::flex();
+    let mut nets = Vec::with_capacity(chosen.len());
+    let mut last: Option<(CkptState, Vec<u8>)> = None;
+    for (step, path) in &chosen {
+        let (state, n, opt) = load_checkpoint(&config, &spec, path, &device)?;
+        if state.step != *step {
+            return Err(CliError::input(path, format!("holds step {}, its name says {step}", state.step)));
+        }
+        nets.push(n);
+        last = Some((state, opt));
+    }
+    let (state, opt) = last.expect("at least one checkpoint");
+    let mean_nets = mean(nets).map_err(|e| CliError::input(&kept_dir, e))?;
+    let model = mean_nets.into_record().into_bytes().map_err(|e| CliError::Internal(anyhow::anyhow!("{e:?}")))?;
+    let bytes = checkpoint::encode(&state, &model, &opt).map_err(|e| CliError::Internal(e.into()))?;
+    let report =
+        AverageReport { run: run.display().to_string(), steps: chosen.iter().map(|(s, _)| *s).collect(), out: out.display().to_string() };
+    let json = serde_json::to_string_pretty(&report).map_err(|e| CliError::Internal(e.into()))?;
+    // The checkpoint goes last: until it is in place, `out` holds no run.
+    write_atomic(&out.join("config.json"), text.as_bytes()).map_err(|e| CliError::input(out, format!("{e:#}")))?;
+    write_atomic(&out.join("average.json"), json.as_bytes()).map_err(|e| CliError::input(out, format!("{e:#}")))?;
+    write_atomic(&out.join("checkpoint.bin"), &bytes).map_err(|e| CliError::input(out, format!("{e:#}")))?;
+    Ok(report)
+}
+
+/// `dpvo average` arguments.
+#[derive(Debug, Clone, Args)]
+pub struct AverageArgs {
+    /// Run directory trained with --keep-checkpoints.
+    #[arg(long)]
+    pub run: PathBuf,
+    /// First step to average (default: the first kept checkpoint).
+    #[arg(long, default_value_t = 0)]
+    pub from_step: u64,
+    /// Last step to average (default: the last kept checkpoint).
+    #[arg(long, default_value_t = u64::MAX)]
+    pub to_step: u64,
+    /// Output run directory (config.json, checkpoint.bin, average.json).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Print the report as one JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `dpvo average`.
+pub fn run(args: &AverageArgs) -> CliResult {
+    if args.from_step > args.to_step {
+        return Err(CliError::usage(format!("--from-step {} is after --to-step {}", args.from_step, args.to_step)));
+    }
+    let r = average_run(&args.run, args.from_step, args.to_step, &args.out)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&r).map_err(|e| CliError::Internal(e.into()))?);
+    } else {
+        eprintln!("dpvo average: {} checkpoints of {} (steps {:?}) → {}", r.steps.len(), r.run, r.steps, r.out);
+    }
+    Ok(())
+}
