@@ -159,16 +159,20 @@ pub fn average_run(run: &Path, from: u64, to: u64, out: &Path) -> CliResult<Aver
 /// `dpvo average` arguments.
 #[derive(Debug, Clone, Args)]
 pub struct AverageArgs {
-    /// Run directory trained with --keep-checkpoints.
+    /// Run directory trained with --keep-checkpoints (its checkpoints are
+    /// in RUN/checkpoints/step-NNNNNN.bin).
     #[arg(long)]
     pub run: PathBuf,
-    /// First step to average (default: the first kept checkpoint).
-    #[arg(long, default_value_t = 0)]
-    pub from_step: u64,
-    /// Last step to average (default: the last kept checkpoint).
-    #[arg(long, default_value_t = u64::MAX)]
-    pub to_step: u64,
-    /// Output run directory (config.json, checkpoint.bin, average.json).
+    /// First step to average [default: the first kept checkpoint].
+    #[arg(long)]
+    pub from_step: Option<u64>,
+    /// Last step to average [default: the last kept checkpoint].
+    #[arg(long)]
+    pub to_step: Option<u64>,
+    /// Output run directory: config.json, checkpoint.bin (the mean weights,
+    /// the last averaged step and its Adam state), average.json. Validate it
+    /// with `dpvo train --continue-from AVG --steps STEP`, which trains no
+    /// step; export it with `dpvo export --run AVG`.
     #[arg(long)]
     pub out: PathBuf,
     /// Print the report as one JSON object on stdout.
@@ -178,10 +182,11 @@ pub struct AverageArgs {
 
 /// `dpvo average`.
 pub fn run(args: &AverageArgs) -> CliResult {
-    if args.from_step > args.to_step {
-        return Err(CliError::usage(format!("--from-step {} is after --to-step {}", args.from_step, args.to_step)));
+    let (from, to) = (args.from_step.unwrap_or(0), args.to_step.unwrap_or(u64::MAX));
+    if from > to {
+        return Err(CliError::usage(format!("--from-step {from} is after --to-step {to}")));
     }
-    let r = average_run(&args.run, args.from_step, args.to_step, &args.out)?;
+    let r = average_run(&args.run, from, to, &args.out)?;
     if args.json {
         println!("{}", serde_json::to_string(&r).map_err(|e| CliError::Internal(e.into()))?);
     } else {
