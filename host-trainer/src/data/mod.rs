@@ -44,6 +44,7 @@ pub mod synth_cli;
 pub mod texture;
 mod tunnel_materials;
 mod urban_materials;
+mod urban_strip;
 
 pub use camera::{Intrinsics, Pose};
 pub use kitti::Sequence;

@@ -11,10 +11,9 @@ use nalgebra::Vector3;
 
 use super::noise::{fbm2, fbm3, octave_weight, ridged3, smoothstep};
 use super::rng::{hash, unit, SplitMix64};
-use super::scene_urban::{
-    Strip, UrbanHit, UrbanScene, CAP0, CAP1, CAR_BODY, CAR_CABIN, CRATE, CROWN, F_LEFT, F_RIGHT, POLE, SIDEWALK, TRUNK, WHEEL,
-};
+use super::scene_urban::{UrbanHit, UrbanScene, CAR_BODY, CAR_CABIN, CRATE, CROWN, POLE, SIDEWALK, TRUNK, WHEEL};
 use super::texture::{box_coverage, grid_coverage, mix, pulse_coverage, scale, srgb, vary, Rgb};
+use super::urban_strip::{Strip, CAP0, CAP1, F_LEFT, F_RIGHT};
 
 /// Wall finish of a building.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
