@@ -42,6 +42,22 @@ pub fn encode(state: &CkptState, model: &[u8], opt: &[u8]) -> serde_json::Result
 /// Splits a checkpoint into its state, networks and optimizer sections; the
 /// error names what is wrong (magic, version, a truncated section, the state).
 pub fn parse(b: &[u8]) -> Result<(CkptState, Vec<u8>, Vec<u8>), String> {
+    let [state, model, opt] = sections(b)?;
+    Ok((decode_state(state)?, model.to_vec(), opt.to_vec()))
+}
+
+/// The state section of a checkpoint alone (its step and seed), without
+/// copying the networks; errors as [`parse`]'s.
+pub fn state(b: &[u8]) -> Result<CkptState, String> {
+    decode_state(sections(b)?[0])
+}
+
+fn decode_state(json: &[u8]) -> Result<CkptState, String> {
+    serde_json::from_slice(json).map_err(|e| format!("state: {e}"))
+}
+
+/// The three sections of a checkpoint, borrowed.
+fn sections(b: &[u8]) -> Result<[&[u8]; 3], String> {
     if b.len() < 12 || &b[..8] != MAGIC {
         return Err("not a dpvo checkpoint (bad magic)".into());
     }
@@ -50,8 +66,8 @@ pub fn parse(b: &[u8]) -> Result<(CkptState, Vec<u8>, Vec<u8>), String> {
         return Err(format!("checkpoint version {version}, expected {VERSION}"));
     }
     let mut at = 12;
-    let mut parts = Vec::new();
-    for what in ["state", "model", "optimizer"] {
+    let mut parts: [&[u8]; 3] = [&[]; 3];
+    for (part, what) in parts.iter_mut().zip(["state", "model", "optimizer"]) {
         if b.len() < at + 8 {
             return Err(format!("truncated before the {what} section"));
         }
@@ -60,13 +76,10 @@ pub fn parse(b: &[u8]) -> Result<(CkptState, Vec<u8>, Vec<u8>), String> {
         if b.len() < at.saturating_add(n) {
             return Err(format!("truncated {what} section"));
         }
-        parts.push(b[at..at + n].to_vec());
+        *part = &b[at..at + n];
         at += n;
     }
-    let state: CkptState = serde_json::from_slice(&parts[0]).map_err(|e| format!("state: {e}"))?;
-    let opt = parts.pop().expect("3 parts");
-    let model = parts.pop().expect("3 parts");
-    Ok((state, model, opt))
+    Ok(parts)
 }
 
 /// The directory of kept checkpoints under a run.
@@ -126,6 +139,8 @@ mod tests {
         let bytes = encode(&CkptState { step: 7, seed: 3 }, b"model", b"adam").unwrap();
         let (state, model, opt) = parse(&bytes).unwrap();
         assert_eq!((state.step, state.seed, &model[..], &opt[..]), (7, 3, &b"model"[..], &b"adam"[..]));
+        assert_eq!(super::state(&bytes).unwrap().step, 7);
+        assert!(super::state(&bytes[..bytes.len() - 1]).unwrap_err().contains("optimizer"), "state() checks the whole layout");
         assert!(parse(&bytes[..bytes.len() - 1]).unwrap_err().contains("optimizer"));
         assert!(parse(b"DPVOCKPX\x01\0\0\0").unwrap_err().contains("magic"));
         let mut v2 = bytes.clone();

@@ -222,9 +222,8 @@ impl Trainer {
                 fs::remove_dir_all(&kept).map_err(|e| CliError::input(&kept, format!("cannot remove the last run's checkpoints: {e}")))?;
             }
         }
-        let best =
-            best::on_open(run, resume, step, |p| fs::read(p).ok().and_then(|b| checkpoint::parse(&b).ok()).map(|(state, _, _)| state.step))
-                .map_err(CliError::Internal)?;
+        let best = best::on_open(run, resume, step, |p| fs::read(p).ok().and_then(|b| checkpoint::state(&b).ok()).map(|state| state.step))
+            .map_err(CliError::Internal)?;
         // `Module::freeze` also stops batch norm's running statistics, which a
         // plain gradient filter would leave following the batches. Unfreezing
         // otherwise undoes a frozen stage restored from its checkpoint.
