@@ -5,14 +5,20 @@
 //! Why: at the `tiny` recipe's rate, one run's validation AbsRel moves by up
 //! to 0.1 from one checkpoint to the next (models/README.md), the mark of
 //! weights that wander around a minimum rather than settle in it. Their mean
-//! lies nearer its centre (Izmailov et al., 2018, "Averaging weights leads
-//! to wider optima and better generalization"), at no training cost.
+//! is meant to lie nearer its centre (Izmailov et al., 2018, "Averaging
+//! weights leads to wider optima and better generalization"), at no
+//! training cost. Measured on two `tiny` runs (models/README.md, "Checkpoint
+//! weight averaging"): the mean beat the last checkpoint in one and lost in
+//! the other; against the validated `best/` it lost everywhere but on one
+//! run's streets.
 //!
 //! Every float tensor of both networks is averaged, batch norm's running
 //! mean and variance included. The mean of running statistics is not the
 //! statistics of the mean network, so validate the result
-//! (`dpvo train --continue-from AVG --steps S`, S its step: no step is
-//! trained, it only validates).
+//! (`dpvo train --continue-from AVG --steps S` with the run's data flags, S
+//! its step: no step is trained, it only validates). On one run here,
+//! re-estimating them (the same continuation with `lr` 0 for 100 steps)
+//! moved validation AbsRel by at most 0.003.
 //!
 //! `AVG/` holds the run's `config.json`, `checkpoint.bin` (the mean weights,
 //! with the step and Adam's state of the last averaged checkpoint, so that a
@@ -108,8 +114,8 @@ pub struct AverageReport {
 
 /// Averages the kept checkpoints of `run` with steps in `from..=to` into
 /// the run directory `out` (see the module doc). Fails, with nothing
-/// written, if `out` holds a run, `run` keeps fewer than one checkpoint in
-/// the range, or one of them does not load.
+/// written, if `out` holds a run, `run` keeps no checkpoint in the range,
+/// or one of them does not load.
 pub fn average_run(run: &Path, from: u64, to: u64, out: &Path) -> CliResult<AverageReport> {
     if out.join("checkpoint.bin").exists() {
         return Err(CliError::input(out, "already holds a run (checkpoint.bin); choose another --out"));

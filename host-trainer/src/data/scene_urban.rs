@@ -19,8 +19,7 @@ use super::render::{Sample, SceneModel, Sensor};
 use super::rng::SplitMix64;
 use super::texture::{add, mul, scale};
 use super::urban_materials as mat;
-use super::urban_strip::make_strip;
-use super::urban_strip::{Strip, GROUND};
+use super::urban_strip::{make_strip, Strip, GROUND};
 
 /// Solid materials.
 pub(crate) const SIDEWALK: u16 = 1;
