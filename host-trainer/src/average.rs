@@ -24,7 +24,6 @@
 //! with the step and Adam's state of the last averaged checkpoint, so that a
 //! continuation goes on from there) and `average.json` (which checkpoints).
 
-use std::fs;
 use std::path::{Path, PathBuf};
 
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
@@ -35,7 +34,7 @@ use serde::Serialize;
 use crate::atomic_write::write_atomic;
 use crate::cli_error::{CliError, CliResult};
 use crate::train::checkpoint::{self, CkptState};
-use crate::train::{load_checkpoint, TrainConfig};
+use crate::train::{load_checkpoint, read_run_config};
 
 /// Every float tensor of a module, in visiting order: `(dims, values)`.
 #[derive(Default)]
@@ -79,14 +78,13 @@ pub fn float_tensors<M: Module>(module: &M) -> Result<Vec<(Vec<usize>, Vec<f32>)
 /// The module whose every float tensor is the mean of `modules`' (all of
 /// one architecture); an error names the first module that differs.
 pub fn mean<M: Module>(modules: Vec<M>) -> Result<M, String> {
+    let n = modules.len();
     let mut iter = modules.into_iter();
     let first = iter.next().ok_or("nothing to average")?;
-    let collect = float_tensors::<M>;
-    let base = collect(&first)?;
+    let base = float_tensors(&first)?;
     let mut sums: Vec<Vec<f64>> = base.iter().map(|(_, v)| v.iter().map(|&x| x as f64).collect()).collect();
-    let mut n = 1usize;
     for (k, m) in iter.enumerate() {
-        let t = collect(&m)?;
+        let t = float_tensors(&m)?;
         let same = t.len() == base.len() && t.iter().zip(&base).all(|(a, b)| a.0 == b.0);
         if !same {
             return Err(format!("module {} has other tensors than module 0", k + 1));
@@ -94,7 +92,6 @@ pub fn mean<M: Module>(modules: Vec<M>) -> Result<M, String> {
         for (s, (_, v)) in sums.iter_mut().zip(&t) {
             s.iter_mut().zip(v).for_each(|(s, &x)| *s += x as f64);
         }
-        n += 1;
     }
     let values: Vec<(Vec<usize>, Vec<f32>)> =
         base.into_iter().zip(sums).map(|((dims, _), s)| (dims, s.into_iter().map(|x| (x / n as f64) as f32).collect())).collect();
@@ -120,11 +117,7 @@ pub fn average_run(run: &Path, from: u64, to: u64, out: &Path) -> CliResult<Aver
     if out.join("checkpoint.bin").exists() {
         return Err(CliError::input(out, "already holds a run (checkpoint.bin); choose another --out"));
     }
-    let cfg_path = run.join("config.json");
-    let text =
-        fs::read_to_string(&cfg_path).map_err(|e| CliError::input(&cfg_path, format!("cannot read ({e}); is this a run directory?")))?;
-    let config: TrainConfig = serde_json::from_str(&text).map_err(|e| CliError::input(&cfg_path, e))?;
-    let spec = config.spec.to_spec().map_err(|e| CliError::input(&cfg_path, e))?;
+    let (config, spec) = read_run_config(run)?;
     let kept_dir = run.join(checkpoint::KEPT_DIR);
     let all = checkpoint::kept(run).map_err(|e| CliError::input(&kept_dir, format!("cannot list: {e}")))?;
     let chosen: Vec<(u64, PathBuf)> = all.iter().filter(|(s, _)| (from..=to).contains(s)).cloned().collect();
@@ -156,7 +149,8 @@ pub fn average_run(run: &Path, from: u64, to: u64, out: &Path) -> CliResult<Aver
         AverageReport { run: run.display().to_string(), steps: chosen.iter().map(|(s, _)| *s).collect(), out: out.display().to_string() };
     let json = serde_json::to_string_pretty(&report).map_err(|e| CliError::Internal(e.into()))?;
     // The checkpoint goes last: until it is in place, `out` holds no run.
-    write_atomic(&out.join("config.json"), text.as_bytes()).map_err(|e| CliError::input(out, format!("{e:#}")))?;
+    let config_json = serde_json::to_string_pretty(&config).map_err(|e| CliError::Internal(e.into()))?;
+    write_atomic(&out.join("config.json"), config_json.as_bytes()).map_err(|e| CliError::input(out, format!("{e:#}")))?;
     write_atomic(&out.join("average.json"), json.as_bytes()).map_err(|e| CliError::input(out, format!("{e:#}")))?;
     write_atomic(&out.join("checkpoint.bin"), &bytes).map_err(|e| CliError::input(out, format!("{e:#}")))?;
     Ok(report)

@@ -449,12 +449,18 @@ impl Trainer {
 
 /// Loads the networks of a run (for export and checks): `(config, nets)` on `device`.
 pub fn load_run(run: &Path, device: &Device) -> CliResult<(TrainConfig, Nets)> {
+    let (config, spec) = read_run_config(run)?;
+    let (_, nets, _) = load_checkpoint(&config, &spec, &run.join("checkpoint.bin"), device)?;
+    Ok((config, nets))
+}
+
+/// `RUN/config.json` and the spec it names; errors name the file.
+pub fn read_run_config(run: &Path) -> CliResult<(TrainConfig, NetSpec)> {
     let p = run.join("config.json");
     let text = fs::read_to_string(&p).map_err(|e| CliError::input(&p, format!("cannot read ({e}); is this a run directory?")))?;
     let config: TrainConfig = serde_json::from_str(&text).map_err(|e| CliError::input(&p, e))?;
     let spec = config.spec.to_spec().map_err(|e| CliError::input(&p, e))?;
-    let (_, nets, _) = load_checkpoint(&config, &spec, &run.join("checkpoint.bin"), device)?;
-    Ok((config, nets))
+    Ok((config, spec))
 }
 
 /// Loads checkpoint file `ckpt` of a run with `config` (whose spec is
