@@ -75,27 +75,63 @@ pub fn float_tensors<M: Module>(module: &M) -> Result<Vec<(Vec<usize>, Vec<f32>)
     c.error.map_or(Ok(c.tensors), Err)
 }
 
+/// The running sum of the float tensors of modules of one architecture,
+/// in f64, so that `average_run` holds one checkpoint's networks at a time
+/// rather than all of them (`tiny`'s float tensors are about 4 MB, `paper`'s
+/// many times that).
+struct RunningSum {
+    /// `(dims, sum)` per tensor, in visiting order.
+    sums: Vec<(Vec<usize>, Vec<f64>)>,
+    /// Modules added.
+    count: usize,
+}
+
+impl RunningSum {
+    fn new() -> Self {
+        RunningSum { sums: Vec::new(), count: 0 }
+    }
+
+    /// Adds `module`; an error names it (0-based) if its tensors differ in
+    /// number or dims from the first module's.
+    fn add<M: Module>(&mut self, module: &M) -> Result<(), String> {
+        let t = float_tensors(module)?;
+        if self.count == 0 {
+            self.sums = t.into_iter().map(|(dims, v)| (dims, v.into_iter().map(f64::from).collect())).collect();
+        } else {
+            let same = t.len() == self.sums.len() && t.iter().zip(&self.sums).all(|(a, b)| a.0 == b.0);
+            if !same {
+                return Err(format!("module {} has other tensors than module 0", self.count));
+            }
+            for ((_, s), (_, v)) in self.sums.iter_mut().zip(&t) {
+                s.iter_mut().zip(v).for_each(|(s, &x)| *s += f64::from(x));
+            }
+        }
+        self.count += 1;
+        Ok(())
+    }
+
+    /// `template` with every float tensor replaced by the mean, rounded to
+    /// f32 once; `template` must be of the added modules' architecture.
+    fn mean_into<M: Module>(self, template: M) -> Result<M, String> {
+        if self.count == 0 {
+            return Err("nothing to average".into());
+        }
+        let n = self.count as f64;
+        let values: Vec<(Vec<usize>, Vec<f32>)> =
+            self.sums.into_iter().map(|(dims, s)| (dims, s.into_iter().map(|x| (x / n) as f32).collect())).collect();
+        Ok(template.map(&mut Replace { values: values.into_iter() }))
+    }
+}
+
 /// The module whose every float tensor is the mean of `modules`' (all of
 /// one architecture); an error names the first module that differs.
 pub fn mean<M: Module>(modules: Vec<M>) -> Result<M, String> {
-    let n = modules.len();
-    let mut iter = modules.into_iter();
-    let first = iter.next().ok_or("nothing to average")?;
-    let base = float_tensors(&first)?;
-    let mut sums: Vec<Vec<f64>> = base.iter().map(|(_, v)| v.iter().map(|&x| x as f64).collect()).collect();
-    for (k, m) in iter.enumerate() {
-        let t = float_tensors(&m)?;
-        let same = t.len() == base.len() && t.iter().zip(&base).all(|(a, b)| a.0 == b.0);
-        if !same {
-            return Err(format!("module {} has other tensors than module 0", k + 1));
-        }
-        for (s, (_, v)) in sums.iter_mut().zip(&t) {
-            s.iter_mut().zip(v).for_each(|(s, &x)| *s += x as f64);
-        }
+    let mut sum = RunningSum::new();
+    for m in &modules {
+        sum.add(m)?;
     }
-    let values: Vec<(Vec<usize>, Vec<f32>)> =
-        base.into_iter().zip(sums).map(|((dims, _), s)| (dims, s.into_iter().map(|x| (x / n as f64) as f32).collect())).collect();
-    Ok(first.map(&mut Replace { values: values.into_iter() }))
+    let first = modules.into_iter().next().ok_or("nothing to average")?;
+    sum.mean_into(first)
 }
 
 /// `AVG/average.json`.
@@ -131,18 +167,18 @@ pub fn average_run(run: &Path, from: u64, to: u64, out: &Path) -> CliResult<Aver
         return Err(CliError::input(&kept_dir, why));
     }
     let device = Device::flex();
-    let mut nets = Vec::with_capacity(chosen.len());
-    let mut last: Option<(CkptState, Vec<u8>)> = None;
+    let mut sum = RunningSum::new();
+    let mut last = None;
     for (step, path) in &chosen {
-        let (state, n, opt) = load_checkpoint(&config, &spec, path, &device)?;
+        let (state, nets, opt) = load_checkpoint(&config, &spec, path, &device)?;
         if state.step != *step {
             return Err(CliError::input(path, format!("holds step {}, its name says {step}", state.step)));
         }
-        nets.push(n);
-        last = Some((state, opt));
+        sum.add(&nets).map_err(|e| CliError::input(path, e))?;
+        last = Some((state, nets, opt));
     }
-    let (state, opt) = last.expect("at least one checkpoint");
-    let mean_nets = mean(nets).map_err(|e| CliError::input(&kept_dir, e))?;
+    let (state, template, opt): (CkptState, _, Vec<u8>) = last.expect("at least one checkpoint");
+    let mean_nets = sum.mean_into(template).map_err(|e| CliError::input(&kept_dir, e))?;
     let model = mean_nets.into_record().into_bytes().map_err(|e| CliError::Internal(anyhow::anyhow!("{e:?}")))?;
     let bytes = checkpoint::encode(&state, &model, &opt).map_err(|e| CliError::Internal(e.into()))?;
     let report =
