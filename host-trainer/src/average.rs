@@ -33,7 +33,7 @@ use serde::Serialize;
 
 use crate::atomic_write::write_atomic;
 use crate::cli_error::{CliError, CliResult};
-use crate::train::checkpoint::{self, CkptState};
+use crate::train::checkpoint;
 use crate::train::{load_checkpoint, read_run_config};
 
 /// Every float tensor of a module, in visiting order: `(dims, values)`.
@@ -177,7 +177,7 @@ pub fn average_run(run: &Path, from: u64, to: u64, out: &Path) -> CliResult<Aver
         sum.add(&nets).map_err(|e| CliError::input(path, e))?;
         last = Some((state, nets, opt));
     }
-    let (state, template, opt): (CkptState, _, Vec<u8>) = last.expect("at least one checkpoint");
+    let (state, template, opt) = last.expect("at least one checkpoint");
     let mean_nets = sum.mean_into(template).map_err(|e| CliError::input(&kept_dir, e))?;
     let model = mean_nets.into_record().into_bytes().map_err(|e| CliError::Internal(anyhow::anyhow!("{e:?}")))?;
     let bytes = checkpoint::encode(&state, &model, &opt).map_err(|e| CliError::Internal(e.into()))?;
