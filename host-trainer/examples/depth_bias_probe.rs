@@ -3,9 +3,10 @@
 //! by image half and the camera's turn; scores the frames once more with their
 //! shadows lifted (each channel `v ↦ 255·(v/255)^γ`, γ < 1).
 //!
-//! In the tunnel, darkness is a true cue: the lamps fall off with distance. A
-//! net that learned it there would put the street's shadowed near facades too
-//! far. The per-bin lines give, for ground truth nearer than 5 m and for all
+//! The question behind it: had the net learned "dark is far" somewhere, it
+//! would put the street's shadowed near facades too far. (The `dark_depth`
+//! example answers it for the data: in the synthetic tunnel most dark pixels
+//! are nearer than 10 m.) The per-bin lines give, for ground truth nearer than 5 m and for all
 //! valid pixels, the median of `pred·s / gt` (`s` the image's median scale,
 //! as `dpvo eval depth` applies it) and the AbsRel, by input luma; a second
 //! table gives the same by ground-truth depth. The third splits the near
