@@ -50,6 +50,7 @@
 //! a bad `--size` or an unwritable `--onnx-dir`; 1 for an internal failure.
 
 pub mod peak;
+pub mod train_step;
 
 use std::path::PathBuf;
 use std::time::Instant;

@@ -10,6 +10,7 @@ pub mod configure;
 pub mod data;
 pub mod eval;
 pub mod export;
+pub mod flex_ops;
 pub mod flash_file;
 pub mod layer_check;
 pub mod loss;

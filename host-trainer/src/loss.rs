@@ -5,8 +5,6 @@
 //! so(3) rotations `[B, 3]`, translation fields `[B, 3, H, W]` (or `[B, 3, 1, 1]`).
 //! Scalar results are `Tensor<1>` of one element.
 
-use burn::tensor::module::avg_pool2d;
-use burn::tensor::ops::AvgPoolOptions;
 use burn::tensor::Tensor;
 
 use crate::warp::so3_exp;
@@ -23,16 +21,10 @@ fn box3(x: Tensor<4>) -> Tensor<4> {
     box_blur(x, 3)
 }
 
-/// `k×k` mean (`k` odd) over the window's pixels inside the image; same shape.
-/// Computed as a `1×k` then a `k×1` mean: a window clipped to the image is
-/// still a rectangle, so the two passes give the 2-D mean at `2k` instead of
-/// `k²` operations per pixel.
+/// `k×k` mean (`k` odd) over the window's pixels inside the image; same
+/// shape ([`crate::flex_ops::box_mean`]: a kernel of its own on the CPU).
 pub fn box_blur(x: Tensor<4>, k: usize) -> Tensor<4> {
-    let pass = |x: Tensor<4>, kh: usize, kw: usize| {
-        let opts = AvgPoolOptions::new([kh, kw]).with_stride([1, 1]).with_padding([kh / 2, kw / 2]).with_count_include_pad(false);
-        avg_pool2d(x, opts)
-    };
-    pass(pass(x, 1, k), k, 1)
+    crate::flex_ops::box_mean(x, k)
 }
 
 /// Per-pixel SSIM over 3×3 windows (`[B, C, H, W]`; 1 where `x = y`).

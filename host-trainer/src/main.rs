@@ -37,6 +37,8 @@ enum Command {
     Check(dpvo_trainer::check::CheckArgs),
     /// Time the core (optimized and reference kernels) against tract and this CPU's FMA peak, at a preset.
     Bench(dpvo_trainer::bench::BenchArgs),
+    /// Time one training step of `dpvo train` by phase (the counterpart of bench/train_step_torch.py).
+    BenchTrain(dpvo_trainer::bench::train_step::TrainBenchArgs),
 }
 
 fn main() {
@@ -57,6 +59,7 @@ fn main() {
         Command::Run(args) => run::run(&args),
         Command::Check(args) => dpvo_trainer::check::run(&args),
         Command::Bench(args) => dpvo_trainer::bench::run(&args),
+        Command::BenchTrain(args) => dpvo_trainer::bench::train_step::run(&args),
     };
     if let Err(e) = result {
         eprintln!("dpvo: error: {e:#}");

@@ -10,8 +10,8 @@
 //! 0.5. A horizontal flip of a `W`-wide image maps `ξ → W − ξ`, so its
 //! principal point becomes `cx' = W − cx` ([`Camera::flipped`]).
 //!
-//! Sampling uses Burn's `grid_sample_2d`, bilinear, border padding,
-//! `align_corners = false`: a grid value `g ∈ [−1, 1]` reads the continuous
+//! Sampling is Burn's `grid_sample_2d` semantics (bilinear, border padding,
+//! `align_corners = false`; [`crate::flex_ops::grid_sample_border`]): a grid value `g ∈ [−1, 1]` reads the continuous
 //! coordinate `ξ = (g + 1)·W/2` (Burn: index `(g + 1)·W/2 − 0.5`), so
 //! `g = 2ξ/W − 1` puts `g = ±1` on the image edges and a pixel centre exactly
 //! on that pixel.
@@ -22,7 +22,6 @@
 //! translation may be a field `t(x, y)` over the pixels of view a (PoseNet's
 //! residual translation field).
 
-use burn::tensor::ops::{GridSampleOptions, GridSamplePaddingMode, InterpolateMode};
 use burn::tensor::{Device, Tensor};
 
 /// Pinhole intrinsics in continuous coordinates (see the module docs).
@@ -158,8 +157,7 @@ pub fn project(depth: Tensor<4>, rotation: Tensor<3>, translation: Tensor<4>, ca
 /// Samples `image` (`[B, C, H, W]`) at the normalised `grid` (`[B, H, W, 2]`),
 /// bilinear, border padding, `align_corners = false`.
 pub fn sample(image: Tensor<4>, grid: Tensor<4>) -> Tensor<4> {
-    let opts = GridSampleOptions::new(InterpolateMode::Bilinear).with_padding_mode(GridSamplePaddingMode::Border).with_align_corners(false);
-    image.grid_sample_2d(grid, opts)
+    crate::flex_ops::grid_sample_border(image, grid)
 }
 
 /// Inverse warping: the source view `source` (`[B, C, H, W]`) seen from the

@@ -371,3 +371,51 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
         equivariance: equi,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use burn::tensor::Device;
+    use dpvo_core::{NetSpec, Preset};
+
+    use super::*;
+    use crate::bench::train_step::random_batch;
+    use crate::flex_ops::with_reference_ops;
+    use crate::model::{DepthNet, PoseNet};
+
+    /// The step with the loss kernels of [`crate::flex_ops`] is the step
+    /// with the Burn compositions they replace: on a fixed batch, every loss
+    /// term within 1e-5 relative and the gradient of every layer's weight
+    /// within 1e-4 of its largest entry. The default config exercises every
+    /// path through the kernels: both photometric levels, geometry, the
+    /// residual field (sampled at the warp's grid) and the cycle terms.
+    #[test]
+    fn loss_kernels_give_the_step_of_the_reference_compositions() {
+        let device = Device::flex().autodiff();
+        let spec = NetSpec { width: 64, height: 32, ..NetSpec::preset(Preset::Tiny) };
+        device.seed(3);
+        let nets = Nets { depth: DepthNet::new(&spec, &device), pose: PoseNet::new(&spec, &device) };
+        let batch = random_batch(&spec, 2, &device);
+        let cfg = LossConfig::default();
+        let fast = compute_losses(&nets, &batch, &cfg);
+        let reference = with_reference_ops(|| compute_losses(&nets, &batch, &cfg));
+        for ((name, a), b) in TERMS.iter().zip(fast.values()).zip(reference.values()) {
+            assert!((a - b).abs() <= 1e-5 * b.abs().max(1e-3), "{name}: {a} against {b}");
+        }
+        let (g, g_ref) = (fast.total.backward(), with_reference_ops(|| reference.total.backward()));
+        let field = nets.pose.field.as_ref().expect("the default spec has the residual field");
+        let weights = [
+            ("depth.enc.stem", nets.depth.stem.conv.weight.val()),
+            ("depth.dec.disp", nets.depth.disp.weight.val()),
+            ("pose.enc.conv1", nets.pose.enc[0].conv.weight.val()),
+            ("pose.enc.conv5_1", nets.pose.enc[7].conv.weight.val()),
+            ("pose.head", nets.pose.head.weight.val()),
+            ("pose.dec.field", field.weight.val()),
+        ];
+        for (name, w) in weights {
+            let (a, b) = (w.grad(&g).expect("gradient"), w.grad(&g_ref).expect("gradient"));
+            let scale: f32 = b.clone().abs().max().into_scalar();
+            let diff: f32 = (a - b).abs().max().into_scalar();
+            assert!(scale > 0.0 && diff <= 1e-4 * scale, "{name}: gradients differ by {diff} (largest {scale})");
+        }
+    }
+}
