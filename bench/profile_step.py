@@ -25,12 +25,12 @@ import sys
 
 # (class, pattern): the op classes, tried in order on each frame from the outermost in.
 OPS = [
-    ("convolution", re.compile(r"conv2d|Conv2D|conv_transpose|conv3d|im2col|conv_plane")),
-    ("box mean (SSIM, blur): kernel", re.compile(r"flex_ops::box_mean|BoxMeanBackward")),
-    ("box mean (SSIM, blur): avg_pool2d", re.compile(r"avg_pool|AvgPool")),
-    ("grid sampling: kernel", re.compile(r"flex_ops::grid_sample|GridSampleBackward")),
-    ("grid sampling: Burn composition", re.compile(r"grid_sample")),
-    ("gather, scatter (other)", re.compile(r"gather|Gather|scatter")),
+    ("convolution", re.compile(r"conv2d|Conv2D|ConvBackward|conv_transpose|conv3d|im2col|conv_plane")),
+    ("box mean (SSIM, blur): kernel", re.compile(r"flex_ops::box_mean::|BoxMeanBackward")),
+    ("box mean (SSIM, blur): avg_pool2d", re.compile(r"avg_pool|AvgPool|box_mean_reference")),
+    ("grid sampling: kernel", re.compile(r"flex_ops::grid_sample::|GridSampleBackward")),
+    ("grid sampling: Burn composition", re.compile(r"grid_sample_reference|grid_sample_2d")),
+    ("gather, scatter (the composed grid sampling's backward, others)", re.compile(r"gather|Gather|scatter")),
     ("batch norm", re.compile(r"batch_norm|BatchNorm")),
     ("max pooling", re.compile(r"max_pool|MaxPool")),
     ("matmul (DE MLPs, rotations)", re.compile(r"float_matmul|Matmul")),
@@ -39,6 +39,11 @@ OPS = [
 FALLBACK = [
     ("allocation, copies", re.compile(r"malloc|free|memset|memmove|memcpy|page_fault|clear_page|to_contiguous|copy_2d")),
     ("autodiff bookkeeping", re.compile(r"burn_autodiff::(runtime|graph|grads|checkpoint)|GraphLocator|Gradients")),
+]
+# A convolution's part, from any frame of its stack.
+CONV_PARTS = [
+    ("convolution: weight gradient", re.compile(r"conv_weight_grad|conv2d_weight_backward|conv2d_weight_grad")),
+    ("convolution: input gradient", re.compile(r"conv2d_x_backward|conv_transpose")),
 ]
 BACKWARD = re.compile(r"AutodiffServer::backward|AutodiffClient>::backward")
 OPTIMIZER = re.compile(r"burn_optim")
@@ -82,6 +87,8 @@ def main():
         phase = "backward" if any(BACKWARD.search(f) for f in frames) else (
             "optimizer" if any(OPTIMIZER.search(f) for f in frames) else "forward")
         cls = first(OPS, reversed(frames)) or first(FALLBACK, frames) or "element-wise and other"
+        if cls == "convolution":
+            cls = first(CONV_PARTS, frames) or ("convolution: forward" if phase == "forward" else "convolution: other")
         if cls == "element-wise and other" and phase == "forward" and any(DE.search(f) for f in frames):
             cls = "DE modules (attention, element-wise)"
         by[(cls, phase)] += 1

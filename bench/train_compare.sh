@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Side-by-side training step: dpvo (with its loss kernels and with the Burn
-# compositions they replace) against PyTorch on the same networks and loss
+# Side-by-side training step: dpvo (with its training kernels and with the Burn
+# operations they replace) against PyTorch on the same networks and loss
 # terms, at 1 and 2 threads, one table with the ratio to PyTorch.
 #
 #   bash bench/train_compare.sh [STEPS] [ROUNDS]     (default: 10 steps, 2 rounds)

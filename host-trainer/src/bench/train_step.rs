@@ -22,7 +22,7 @@
 //!
 //! Threads: the steps run inside a rayon pool of `--threads` workers, which
 //! Burn's Flex backend and its `gemm` use. `--reference-ops` times the step
-//! with the Burn compositions that [`crate::flex_ops`] replaces.
+//! with the Burn operations that [`crate::flex_ops`] replaces.
 //!
 //! Exit codes: 2 for a bad preset, `--threads` outside 1..=16, `--steps 0`
 //! or `--batch 0`; 1 for an internal failure.
@@ -60,8 +60,8 @@ pub struct TrainBenchArgs {
     /// Snippets per batch (`dpvo train`'s default is 4).
     #[arg(long, default_value_t = 4)]
     pub batch: usize,
-    /// Run the loss operations as the Burn compositions that `flex_ops`
-    /// replaces (the step before its kernels), to time both in one sitting.
+    /// Run the Burn operations that `flex_ops` replaces (the step before its
+    /// kernels), to time both in one sitting.
     #[arg(long)]
     pub reference_ops: bool,
     /// Print the figures as one JSON object on stdout.

@@ -1,6 +1,7 @@
-//! Hand-written CPU kernels for the two loss operations that Burn's Flex
+//! Hand-written CPU kernels for the training operations that Burn's Flex
 //! backend runs slowest, registered through Burn's backend extension with
-//! their own backward passes.
+//! their own backward passes (`bench/README.md`, "Training step", has the
+//! profile that chose them).
 //!
 //! - [`box_mean`]: the `k×k` mean over the window's pixels inside the image
 //!   (SSIM's statistics, the blurred photometric levels). Flex's
@@ -10,13 +11,17 @@
 //!   inverse warp). Flex has no grid-sample kernel of its own, so Burn
 //!   composes it from about 40 gathers, clamps and products whose backward
 //!   scatters; this is one pass each way ([`grid_sample`](self::grid_sample)).
+//! - [`conv2d`]: Flex's own convolution forward and input gradient, with the
+//!   weight gradient as one matrix product per image
+//!   ([`conv_weight_grad`]) in place of Burn's default.
 //!
-//! Each has a reference: the Burn composition it replaces
-//! ([`box_mean_reference`], [`grid_sample_reference`]), used on every other
+//! Each has a reference: the Burn operations it replaces
+//! ([`box_mean_reference`], [`grid_sample_reference`], Burn's `conv2d`), used on every other
 //! device (wgpu, cuda) and held to the kernels by the tests (forward and
 //! gradients). Both are f32 only, like training.
 
 pub mod box_mean;
+pub mod conv_weight_grad;
 pub mod grid_sample;
 
 use std::cell::Cell;
@@ -28,21 +33,25 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::autodiff::Autodiff;
 use burn::backend::flex::{Flex, FlexTensor};
 use burn::backend::tensor::FloatTensor;
+use burn::backend::ops::ModuleOps;
 use burn::backend::{backend_extension, Backend, Dispatch, DispatchDevice};
 use burn::tensor::module::avg_pool2d;
-use burn::tensor::ops::{AvgPoolOptions, GridSampleOptions, GridSamplePaddingMode, InterpolateMode};
+use burn::tensor::ops::{AvgPoolOptions, ConvOptions, GridSampleOptions, GridSamplePaddingMode, InterpolateMode};
 use burn::tensor::{DType, Shape, Tensor, TensorData};
 
 use grid_sample::SampleShape;
 
-/// The loss operations with kernels of their own (see the module docs).
+/// The training operations with kernels of their own (see the module docs).
 #[backend_extension(Flex, Autodiff)]
-pub trait LossKernels: Backend {
+pub trait TrainKernels: Backend {
     /// `k×k` box mean (`k` odd) of `[B, C, H, W]`, counting only pixels inside the image.
     fn box_mean(x: FloatTensor<Self>, k: usize) -> FloatTensor<Self>;
     /// Bilinear, border-padded, `align_corners = false` sampling of `image`
     /// `[N, C, H_in, W_in]` at `grid` `[N, H_out, W_out, 2]`.
     fn grid_sample_border(image: FloatTensor<Self>, grid: FloatTensor<Self>) -> FloatTensor<Self>;
+    /// Square convolution without bias of `x` `[N, C_in, H, W]` by `weight`
+    /// `[C_out, C_in, k, k]`, stride `stride`, zero padding `pad` on every side.
+    fn conv2d_no_bias(x: FloatTensor<Self>, weight: FloatTensor<Self>, stride: usize, pad: usize) -> FloatTensor<Self>;
 }
 
 /// The f32 values of `t` in row-major order (a copy only when `t` is a strided view).
@@ -87,7 +96,19 @@ fn grid_sample_flex(image: &FlexTensor, grid: &FlexTensor) -> FlexTensor {
     flex(out, Shape::new([s.n, s.c, s.h_out, s.w_out]))
 }
 
-impl LossKernels for Flex {
+fn conv_options(stride: usize, pad: usize) -> ConvOptions<2> {
+    ConvOptions::new([stride, stride], [pad, pad], [1, 1], 1)
+}
+
+fn conv_flex(x: FlexTensor, weight: FlexTensor, stride: usize, pad: usize) -> FlexTensor {
+    <Flex as ModuleOps<Flex>>::conv2d(x, weight, None, conv_options(stride, pad))
+}
+
+impl TrainKernels for Flex {
+    fn conv2d_no_bias(x: FlexTensor, weight: FlexTensor, stride: usize, pad: usize) -> FlexTensor {
+        conv_flex(x, weight, stride, pad)
+    }
+
     fn box_mean(x: FlexTensor, k: usize) -> FlexTensor {
         box_mean_flex(&x, k, false)
     }
@@ -134,7 +155,41 @@ impl Backward<Flex, 2> for GridSampleBackward {
     }
 }
 
-impl<C: CheckpointStrategy> LossKernels for Autodiff<Flex, C> {
+#[derive(Debug)]
+struct ConvBackward;
+
+impl Backward<Flex, 2> for ConvBackward {
+    /// Input, weight, stride, padding.
+    type State = (FlexTensor, FlexTensor, usize, usize);
+
+    fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let [node_x, node_w] = ops.parents;
+        let grad = grads.consume::<Flex>(&ops.node);
+        let (x, weight, stride, pad) = ops.state;
+        if let Some(node) = node_w {
+            let ([n, c_in, h, w], [c_out, _, kh, kw], [_, _, h_out, w_out]) = (dims4(&x), dims4(&weight), dims4(&grad));
+            let s = conv_weight_grad::ConvShape { n, c_in, h, w, c_out, kh, kw, stride, pad, h_out, w_out };
+            let dw = with_values(&x, |xv| with_values(&grad, |gv| conv_weight_grad::weight_grad(xv, gv, s)));
+            grads.register::<Flex>(node.id, flex(dw, weight.layout().shape().clone()));
+        }
+        if let Some(node) = node_x {
+            let dx = <Flex as ModuleOps<Flex>>::conv2d_x_backward(x, weight, grad, conv_options(stride, pad));
+            grads.register::<Flex>(node.id, dx);
+        }
+    }
+}
+
+impl<C: CheckpointStrategy> TrainKernels for Autodiff<Flex, C> {
+    fn conv2d_no_bias(x: FloatTensor<Self>, weight: FloatTensor<Self>, stride: usize, pad: usize) -> FloatTensor<Self> {
+        match ConvBackward.prepare::<C>([x.node(), weight.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => {
+                let out = conv_flex(x.primitive().clone(), weight.primitive().clone(), stride, pad);
+                prep.finish((x.into_primitive(), weight.into_primitive(), stride, pad), out)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(conv_flex(x.into_primitive(), weight.into_primitive(), stride, pad)),
+        }
+    }
+
     fn box_mean(x: FloatTensor<Self>, k: usize) -> FloatTensor<Self> {
         match BoxMeanBackward.prepare::<C>([x.node()]).compute_bound().stateful() {
             OpsKind::Tracked(prep) => prep.finish(k, box_mean_flex(x.primitive(), k, false)),
@@ -182,7 +237,7 @@ pub fn box_mean(x: Tensor<4>, k: usize) -> Tensor<4> {
     if !kernels_for(&x) {
         return box_mean_reference(x, k);
     }
-    Tensor::from_dispatch(<Dispatch as LossKernels>::box_mean(x.into_dispatch(), k))
+    Tensor::from_dispatch(<Dispatch as TrainKernels>::box_mean(x.into_dispatch(), k))
 }
 
 /// [`box_mean`] composed of Burn operations: a `1×k` then a `k×1` `avg_pool2d`
@@ -195,6 +250,22 @@ pub fn box_mean_reference(x: Tensor<4>, k: usize) -> Tensor<4> {
     pass(pass(x, 1, k), k, 1)
 }
 
+/// Square convolution of `x` `[N, C_in, H, W]` by `weight` `[C_out, C_in, k,
+/// k]` (and `bias` `[C_out]`), stride `stride`, zero padding `pad`: Flex's
+/// convolution, with [`conv_weight_grad`] for the weight's gradient, on Flex;
+/// Burn's `conv2d` elsewhere and under [`with_reference_ops`].
+pub fn conv2d(x: Tensor<4>, weight: Tensor<4>, bias: Option<Tensor<1>>, stride: usize, pad: usize) -> Tensor<4> {
+    if !kernels_for(&x) {
+        return burn::tensor::module::conv2d(x, weight, bias, conv_options(stride, pad));
+    }
+    let [c_out, _, _, _] = weight.dims();
+    let y = Tensor::from_dispatch(<Dispatch as TrainKernels>::conv2d_no_bias(x.into_dispatch(), weight.into_dispatch(), stride, pad));
+    match bias {
+        Some(b) => y + b.reshape([1, c_out, 1, 1]),
+        None => y,
+    }
+}
+
 /// `image` `[N, C, H_in, W_in]` sampled at the normalised `grid` `[N, H_out, W_out, 2]`:
 /// bilinear, border padding, `align_corners = false`. The kernel on Flex,
 /// [`grid_sample_reference`] elsewhere and under [`with_reference_ops`].
@@ -202,7 +273,7 @@ pub fn grid_sample_border(image: Tensor<4>, grid: Tensor<4>) -> Tensor<4> {
     if !kernels_for(&image) {
         return grid_sample_reference(image, grid);
     }
-    Tensor::from_dispatch(<Dispatch as LossKernels>::grid_sample_border(image.into_dispatch(), grid.into_dispatch()))
+    Tensor::from_dispatch(<Dispatch as TrainKernels>::grid_sample_border(image.into_dispatch(), grid.into_dispatch()))
 }
 
 /// [`grid_sample_border`] through Burn's `grid_sample_2d`.
@@ -266,6 +337,31 @@ mod tests {
             for (name, t) in [("image", &image), ("grid", &grid)] {
                 let err = rel_err(t.grad(&g).expect("gradient"), t.grad(&g_ref).expect("gradient"));
                 assert!(err < 1e-5, "{img:?}: {name} gradient {err}");
+            }
+        }
+    }
+
+    /// Flex's convolution with the kernel's weight gradient is Burn's
+    /// `conv2d` (forward, input, weight and bias gradients) for strides 1
+    /// and 2 and kernels 1 to 7.
+    #[test]
+    fn conv2d_is_burns_conv2d_forward_and_backward() {
+        for (x_shape, c_out, k, stride) in [([2, 3, 9, 13], 4, 3, 1), ([1, 2, 8, 6], 3, 7, 2), ([3, 4, 5, 5], 2, 1, 2), ([2, 5, 6, 7], 3, 5, 2)] {
+            let x = random(x_shape, -1.0, 1.0).require_grad();
+            let w = random([c_out, x_shape[1], k, k], -0.5, 0.5).require_grad();
+            let b = Tensor::<1>::random([c_out], Distribution::Uniform(-1.0, 1.0), &device()).require_grad();
+            let y = conv2d(x.clone(), w.clone(), Some(b.clone()), stride, k / 2);
+            let y_ref = with_reference_ops(|| conv2d(x.clone(), w.clone(), Some(b.clone()), stride, k / 2));
+            assert!(rel_err(y.clone(), y_ref.clone()) < 1e-6, "{x_shape:?} k{k}/{stride}: forward");
+            let r = random(y.dims(), -1.0, 1.0);
+            let (g, g_ref) = ((y * r.clone()).sum().backward(), (y_ref * r).sum().backward());
+            for (name, a, b) in [
+                ("input", x.grad(&g), x.grad(&g_ref)),
+                ("weight", w.grad(&g), w.grad(&g_ref)),
+                ("bias", b.grad(&g).map(|t| t.reshape([1, 1, 1, c_out])), b.grad(&g_ref).map(|t| t.reshape([1, 1, 1, c_out]))),
+            ] {
+                let err = rel_err(a.expect("gradient"), b.expect("gradient"));
+                assert!(err < 1e-5, "{x_shape:?} k{k}/{stride}: {name} gradient {err}");
             }
         }
     }

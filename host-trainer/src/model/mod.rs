@@ -29,8 +29,8 @@ pub use pose_net::{PoseNet, PoseOutput};
 use burn::module::{Module, Param};
 use burn::nn::{BatchNorm, BatchNormConfig};
 use burn::tensor::activation::{relu, sigmoid};
-use burn::tensor::module::{conv2d, interpolate};
-use burn::tensor::ops::{ConvOptions, InterpolateMode, InterpolateOptions};
+use burn::tensor::module::interpolate;
+use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Distribution, Tensor};
 use dpvo_core::graph::{LayerName, Param as CoreParam, Program};
 use dpvo_core::spec::UpsampleMode;
@@ -129,9 +129,7 @@ impl Conv {
 
     /// `[B, cin, H, W] → [B, cout, ceil(H/s), ceil(W/s)]`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        let p = self.k / 2;
-        let opts = ConvOptions::new([self.stride, self.stride], [p, p], [1, 1], 1);
-        conv2d(x, self.weight.val(), self.bias.as_ref().map(|b| b.val()), opts)
+        crate::flex_ops::conv2d(x, self.weight.val(), self.bias.as_ref().map(|b| b.val()), self.stride, self.k / 2)
     }
 }
 

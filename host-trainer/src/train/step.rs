@@ -382,14 +382,15 @@ mod tests {
     use crate::flex_ops::with_reference_ops;
     use crate::model::{DepthNet, PoseNet};
 
-    /// The step with the loss kernels of [`crate::flex_ops`] is the step
-    /// with the Burn compositions they replace: on a fixed batch, every loss
+    /// The step with the kernels of [`crate::flex_ops`] (box mean, grid
+    /// sampling, the convolutions' weight gradient) is the step with the Burn
+    /// operations they replace: on a fixed batch, every loss
     /// term within 1e-5 relative and the gradient of every layer's weight
     /// within 1e-4 of its largest entry. The default config exercises every
     /// path through the kernels: both photometric levels, geometry, the
     /// residual field (sampled at the warp's grid) and the cycle terms.
     #[test]
-    fn loss_kernels_give_the_step_of_the_reference_compositions() {
+    fn training_kernels_give_the_step_of_the_reference_operations() {
         let device = Device::flex().autodiff();
         let spec = NetSpec { width: 64, height: 32, ..NetSpec::preset(Preset::Tiny) };
         device.seed(3);
