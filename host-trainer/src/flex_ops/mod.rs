@@ -9,16 +9,17 @@
 //!   separable passes over contiguous rows ([`box_mean`](self::box_mean)).
 //! - [`grid_sample_border`]: bilinear sampling with border padding (the
 //!   inverse warp). Flex has no grid-sample kernel of its own, so Burn
-//!   composes it from about 40 gathers, clamps and products whose backward
-//!   scatters; this is one pass each way ([`grid_sample`](self::grid_sample)).
+//!   composes it from dozens of gathers, clamps and products whose
+//!   backward scatters; this is one pass each way ([`grid_sample`](self::grid_sample)).
 //! - [`conv2d`]: Flex's own convolution forward and input gradient, with the
 //!   weight gradient as one matrix product per image
 //!   ([`conv_weight_grad`]) in place of Burn's default.
 //!
-//! Each has a reference: the Burn operations it replaces
-//! ([`box_mean_reference`], [`grid_sample_reference`], Burn's `conv2d`), used on every other
-//! device (wgpu, cuda) and held to the kernels by the tests (forward and
-//! gradients). Both are f32 only, like training.
+//! Each has a reference, the Burn operations it replaces
+//! ([`box_mean_reference`], [`grid_sample_reference`], Burn's `conv2d`):
+//! they run on every other device (wgpu, cuda) and under
+//! [`with_reference_ops`], and the tests hold the kernels to them, values and
+//! gradients. The kernels are f32 only, like training.
 
 pub mod box_mean;
 pub mod conv_weight_grad;
