@@ -1,4 +1,4 @@
-//! `dpvo bench-train --threads T [--steps N] [--batch B] [--json]`: one
+//! `dpvo bench-train --threads T [--steps N] [--batch B] [--reference-ops] [--json]`: one
 //! training step of `dpvo train` timed by phase, the counterpart of
 //! `bench/train_step_torch.py` (bench/README.md, "Training step").
 //!
