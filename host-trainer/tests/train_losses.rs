@@ -139,27 +139,32 @@ fn auto_mask_keeps_only_pixels_the_warp_explains_better() {
 #[test]
 fn box_blur_is_the_mean_over_the_window_clipped_to_the_image() {
     let device = Device::flex();
-    let (h, w, k) = (7usize, 9usize, 5usize);
-    let x = Tensor::<4>::random([1, 1, h, w], Distribution::Default, &device);
-    let v: Vec<f32> = x.clone().into_data().try_into_vec_as::<f32>().unwrap();
-    let got: Vec<f32> = box_blur(x, k).into_data().try_into_vec_as::<f32>().unwrap();
-    assert_eq!(got.len(), h * w, "same shape");
-    let r = (k / 2) as isize;
-    for y in 0..h as isize {
-        for xx in 0..w as isize {
-            let (mut sum, mut n) = (0f64, 0);
-            for dy in -r..=r {
-                for dx in -r..=r {
-                    let (yy, xq) = (y + dy, xx + dx);
-                    if (0..h as isize).contains(&yy) && (0..w as isize).contains(&xq) {
-                        sum += v[yy as usize * w + xq as usize] as f64;
-                        n += 1;
+    // Windows inside the image, wider than it, and one-pixel rows and columns.
+    for (h, w, k) in [(7usize, 9usize, 5usize), (5, 7, 3), (1, 9, 3), (8, 1, 5), (3, 3, 7)] {
+        let x = Tensor::<4>::random([2, 1, h, w], Distribution::Default, &device);
+        let v: Vec<f32> = x.clone().into_data().try_into_vec_as::<f32>().unwrap();
+        let got: Vec<f32> = box_blur(x, k).into_data().try_into_vec_as::<f32>().unwrap();
+        assert_eq!(got.len(), 2 * h * w, "same shape");
+        let r = (k / 2) as isize;
+        for p in 0..2 {
+            let (v, got) = (&v[p * h * w..(p + 1) * h * w], &got[p * h * w..(p + 1) * h * w]);
+            for y in 0..h as isize {
+                for xx in 0..w as isize {
+                    let (mut sum, mut n) = (0f64, 0);
+                    for dy in -r..=r {
+                        for dx in -r..=r {
+                            let (yy, xq) = (y + dy, xx + dx);
+                            if (0..h as isize).contains(&yy) && (0..w as isize).contains(&xq) {
+                                sum += v[yy as usize * w + xq as usize] as f64;
+                                n += 1;
+                            }
+                        }
                     }
+                    let want = sum / n as f64;
+                    let g = got[y as usize * w + xx as usize] as f64;
+                    assert!((g - want).abs() < 1e-5, "{h}x{w} k{k} ({y}, {xx}): {g} vs {want}");
                 }
             }
-            let want = sum / n as f64;
-            let g = got[y as usize * w + xx as usize] as f64;
-            assert!((g - want).abs() < 1e-5, "({y}, {xx}): {g} vs {want}");
         }
     }
 }

@@ -30,7 +30,7 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use burn::optim::{AdamConfig, GradientsParams};
+use burn::optim::GradientsParams;
 use burn::tensor::{Device, Distribution, Tensor};
 use dpvo_core::{NetSpec, Preset};
 use serde_json::json;
@@ -39,10 +39,9 @@ use super::median;
 use crate::cli_error::{CliError, CliResult};
 use crate::data::Intrinsics;
 use crate::flex_ops::with_reference_ops;
-use crate::model::{DepthNet, PoseNet};
 use crate::train::config::TrainConfig;
 use crate::train::data::Batch;
-use crate::train::{compute_losses, make_device, Nets};
+use crate::train::{adam, compute_losses, make_device, Nets};
 use crate::warp::{BatchCamera, Camera};
 
 /// `dpvo bench-train` arguments.
@@ -127,9 +126,8 @@ fn ms_since(t: Instant) -> f64 {
 
 /// Times `steps` steps (after one warm-up) of `config` on one random batch.
 pub fn time_steps(config: &TrainConfig, spec: &NetSpec, batch_size: usize, steps: usize, device: &Device) -> StepTimes {
-    device.seed(config.seed);
-    let mut nets = Nets { depth: DepthNet::with_init(spec, &config.init, device), pose: PoseNet::with_init(spec, &config.init, device) };
-    let mut optim = AdamConfig::new().with_beta_1(config.beta1).with_beta_2(config.beta2).with_epsilon(config.adam_eps).init();
+    let mut nets = Nets::init(config, spec, device);
+    let mut optim = adam(config);
     let batch = random_batch(spec, batch_size, device);
     let frames = Tensor::cat(vec![batch.prev_in.clone(), batch.target_in.clone(), batch.next_in.clone()], 0);
     let (p, t, n) = (batch.prev_in.clone(), batch.target_in.clone(), batch.next_in.clone());

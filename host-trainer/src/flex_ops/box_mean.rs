@@ -114,44 +114,8 @@ pub fn box_mean_adjoint(grad: &[f32], h: usize, w: usize, k: usize) -> Vec<f32> 
 mod tests {
     use super::*;
 
-    /// The 2-D mean over the window's pixels inside the plane, pixel by pixel.
-    fn direct(x: &[f32], h: usize, w: usize, k: usize) -> Vec<f32> {
-        let r = k as isize / 2;
-        let mut out = vec![0.0; h * w];
-        for y in 0..h as isize {
-            for xx in 0..w as isize {
-                let (mut s, mut n) = (0.0f64, 0);
-                for dy in -r..=r {
-                    for dx in -r..=r {
-                        let (yy, xw) = (y + dy, xx + dx);
-                        if (0..h as isize).contains(&yy) && (0..w as isize).contains(&xw) {
-                            s += x[(yy * w as isize + xw) as usize] as f64;
-                            n += 1;
-                        }
-                    }
-                }
-                out[(y * w as isize + xx) as usize] = (s / n as f64) as f32;
-            }
-        }
-        out
-    }
-
     fn ramp(n: usize) -> Vec<f32> {
         (0..n).map(|i| ((i * 37 % 101) as f32 - 50.0) / 17.0).collect()
-    }
-
-    #[test]
-    fn mean_is_the_clipped_window_mean() {
-        for (h, w, k) in [(5, 7, 3), (6, 4, 5), (1, 9, 3), (8, 1, 5), (3, 3, 7)] {
-            let x = ramp(2 * h * w);
-            let got = box_mean(&x, h, w, k);
-            for (p, plane) in x.chunks(h * w).enumerate() {
-                let want = direct(plane, h, w, k);
-                for (a, b) in got[p * h * w..(p + 1) * h * w].iter().zip(&want) {
-                    assert!((a - b).abs() <= 1e-5 * (1.0 + b.abs()), "{h}x{w} k{k}: {a} vs {b}");
-                }
-            }
-        }
     }
 
     /// `⟨A x, g⟩ = ⟨x, Aᵀ g⟩`: the adjoint is the transpose of the mean.

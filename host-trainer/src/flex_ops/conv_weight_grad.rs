@@ -121,7 +121,9 @@ mod tests {
     /// 1, 3, 5 and 7, and odd sizes.
     #[test]
     fn is_the_sum_over_output_pixels() {
-        for (n, c_in, h, w, c_out, k, stride) in [(2usize, 3usize, 7usize, 9usize, 4usize, 3usize, 1usize), (1, 2, 8, 5, 3, 7, 2), (3, 4, 5, 6, 2, 1, 2), (2, 1, 6, 7, 5, 5, 2)] {
+        for (n, c_in, h, w, c_out, k, stride) in
+            [(2usize, 3usize, 7usize, 9usize, 4usize, 3usize, 1usize), (1, 2, 8, 5, 3, 7, 2), (3, 4, 5, 6, 2, 1, 2), (2, 1, 6, 7, 5, 5, 2)]
+        {
             let pad = k / 2;
             let (h_out, w_out) = (h.div_ceil(stride), w.div_ceil(stride));
             let s = ConvShape { n, c_in, h, w, c_out, kh: k, kw: k, stride, pad, h_out, w_out };
@@ -136,7 +138,8 @@ mod tests {
                             for b in 0..n {
                                 for oy in 0..h_out {
                                     for ox in 0..w_out {
-                                        let (iy, ix) = ((oy * stride + ky) as isize - pad as isize, (ox * stride + kx) as isize - pad as isize);
+                                        let (iy, ix) =
+                                            ((oy * stride + ky) as isize - pad as isize, (ox * stride + kx) as isize - pad as isize);
                                         if (0..h as isize).contains(&iy) && (0..w as isize).contains(&ix) {
                                             let xv = x[((b * c_in + ci) * h + iy as usize) * w + ix as usize] as f64;
                                             want += xv * g[((b * c_out + co) * h_out + oy) * w_out + ox] as f64;

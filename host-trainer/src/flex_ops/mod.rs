@@ -33,8 +33,8 @@ use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::autodiff::Autodiff;
 use burn::backend::flex::{Flex, FlexTensor};
-use burn::backend::tensor::FloatTensor;
 use burn::backend::ops::ModuleOps;
+use burn::backend::tensor::FloatTensor;
 use burn::backend::{backend_extension, Backend, Dispatch, DispatchDevice};
 use burn::tensor::module::avg_pool2d;
 use burn::tensor::ops::{AvgPoolOptions, ConvOptions, GridSampleOptions, GridSamplePaddingMode, InterpolateMode};
@@ -55,16 +55,11 @@ pub trait TrainKernels: Backend {
     fn conv2d_no_bias(x: FloatTensor<Self>, weight: FloatTensor<Self>, stride: usize, pad: usize) -> FloatTensor<Self>;
 }
 
-/// The f32 values of `t` in row-major order (a copy only when `t` is a strided view).
-fn values(t: &FlexTensor) -> (FlexTensor, usize, usize) {
+/// `f` of the f32 values of `t` in row-major order (copied only when `t` is a strided view).
+fn with_values<R>(t: &FlexTensor, f: impl FnOnce(&[f32]) -> R) -> R {
     assert_eq!(t.dtype(), DType::F32, "flex_ops kernels are f32 only");
     let c = t.to_contiguous();
     let (off, n) = (c.layout().start_offset(), c.layout().num_elements());
-    (c, off, n)
-}
-
-fn with_values<R>(t: &FlexTensor, f: impl FnOnce(&[f32]) -> R) -> R {
-    let (c, off, n) = values(t);
     f(&c.storage::<f32>()[off..off + n])
 }
 
@@ -145,8 +140,7 @@ impl Backward<Flex, 2> for GridSampleBackward {
         let grad = grads.consume::<Flex>(&ops.node);
         let (image, grid) = ops.state;
         let s = sample_shape(&image, &grid);
-        let (gi, gg) =
-            with_values(&image, |img| with_values(&grid, |g| with_values(&grad, |gr| grid_sample::backward(img, g, gr, s))));
+        let (gi, gg) = with_values(&image, |img| with_values(&grid, |g| with_values(&grad, |gr| grid_sample::backward(img, g, gr, s))));
         if let Some(node) = node_image {
             grads.register::<Flex>(node.id, flex(gi, image.layout().shape().clone()));
         }
@@ -347,7 +341,9 @@ mod tests {
     /// and 2 and kernels 1 to 7.
     #[test]
     fn conv2d_is_burns_conv2d_forward_and_backward() {
-        for (x_shape, c_out, k, stride) in [([2, 3, 9, 13], 4, 3, 1), ([1, 2, 8, 6], 3, 7, 2), ([3, 4, 5, 5], 2, 1, 2), ([2, 5, 6, 7], 3, 5, 2)] {
+        for (x_shape, c_out, k, stride) in
+            [([2, 3, 9, 13], 4, 3, 1), ([1, 2, 8, 6], 3, 7, 2), ([3, 4, 5, 5], 2, 1, 2), ([2, 5, 6, 7], 3, 5, 2)]
+        {
             let x = random(x_shape, -1.0, 1.0).require_grad();
             let w = random([c_out, x_shape[1], k, k], -0.5, 0.5).require_grad();
             let b = Tensor::<1>::random([c_out], Distribution::Uniform(-1.0, 1.0), &device()).require_grad();

@@ -95,6 +95,11 @@ pub struct RunSummary {
 static STOP: AtomicBool = AtomicBool::new(false);
 static HANDLER: std::sync::Once = std::sync::Once::new();
 
+/// The Adam optimizer of `config` (its betas and ε).
+pub fn adam(config: &TrainConfig) -> ModuleOptimizer {
+    AdamConfig::new().with_beta_1(config.beta1).with_beta_2(config.beta2).with_epsilon(config.adam_eps).init()
+}
+
 /// A training session over one run directory.
 pub struct Trainer {
     /// The configuration.
@@ -198,11 +203,8 @@ impl Trainer {
                 format!("sequences {:?} hold no snippet of stride {} (too few frames)", config.sequences, config.snippet_stride),
             ));
         }
-        device.seed(config.seed);
-        let init = config.init;
-        let mut nets = Nets { depth: DepthNet::with_init(&spec, &init, &device), pose: PoseNet::with_init(&spec, &init, &device) };
-        nets.depth = nets.depth.with_coarse_heads(config.loss.coarse_depth_levels, &init, &device);
-        let mut optim = AdamConfig::new().with_beta_1(config.beta1).with_beta_2(config.beta2).with_epsilon(config.adam_eps).init();
+        let mut nets = Nets::init(&config, &spec, &device);
+        let mut optim = adam(&config);
         let mut step = 0;
         fs::create_dir_all(run).map_err(|e| CliError::input(run, format!("cannot create the run directory: {e}")))?;
         if resume {

@@ -30,9 +30,10 @@
 //!   the turned answer is held to the turn composed with the unturned one.
 
 use burn::module::Module;
-use burn::tensor::Tensor;
+use burn::tensor::{Device, Tensor};
+use dpvo_core::NetSpec;
 
-use super::config::{LossConfig, MAX_GAIN};
+use super::config::{LossConfig, TrainConfig, MAX_GAIN};
 use super::data::Batch;
 use crate::loss::{
     auto_mask, box_blur, cycle_consistency, depth_diff, masked_mean, min_over_sources, photometric_error, residual_prior,
@@ -48,6 +49,19 @@ pub struct Nets {
     pub depth: DepthNet,
     /// PoseNet.
     pub pose: PoseNet,
+}
+
+impl Nets {
+    /// A fresh run's networks for `config` at `spec`: the device seeded with
+    /// the run's seed, the heads started as `config.init` says, and the
+    /// coarse depth heads the loss asks for.
+    pub fn init(config: &TrainConfig, spec: &NetSpec, device: &Device) -> Nets {
+        device.seed(config.seed);
+        let init = config.init;
+        let (depth, pose) = (DepthNet::with_init(spec, &init, device), PoseNet::with_init(spec, &init, device));
+        // The coarse heads draw last, so that a run without them keeps its weights.
+        Nets { depth: depth.with_coarse_heads(config.loss.coarse_depth_levels, &init, device), pose }
+    }
 }
 
 /// Names of the logged loss columns, in order (`RUN/losses.csv`).
@@ -374,8 +388,7 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
 
 #[cfg(test)]
 mod tests {
-    use burn::tensor::Device;
-    use dpvo_core::{NetSpec, Preset};
+    use dpvo_core::Preset;
 
     use super::*;
     use crate::bench::train_step::random_batch;
