@@ -7,8 +7,9 @@ Both files are KITTI pose files (camera-to-world, one 3x4 row per frame).
 For each frame pair it compares the relative motion P_i^-1 P_{i+1}:
 the translation's length (after one global scale, the median of
 |t_gt| / |t_est|), the angle between the translation directions, and the
-pitch, roll and yaw errors in degrees. The figures in models/README.md
-("Mirror-averaged pose") come from this script on `dpvo run` outputs.
+pitch, roll and yaw errors in degrees. The figures in docs/training.md
+("Mirror-averaged pose", "Where the street's depth error is") come from
+this script on `dpvo run` outputs.
 """
 import os
 import sys

@@ -41,7 +41,7 @@ $DPVO train --continue-from tiny-stage2 --out tiny-final --data data \
 # settings were chosen on the validation sequences 12 and 22 with
 #   cargo run --release -p dpvo-trainer --example align_sweep -- tiny.dpvo data 12 7,14,21,28,35
 #   cargo run --release -p dpvo-trainer --example align_sweep -- tiny.dpvo data 22 25,50,75,100
-# (models/README.md, section "Photometric refinement"). The shipped image was
+# (docs/training.md, section "Photometric refinement"). The shipped image was
 # made before the flag existed and then given it with
 #   dpvo configure --flash tiny.dpvo --out tiny.dpvo --photometric-refine on
 # which writes the same bytes as exporting with --photometric-refine.
