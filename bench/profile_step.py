@@ -25,7 +25,7 @@ import sys
 
 # (class, pattern): the op classes, tried in order on each frame from the outermost in.
 OPS = [
-    ("convolution", re.compile(r"conv2d|Conv2D|ConvBackward|conv_transpose|conv3d|im2col|conv_plane")),
+    ("convolution", re.compile(r"conv2d|conv_gemm|Conv2D|ConvBackward|conv_transpose|conv3d|im2col|conv_plane")),
     ("box mean (SSIM, blur): kernel", re.compile(r"flex_ops::box_mean::|BoxMeanBackward")),
     ("box mean (SSIM, blur): avg_pool2d", re.compile(r"avg_pool|AvgPool|box_mean_reference")),
     ("grid sampling: kernel", re.compile(r"flex_ops::grid_sample::|GridSampleBackward")),
@@ -42,8 +42,8 @@ FALLBACK = [
 ]
 # A convolution's part, from any frame of its stack.
 CONV_PARTS = [
-    ("convolution: weight gradient", re.compile(r"conv_weight_grad|conv2d_weight_backward|conv2d_weight_grad")),
-    ("convolution: input gradient", re.compile(r"conv2d_x_backward|conv_transpose")),
+    ("convolution: weight gradient", re.compile(r"conv_gemm::weight_grad|conv2d_weight_backward|conv2d_weight_grad")),
+    ("convolution: input gradient", re.compile(r"conv_gemm::input_grad|conv_gemm::col2im|conv2d_x_backward|conv_transpose")),
 ]
 BACKWARD = re.compile(r"AutodiffServer::backward|AutodiffClient>::backward")
 OPTIMIZER = re.compile(r"burn_optim")

@@ -11,9 +11,10 @@
 //!   inverse warp). Flex has no grid-sample kernel of its own, so Burn
 //!   composes it from dozens of gathers, clamps and products whose
 //!   backward scatters; this is one pass each way ([`grid_sample`](self::grid_sample)).
-//! - [`conv2d`]: Flex's own convolution forward and input gradient, with the
-//!   weight gradient as one matrix product per image
-//!   ([`conv_weight_grad`]) in place of Burn's default.
+//! - [`conv2d`]: the convolution's forward, input gradient and weight
+//!   gradient as one matrix product per image over its patch matrix
+//!   ([`conv_gemm`]), in place of Flex's tiled forward, its transposed
+//!   convolution and Burn's default weight gradient.
 //!
 //! Each has a reference, the Burn operations it replaces
 //! ([`box_mean_reference`], [`grid_sample_reference`], Burn's `conv2d`):
@@ -22,7 +23,7 @@
 //! gradients. The kernels are f32 only, like training.
 
 pub mod box_mean;
-pub mod conv_weight_grad;
+pub mod conv_gemm;
 pub mod grid_sample;
 
 use std::cell::Cell;
@@ -33,7 +34,6 @@ use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::autodiff::Autodiff;
 use burn::backend::flex::{Flex, FlexTensor};
-use burn::backend::ops::ModuleOps;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{backend_extension, Backend, Dispatch, DispatchDevice};
 use burn::tensor::module::avg_pool2d;
@@ -96,8 +96,18 @@ fn conv_options(stride: usize, pad: usize) -> ConvOptions<2> {
     ConvOptions::new([stride, stride], [pad, pad], [1, 1], 1)
 }
 
+/// The geometry of `x` convolved by `weight` with `stride` and `pad`.
+fn conv_shape(x: &FlexTensor, weight: &FlexTensor, stride: usize, pad: usize) -> conv_gemm::ConvShape {
+    let ([n, c_in, h, w], [c_out, wc, kh, kw]) = (dims4(x), dims4(weight));
+    assert_eq!(wc, c_in, "weight {:?} does not match input {:?}", weight.layout().shape(), x.layout().shape());
+    let out = |size: usize, k: usize| (size + 2 * pad).checked_sub(k).map_or(0, |d| d / stride + 1);
+    conv_gemm::ConvShape { n, c_in, h, w, c_out, kh, kw, stride, pad, h_out: out(h, kh), w_out: out(w, kw) }
+}
+
 fn conv_flex(x: FlexTensor, weight: FlexTensor, stride: usize, pad: usize) -> FlexTensor {
-    <Flex as ModuleOps<Flex>>::conv2d(x, weight, None, conv_options(stride, pad))
+    let s = conv_shape(&x, &weight, stride, pad);
+    let y = with_values(&x, |xv| with_values(&weight, |wv| conv_gemm::forward(xv, wv, s)));
+    flex(y, Shape::new([s.n, s.c_out, s.h_out, s.w_out]))
 }
 
 impl TrainKernels for Flex {
@@ -161,15 +171,15 @@ impl Backward<Flex, 2> for ConvBackward {
         let [node_x, node_w] = ops.parents;
         let grad = grads.consume::<Flex>(&ops.node);
         let (x, weight, stride, pad) = ops.state;
+        let s = conv_shape(&x, &weight, stride, pad);
+        assert_eq!(dims4(&grad), [s.n, s.c_out, s.h_out, s.w_out], "output gradient of conv {s:?}");
         if let Some(node) = node_w {
-            let ([n, c_in, h, w], [c_out, _, kh, kw], [_, _, h_out, w_out]) = (dims4(&x), dims4(&weight), dims4(&grad));
-            let s = conv_weight_grad::ConvShape { n, c_in, h, w, c_out, kh, kw, stride, pad, h_out, w_out };
-            let dw = with_values(&x, |xv| with_values(&grad, |gv| conv_weight_grad::weight_grad(xv, gv, s)));
+            let dw = with_values(&x, |xv| with_values(&grad, |gv| conv_gemm::weight_grad(xv, gv, s)));
             grads.register::<Flex>(node.id, flex(dw, weight.layout().shape().clone()));
         }
         if let Some(node) = node_x {
-            let dx = <Flex as ModuleOps<Flex>>::conv2d_x_backward(x, weight, grad, conv_options(stride, pad));
-            grads.register::<Flex>(node.id, dx);
+            let dx = with_values(&grad, |gv| with_values(&weight, |wv| conv_gemm::input_grad(gv, wv, s)));
+            grads.register::<Flex>(node.id, flex(dx, x.layout().shape().clone()));
         }
     }
 }
@@ -246,8 +256,8 @@ pub fn box_mean_reference(x: Tensor<4>, k: usize) -> Tensor<4> {
 }
 
 /// Square convolution of `x` `[N, C_in, H, W]` by `weight` `[C_out, C_in, k,
-/// k]` (and `bias` `[C_out]`), stride `stride`, zero padding `pad`: Flex's
-/// convolution, with [`conv_weight_grad`] for the weight's gradient, on Flex;
+/// k]` (and `bias` `[C_out]`), stride `stride`, zero padding `pad`: the
+/// per-image products of [`conv_gemm`], forward and backward, on Flex;
 /// Burn's `conv2d` elsewhere and under [`with_reference_ops`].
 pub fn conv2d(x: Tensor<4>, weight: Tensor<4>, bias: Option<Tensor<1>>, stride: usize, pad: usize) -> Tensor<4> {
     if !kernels_for(&x) {
@@ -336,14 +346,20 @@ mod tests {
         }
     }
 
-    /// Flex's convolution with the kernel's weight gradient is Burn's
-    /// `conv2d` (forward, input, weight and bias gradients) for strides 1
-    /// and 2 and kernels 1 to 7.
+    /// The per-image products are Burn's `conv2d` (forward, input, weight and
+    /// bias gradients) for strides 1 and 2, kernels 1 to 7 (the 1×1
+    /// stride-1 path without a patch matrix too), odd and even sizes and
+    /// batches of 1 to 3.
     #[test]
     fn conv2d_is_burns_conv2d_forward_and_backward() {
-        for (x_shape, c_out, k, stride) in
-            [([2, 3, 9, 13], 4, 3, 1), ([1, 2, 8, 6], 3, 7, 2), ([3, 4, 5, 5], 2, 1, 2), ([2, 5, 6, 7], 3, 5, 2)]
-        {
+        for (x_shape, c_out, k, stride) in [
+            ([2, 3, 9, 13], 4, 3, 1),
+            ([1, 2, 8, 6], 3, 7, 2),
+            ([3, 4, 5, 5], 2, 1, 2),
+            ([2, 5, 6, 7], 3, 5, 2),
+            ([2, 6, 4, 5], 3, 1, 1),
+            ([3, 3, 8, 10], 4, 3, 2),
+        ] {
             let x = random(x_shape, -1.0, 1.0).require_grad();
             let w = random([c_out, x_shape[1], k, k], -0.5, 0.5).require_grad();
             let b = Tensor::<1>::random([c_out], Distribution::Uniform(-1.0, 1.0), &device()).require_grad();
