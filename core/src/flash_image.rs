@@ -1,4 +1,4 @@
-//! The flash image (DESIGN.md §4): a checked, zero-copy view over `&[u8]`.
+//! The flash image (docs/design.md §4): a checked, zero-copy view over `&[u8]`.
 //!
 //! Layout, little-endian:
 //!

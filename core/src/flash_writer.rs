@@ -146,18 +146,25 @@ pub fn random_weights(seed: u64) -> impl FnMut(Net, usize, &TensorDesc, &mut [f1
     }
 }
 
-/// SplitMix64: a tiny, well-mixed seeded generator (Steele et al., 2014).
+/// SplitMix64: a tiny, well-mixed seeded generator (Steele, Lea & Flood
+/// 2014): 64-bit state, period 2^64. The host's random streams are this one.
 #[derive(Debug, Clone)]
 pub struct SplitMix64(pub u64);
 
+/// The SplitMix64 finaliser: a fast, well-mixed 64-bit bijection.
+#[inline]
+pub const fn mix64(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
 impl SplitMix64 {
     /// Next 64 random bits.
+    #[inline]
     pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        mix64(self.0)
     }
 
     /// Uniform in [−1, 1).

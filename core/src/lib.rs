@@ -1,11 +1,11 @@
 //! dpvo-core: everything an edge computer needs to turn camera frames into
 //! depth maps and a trajectory, with no operating system and no heap.
 //!
-//! - [`spec`]: the network spec and presets (DESIGN.md §3);
+//! - [`spec`]: the network spec and presets (docs/design.md §3);
 //! - [`graph`]: the layer programs built from a spec (shapes, parameters, FLOPs);
 //! - [`arena`]: the liveness-based arena plan;
-//! - [`flash_image`] / [`flash_writer`]: the weight blob (DESIGN.md §4);
-//! - [`kernels`]: fp16 kernels with the numerics contract (DESIGN.md §5);
+//! - [`flash_image`] / [`flash_writer`]: the weight blob (docs/design.md §4);
+//! - [`kernels`]: fp16 kernels with the numerics contract (docs/design.md §5);
 //! - [`nets`]: DepthNet and PoseNet, `new` (validate + plan once) then `run`;
 //! - [`pose`]: SE(3) helpers and pose integration.
 //!

@@ -1,6 +1,7 @@
 //! What callers write of the pipeline's output, byte-identical on host and
 //! device: KITTI pose lines (C's `%.9e` for every number, without an
-//! allocator) and 16-bit depth (metres × 256, DESIGN.md §6).
+//! allocator) and 16-bit depth (depth × 256 in network units, as KITTI
+//! stores metres × 256; docs/design.md §6).
 
 use core::fmt;
 
@@ -87,10 +88,11 @@ impl fmt::Display for CExp {
     }
 }
 
-/// Metres × 256 per KITTI depth PNGs (DESIGN.md §6), quantised: 0 ("no value")
+/// Depth × 256 as in KITTI depth PNGs (docs/design.md §6; here `d` is in
+/// network units, where KITTI has metres), quantised: 0 ("no value")
 /// for a non-finite or non-positive depth; otherwise `round(d · 256)` (ties
 /// away from zero, in f32) clamped to `1..=65535`, so that a valid depth never
-/// reads as "no value" and a far one saturates at 255.996 m.
+/// reads as "no value" and a far one saturates at 255.996.
 pub fn depth_to_u16(d: f32) -> u16 {
     if !d.is_finite() || d <= 0.0 {
         return 0;

@@ -1,7 +1,7 @@
 //! The visual-odometry pipeline: frames in, depth maps and camera-to-world
 //! poses out — the one implementation that both the host (`dpvo run`) and the
 //! device (`dpvo-fw`) call, so that their outputs are bit-identical by
-//! construction (DESIGN.md §5).
+//! construction (docs/design.md §5).
 //!
 //! A [`VoPipeline`] owns a [`DepthNet`], a [`PoseNet`], an [`Odometry`]
 //! window and a store for the last three good frames, all carved out of **one**

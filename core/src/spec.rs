@@ -1,13 +1,19 @@
-//! The network spec (DESIGN.md §3): plain `Copy` data shared by the core and
+//! The network spec (docs/design.md §3): plain `Copy` data shared by the core and
 //! the host, written into every flash image.
 //!
 //! Both nets work on `width × height` inputs (pixels), which must be multiples
 //! of 32 because the encoders downsample five times by 2.
+//!
+//! With the `serde` feature (`no_std`-compatible) the spec serialises as the
+//! trainer's `config.json` writes it: enums by their lowercase names
+//! (`"tiny"`, `"bilinear"`), `rotation` left out (it has one value). A
+//! deserialised spec is not yet validated: call [`NetSpec::validate`].
 
 use crate::error::{Error, Result};
 
 /// Named size presets.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(rename_all = "lowercase"))]
 pub enum Preset {
     /// The paper's network, for GPU training (416×256).
     Paper,
@@ -61,14 +67,16 @@ impl Preset {
 }
 
 /// How PoseNet's rotation output is to be read.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum RotationParam {
     /// An so(3) rotation vector: axis × angle, radians.
+    #[default]
     AxisAngle,
 }
 
 /// Upsampling used by the decoders (always by 2 in each axis).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(rename_all = "lowercase"))]
 pub enum UpsampleMode {
     /// Nearest neighbour: output (y, x) reads input (y/2, x/2), floor.
     Nearest,
@@ -82,6 +90,7 @@ pub enum UpsampleMode {
 /// unknown global scale, as in every monocular method). Input pixels are
 /// normalised as `(u8 / 255 − input_mean) / input_std`.
 #[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(deny_unknown_fields))]
 pub struct NetSpec {
     /// Which preset this came from.
     pub preset: Preset,
@@ -108,6 +117,7 @@ pub struct NetSpec {
     /// Decoder upsampling.
     pub upsample: UpsampleMode,
     /// Rotation parameterisation of PoseNet's r0.
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub rotation: RotationParam,
     /// Scale applied to softplus(ℓ).
     pub depth_scale: f32,

@@ -3,7 +3,7 @@
 //! only raw u8 buffers, as a camera's DMA would hand them over, and makes no
 //! heap allocation), and timed separately.
 //!
-//! Layout (DESIGN.md §6): `DIR/sequences/NN/image_2/%06d.png` (colour), or
+//! Layout (docs/design.md §6): `DIR/sequences/NN/image_2/%06d.png` (colour), or
 //! `image_0/%06d.png` (grayscale) when there is no `image_2`. Frames are
 //! numbered from `000000` without gaps.
 //!
@@ -22,7 +22,7 @@ use crate::FwError;
 
 /// A sequence's frame files, in order.
 #[derive(Debug, Clone)]
-pub struct Sequence {
+pub struct FrameFiles {
     /// The image directory (`…/image_2` or `…/image_0`).
     pub image_dir: PathBuf,
     /// `image_dir/000000.png`, `image_dir/000001.png`, …
@@ -30,7 +30,7 @@ pub struct Sequence {
 }
 
 /// Finds the frames of sequence `seq` under `data` (at most `limit` of them).
-pub fn discover(data: &Path, seq: &str, limit: Option<usize>) -> Result<Sequence, FwError> {
+pub fn discover(data: &Path, seq: &str, limit: Option<usize>) -> Result<FrameFiles, FwError> {
     if !data.is_dir() {
         return Err(FwError::input(data, "data directory does not exist or is not a directory"));
     }
@@ -66,7 +66,7 @@ pub fn discover(data: &Path, seq: &str, limit: Option<usize>) -> Result<Sequence
     }
     let count = limit.map_or(numbers.len(), |l| l.min(numbers.len()));
     let files = (0..count).map(|i| frame_path(&image_dir, i)).collect();
-    Ok(Sequence { image_dir, files })
+    Ok(FrameFiles { image_dir, files })
 }
 
 fn frame_path(dir: &Path, i: usize) -> PathBuf {
@@ -115,7 +115,7 @@ impl Frames {
 }
 
 /// Decodes every frame of `seq` to `width × height` RGB.
-pub fn load(seq: &Sequence, width: u32, height: u32) -> Result<Frames, FwError> {
+pub fn load(seq: &FrameFiles, width: u32, height: u32) -> Result<Frames, FwError> {
     let t = Instant::now();
     let frame_bytes = 3 * width as usize * height as usize;
     let mut data = Vec::with_capacity(seq.files.len() * frame_bytes);

@@ -44,7 +44,7 @@ impl FwError {
         FwError::Input { path: path.to_path_buf(), what: what.into() }
     }
 
-    /// The process exit code of DESIGN.md §7.
+    /// The process exit code of docs/design.md §7.
     pub fn exit_code(&self) -> u8 {
         match self {
             FwError::Input { .. } | FwError::Usage(_) => 2,
@@ -55,7 +55,7 @@ impl FwError {
 
 /// `dpvo-fw run`.
 #[derive(Debug, Clone, clap::Args)]
-pub struct RunArgs {
+pub struct DeviceRunArgs {
     /// The flash image (`dpvo export` or the core's writer).
     #[arg(long)]
     pub flash: PathBuf,
@@ -96,7 +96,7 @@ pub struct RunArgs {
 }
 
 /// Boots from `a.flash` and runs the sequence; see the crate docs.
-pub fn run(a: &RunArgs) -> Result<(), FwError> {
+pub fn run(a: &DeviceRunArgs) -> Result<(), FwError> {
     if !(0.0..=1.0).contains(&a.drop_frames) {
         return Err(FwError::Usage(format!("--drop-frames {} must be in 0..=1", a.drop_frames)));
     }

@@ -11,7 +11,7 @@
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
-use dpvo_firmware_sim::{alloc_guard, run, RunArgs};
+use dpvo_firmware_sim::{alloc_guard, run, DeviceRunArgs};
 
 #[global_allocator]
 static ALLOC: alloc_guard::CountingAlloc = alloc_guard::CountingAlloc;
@@ -30,7 +30,7 @@ struct Cli {
 #[derive(Debug, Subcommand)]
 enum Cmd {
     /// Boot from a flash image and run a KITTI-layout sequence through the core.
-    Run(RunArgs),
+    Run(DeviceRunArgs),
 }
 
 fn main() -> ExitCode {

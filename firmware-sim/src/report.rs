@@ -92,7 +92,7 @@ impl Stats {
     }
 }
 
-/// The JSON report (DESIGN.md §7 keys first).
+/// The JSON report (docs/design.md §7 keys first).
 #[derive(Debug, Serialize)]
 pub struct Report {
     /// Frames run (dropped ones included).

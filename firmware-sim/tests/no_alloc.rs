@@ -1,7 +1,7 @@
 //! The no-alloc proof and the outputs of a normal run: 200 synthetic frames
 //! (96×48 PNGs, resized to the 64×32 network) with zero heap allocations in
 //! the per-frame loop, one finite KITTI pose per frame, one 16-bit depth PNG
-//! per frame at network resolution, and the JSON keys of DESIGN.md §7 — and
+//! per frame at network resolution, and the JSON keys of docs/design.md §7 — and
 //! the same with every convolution split over a pool of 3 cores: still zero
 //! allocations, and the same bytes.
 

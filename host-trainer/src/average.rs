@@ -3,14 +3,14 @@
 //! `dpvo export`, `dpvo check` and `dpvo train --continue-from` take.
 //!
 //! Why: at the `tiny` recipe's rate, one run's validation AbsRel moves by up
-//! to 0.1 from one checkpoint to the next (models/README.md), the mark of
-//! weights that wander around a minimum rather than settle in it. Their mean
-//! is meant to lie nearer its centre (Izmailov et al., 2018, "Averaging
-//! weights leads to wider optima and better generalization"), at no
-//! training cost. Measured on two `tiny` runs (models/README.md, "Checkpoint
-//! weight averaging"): the mean beat the last checkpoint in one and lost in
-//! the other; against the validated `best/` it lost everywhere but on one
-//! run's streets.
+//! to 0.1 from one checkpoint to the next (docs/training.md, section
+//! "Run-to-run spread"), the mark of weights that wander around a minimum
+//! rather than settle in it. Their mean is meant to lie nearer its centre
+//! (Izmailov et al., 2018, "Averaging weights leads to wider optima and better
+//! generalization"), at no training cost. Measured on two `tiny` runs
+//! (docs/training.md, section "Checkpoint weight averaging"): the mean beat
+//! the last checkpoint in one and lost in the other; against the validated
+//! `best/` it lost everywhere but on one run's streets.
 //!
 //! Every float tensor of both networks is averaged, batch norm's running
 //! mean and variance included. The mean of running statistics is not the

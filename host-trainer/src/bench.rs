@@ -1,6 +1,6 @@
 //! `dpvo bench --preset tiny|edge|paper --threads T [--onnx-dir DIR] [--frames N] [--json]`:
 //! the core's speed per frame against its own reference kernels, tract, and
-//! this CPU's measured FMA peak (DESIGN.md §7).
+//! this CPU's measured FMA peak (docs/design.md §7).
 //!
 //! # What runs
 //! - A flash image of the preset with seeded random weights
@@ -114,10 +114,6 @@ fn median(v: &mut [f64]) -> f64 {
     } else {
         0.5 * (v[n / 2 - 1] + v[n / 2])
     }
-}
-
-fn internal(what: impl std::fmt::Display) -> CliError {
-    CliError::Internal(anyhow::anyhow!("{what}"))
 }
 
 fn op_kind_shape(op: &Op) -> (&'static str, String) {
@@ -299,12 +295,12 @@ pub fn run(args: &BenchArgs) -> CliResult {
     };
 
     // The flash image (8-byte aligned storage: the core reads f16 in place).
-    let len = image_len(&spec).map_err(|e| internal(format!("image length: {e}")))?;
+    let len = image_len(&spec).map_err(|e| CliError::internal(format!("image length: {e}")))?;
     let mut words = vec![0u64; len.div_ceil(8)];
     let bytes = &mut bytemuck::cast_slice_mut::<u64, u8>(&mut words)[..len];
     let k = Intrinsics { fx: w as f32 * 0.58, fy: w as f32 * 0.58, cx: w as f32 / 2.0, cy: h as f32 / 2.0 };
-    write_image(&spec, k, random_weights(args.seed), bytes).map_err(|e| internal(format!("writing the image: {e}")))?;
-    let img = FlashImage::new_checked(bytes).map_err(|e| internal(format!("the image fails its checks: {e}")))?;
+    write_image(&spec, k, random_weights(args.seed), bytes).map_err(|e| CliError::internal(format!("writing the image: {e}")))?;
+    let img = FlashImage::new_checked(bytes).map_err(|e| CliError::internal(format!("the image fails its checks: {e}")))?;
 
     let mut rng = SplitMix64(args.seed ^ 0x00F4_A3E5);
     let mut frame = || (0..w * h * 3).map(|_| (rng.next_u64() >> 56) as u8).collect::<Vec<u8>>();
@@ -312,8 +308,8 @@ pub fn run(args: &BenchArgs) -> CliResult {
 
     // ONNX of the same weights.
     let to_onnx = |prog: &Program, net: Net| -> CliResult<Vec<u8>> {
-        let t = folded_from_image(&img, prog, net).map_err(internal)?;
-        Ok(onnx_bytes(&onnx_model(&spec, net, &t).map_err(|e| internal(format!("ONNX export of {net:?}: {e}")))?))
+        let t = folded_from_image(&img, prog, net).map_err(CliError::internal)?;
+        Ok(onnx_bytes(&onnx_model(&spec, net, &t).map_err(|e| CliError::internal(format!("ONNX export of {net:?}: {e}")))?))
     };
     let (depth_onnx, pose_onnx) = (to_onnx(&dprog, Net::Depth)?, to_onnx(&pprog, Net::Pose)?);
     let mut onnx_files = serde_json::Value::Null;
@@ -354,7 +350,7 @@ pub fn run(args: &BenchArgs) -> CliResult {
         && bits(&opt.field).eq(bits(&reference.field))
         && bits(&opt.motion).eq(bits(&reference.motion));
     if tract_depth.len() != opt.depth.len() {
-        return Err(internal(format!("tract's depth has {} values, the core's {}", tract_depth.len(), opt.depth.len())));
+        return Err(CliError::internal(format!("tract's depth has {} values, the core's {}", tract_depth.len(), opt.depth.len())));
     }
     // NaN where either is not finite (`f64::max` would hide a NaN).
     let tract_err = opt.depth.iter().zip(&tract_depth).fold(0.0f64, |m, (&c, &t)| {
@@ -428,12 +424,12 @@ pub fn run(args: &BenchArgs) -> CliResult {
     });
 
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report).map_err(|e| internal(format!("report JSON: {e}")))?);
+        println!("{}", serde_json::to_string_pretty(&report).map_err(|e| CliError::internal(format!("report JSON: {e}")))?);
     } else {
         print_human(&report, &layers, peak.gflops);
     }
     if !bit_exact {
-        return Err(internal("the optimized kernels' outputs differ from the reference's"));
+        return Err(CliError::internal("the optimized kernels' outputs differ from the reference's"));
     }
     Ok(())
 }

@@ -1,5 +1,5 @@
 //! `dpvo check --flash model.dpvo --run RUN --data DIR --sequence NN [--frames K] [--json]`:
-//! the fp16 core against full precision, four ways (DESIGN.md §5, issue 6).
+//! the fp16 core against full precision, four ways (docs/design.md §5).
 //!
 //! On the first K frames of the sequence (default 8, at least 3; fewer if the
 //! sequence is shorter) it runs
@@ -54,10 +54,9 @@ use std::path::{Path, PathBuf};
 use burn::tensor::{Device, Tensor};
 use dpvo_core::graph::Net;
 use dpvo_core::kernels::KernelSet;
-use dpvo_core::pose::se3::isometry_from_motion;
 use dpvo_core::{DepthNet, Frame, Motion, PoseNet, PoseOutput};
 use half::f16;
-use nalgebra::{Isometry3, Rotation3, Vector3};
+use nalgebra::{Rotation3, Vector3};
 use serde::Serialize;
 
 use crate::cli_error::{CliError, CliResult};
@@ -68,6 +67,7 @@ use crate::model::folded_tensors;
 use crate::onnx_export::{frame_chw, run_onnx_bytes, TractNet};
 use crate::train::data::frame_tensor;
 use crate::train::load_run;
+use crate::train::validate::chain_snippets;
 
 /// Depth relative error p99 bound (0.5 %).
 pub const DEPTH_P99_BOUND: f64 = 0.005;
@@ -179,10 +179,6 @@ pub struct CheckOptions {
     pub frames: usize,
 }
 
-fn internal(e: impl std::fmt::Display) -> CliError {
-    CliError::Internal(anyhow::anyhow!("{e}"))
-}
-
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     if sorted.is_empty() {
         return f64::NAN;
@@ -270,22 +266,10 @@ fn ulp_histogram(core: &[f32], burn: &[f32]) -> Vec<usize> {
     h
 }
 
-/// Camera-to-world positions of the chain of motions (see the module docs).
-/// `snippets[k]` = (target→prev, target→next) of the snippet centred at k + 1.
-fn chain_positions(snippets: &[(Motion, Motion)]) -> Vec<Vector3<f64>> {
-    let mut rel: Vec<Isometry3<f64>> = Vec::with_capacity(snippets.len() + 1);
-    if let Some(first) = snippets.first() {
-        rel.push(isometry_from_motion(&first.0).inverse());
-    }
-    rel.extend(snippets.iter().map(|s| isometry_from_motion(&s.1)));
-    let mut pose = Isometry3::identity();
-    let mut out = vec![pose.translation.vector];
-    for t in &rel {
-        // X_{i+1} = T X_i  ⇒  P_{i+1} = P_i · T⁻¹.
-        pose *= t.inverse();
-        out.push(pose.translation.vector);
-    }
-    out
+/// Camera-to-world positions of the chain of snippet motions, chained as
+/// training's validation and the device chain them ([`chain_snippets`]).
+fn chain_positions(snippets: &[PoseOutput]) -> Vec<Vector3<f64>> {
+    chain_snippets(snippets).iter().map(|p| p.translation.vector).collect()
 }
 
 fn bits_eq(a: &[f32], b: &[f32]) -> bool {
@@ -317,7 +301,7 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
     }
     let device = Device::flex(); // no autodiff: batch norm in inference form
     let (config, nets) = load_run(&opts.run, &device)?;
-    let spec = config.spec.to_spec().map_err(|e| CliError::input(opts.run.join("config.json"), e))?;
+    let spec = config.net_spec().map_err(|e| CliError::input(opts.run.join("config.json"), e))?;
     if img.spec() != &spec {
         let s = img.spec();
         return Err(CliError::input(
@@ -345,9 +329,9 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
     let frames: Vec<Vec<u8>> = (0..n).map(|i| seq.frame_rgb8(i)).collect::<Result<_, _>>()?;
 
     // (b) tract, from the ONNX export in memory.
-    let (depth_onnx, pose_onnx) = run_onnx_bytes(&spec, &nets).map_err(|e| internal(format!("ONNX export: {e}")))?;
-    let tract_depth = TractNet::load(&depth_onnx, 3, h, w).map_err(|e| internal(format!("tract on the DepthNet ONNX: {e:#}")))?;
-    let tract_pose = TractNet::load(&pose_onnx, 9, h, w).map_err(|e| internal(format!("tract on the PoseNet ONNX: {e:#}")))?;
+    let (depth_onnx, pose_onnx) = run_onnx_bytes(&spec, &nets).map_err(|e| CliError::internal(format!("ONNX export: {e}")))?;
+    let tract_depth = TractNet::load(&depth_onnx, 3, h, w).map_err(|e| CliError::internal(format!("tract on the DepthNet ONNX: {e:#}")))?;
+    let tract_pose = TractNet::load(&pose_onnx, 9, h, w).map_err(|e| CliError::internal(format!("tract on the PoseNet ONNX: {e:#}")))?;
 
     // (c), (d) the core.
     let mut depth_arena = vec![0u8; DepthNet::arena_bytes(&img) + 16];
@@ -355,7 +339,7 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
     let mut pose_arena = vec![0u8; PoseNet::arena_bytes(&img) + 16];
     let mut pn = PoseNet::new(&img, &mut pose_arena).map_err(|e| CliError::input(&opts.flash, format!("PoseNet: {e}")))?;
     let with_field = pn.has_field();
-    let probe_err = |e: anyhow::Error| internal(format!("per-layer check: {e:#}"));
+    let probe_err = |e: anyhow::Error| CliError::internal(format!("per-layer check: {e:#}"));
     let mut depth_probe = LayerProbe::new(&spec, Net::Depth, &folded_tensors(&nets.depth.export_layers())).map_err(probe_err)?;
     let mut pose_probe = LayerProbe::new(&spec, Net::Pose, &folded_tensors(&nets.pose.export_layers())).map_err(probe_err)?;
 
@@ -374,15 +358,15 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
     for (i, px) in frames.iter().enumerate() {
         let burn = to_vec(nets.depth.forward_images(frame_tensor(px, w, h, &device)));
         depth_range = burn.iter().fold(depth_range, |(lo, hi), &d| (lo.min(d), hi.max(d)));
-        let tract = tract_depth.run(&frame_chw(px, w, h)).map_err(|e| internal(format!("tract DepthNet: {e:#}")))?;
+        let tract = tract_depth.run(&frame_chw(px, w, h)).map_err(|e| CliError::internal(format!("tract DepthNet: {e:#}")))?;
         tract_note(rel_err_max_abs(&tract[0], &burn), format!("depth map of frame {i}"));
         let mut core_ref = vec![0f32; hw];
         let mut core_opt = vec![0f32; hw];
         dn.set_kernels(KernelSet::Reference);
-        dn.run(Frame::Rgb(px), &mut core_ref).map_err(|e| internal(format!("core DepthNet: {e}")))?;
+        dn.run(Frame::Rgb(px), &mut core_ref).map_err(|e| CliError::internal(format!("core DepthNet: {e}")))?;
         depth_probe.add_depth(&mut dn, px).map_err(probe_err)?;
         dn.set_kernels(KernelSet::Optimized);
-        dn.run(Frame::Rgb(px), &mut core_opt).map_err(|e| internal(format!("core DepthNet: {e}")))?;
+        dn.run(Frame::Rgb(px), &mut core_opt).map_err(|e| CliError::internal(format!("core DepthNet: {e}")))?;
         bit_exact &= bits_eq(&core_ref, &core_opt);
         rel.extend(core_ref.iter().zip(&burn).map(|(&c, &b)| ((c as f64 - b as f64) / b as f64).abs()));
         for (k, c) in ulp_histogram(&core_ref, &burn).into_iter().enumerate() {
@@ -409,7 +393,7 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
         let burn_motion: Vec<f32> = burn_m.iter().flat_map(|s| s.iter().flatten().copied()).collect();
 
         let input: Vec<f32> = [c - 1, c, c + 1].iter().flat_map(|&k| frame_chw(&frames[k], w, h)).collect();
-        let tract = tract_pose.run(&input).map_err(|e| internal(format!("tract PoseNet: {e:#}")))?;
+        let tract = tract_pose.run(&input).map_err(|e| CliError::internal(format!("tract PoseNet: {e:#}")))?;
         const PARTS: [&str; 4] = ["r0 prev", "t0 prev", "r0 next", "t0 next"];
         for (q, part) in PARTS.iter().enumerate() {
             let err = rel_err_max_abs(&tract[0][3 * q..3 * q + 3], &burn_motion[3 * q..3 * q + 3]);
@@ -421,9 +405,11 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
         let mut field_opt = vec![0f32; 6 * hw];
         pn.set_kernels(KernelSet::Reference);
         pose_probe.add_pose(&mut pn, [&frames[c - 1], &frames[c], &frames[c + 1]]).map_err(probe_err)?;
-        let core = pn.run(snippet, with_field.then_some(&mut field_ref[..])).map_err(|e| internal(format!("core PoseNet: {e}")))?;
+        let core =
+            pn.run(snippet, with_field.then_some(&mut field_ref[..])).map_err(|e| CliError::internal(format!("core PoseNet: {e}")))?;
         pn.set_kernels(KernelSet::Optimized);
-        let opt = pn.run(snippet, with_field.then_some(&mut field_opt[..])).map_err(|e| internal(format!("core PoseNet: {e}")))?;
+        let opt =
+            pn.run(snippet, with_field.then_some(&mut field_opt[..])).map_err(|e| CliError::internal(format!("core PoseNet: {e}")))?;
         bit_exact &= motion_bits_eq(&core, &opt) && bits_eq(&field_ref, &field_opt);
 
         for (s, m) in [core.prev, core.next].iter().enumerate() {
@@ -433,10 +419,10 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
             burn_t.push(tr);
         }
         if with_field {
-            let delta = o.delta.clone().ok_or_else(|| internal("Burn PoseNet gave no residual field"))?;
-            let mask = o.mask_logits.clone().ok_or_else(|| internal("Burn PoseNet gave no mask logits"))?;
+            let delta = o.delta.clone().ok_or_else(|| CliError::internal("Burn PoseNet gave no residual field"))?;
+            let mask = o.mask_logits.clone().ok_or_else(|| CliError::internal("Burn PoseNet gave no mask logits"))?;
             let burn_field = to_vec(Tensor::cat(vec![delta, mask], 1));
-            let tf = tract.get(1).ok_or_else(|| internal("the PoseNet ONNX has no field output"))?;
+            let tf = tract.get(1).ok_or_else(|| CliError::internal("the PoseNet ONNX has no field output"))?;
             for ch in 0..8 {
                 let err = rel_err_max_abs(&tf[ch * hw..(ch + 1) * hw], &burn_field[ch * hw..(ch + 1) * hw]);
                 tract_note(err, format!("field channel {ch} of snippet {c}"));
@@ -446,9 +432,9 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
                 field_max = field_max.max(rel_err_max_abs(&field_ref[3 * s * hw..3 * (s + 1) * hw], &bt));
             }
         }
-        core_chain.push((core.prev, core.next));
+        core_chain.push(core);
         let bm = |s: usize| Motion { rotation: burn_m[s][0], translation: burn_m[s][1] };
-        burn_chain.push((bm(0), bm(1)));
+        burn_chain.push(PoseOutput { prev: bm(0), next: bm(1) });
     }
     let (pc, pb) = (chain_positions(&core_chain), chain_positions(&burn_chain));
     let path_length: f64 = pb.windows(2).map(|p| (p[1] - p[0]).norm()).sum();
@@ -567,13 +553,13 @@ pub fn run(args: &CheckArgs) -> CliResult {
     let outcome = check(&opts)?;
     eprintln!("{}", outcome.text(&args.flash, &args.run));
     if args.json {
-        println!("{}", serde_json::to_string(&outcome.report).map_err(internal)?);
+        println!("{}", serde_json::to_string(&outcome.report).map_err(CliError::internal)?);
     }
     let broken = outcome.broken_bounds();
     if broken.is_empty() {
         eprintln!("  all bounds hold");
         Ok(())
     } else {
-        Err(internal(format!("bounds broken (DESIGN.md §5): {}", broken.join("; "))))
+        Err(CliError::internal(format!("bounds broken (docs/design.md §5): {}", broken.join("; "))))
     }
 }

@@ -1,5 +1,5 @@
 //! The error type every `dpvo` subcommand returns, mapped to the exit codes of
-//! DESIGN.md §7: 2 for bad input or usage (the message names the file and the
+//! docs/design.md §7: 2 for bad input or usage (the message names the file and the
 //! problem), 1 for an internal failure.
 
 use std::path::Path;
@@ -26,7 +26,12 @@ impl CliError {
         CliError::Input(what.to_string())
     }
 
-    /// The process exit code of DESIGN.md §7.
+    /// An internal failure described by `what` (exit code 1).
+    pub fn internal(what: impl std::fmt::Display) -> Self {
+        CliError::Internal(anyhow::anyhow!("{what}"))
+    }
+
+    /// The process exit code of docs/design.md §7.
     pub fn exit_code(&self) -> i32 {
         match self {
             CliError::Input(_) => 2,

@@ -1,6 +1,6 @@
 //! `dpvo configure`: read or change a flash image's deployment settings, the
-//! header fields that say what the core does around the networks (DESIGN.md
-//! §4): the pipeline flags and the camera intrinsics. For an image whose
+//! header fields that say what the core does around the networks
+//! (docs/design.md §4): the pipeline flags and the camera intrinsics. For an image whose
 //! training run is not at hand (the shipped model's), or for the same weights
 //! on another camera. The weights are never touched: every other byte stays
 //! as it was, and the CRC is recomputed.

@@ -1,5 +1,5 @@
 //! `dpvo export --run RUN --out model.dpvo [--onnx model.onnx]`: a trained run
-//! as a flash image (DESIGN.md §4) for the edge core and, with `--onnx`, as two
+//! as a flash image (docs/design.md §4) for the edge core and, with `--onnx`, as two
 //! ONNX files beside the given name, `model.depth.onnx` and `model.pose.onnx`
 //! (f32 folded weights, opset 17; see [`crate::onnx_export`]).
 //!
@@ -36,7 +36,7 @@
 //! [`dpvo_core::Intrinsics`]). By default they come from the calibration of the
 //! run's first training sequence (`config.data` / `sequences[0]`, its
 //! `calib.txt` read by [`crate::data::kitti::Sequence`] and scaled to the
-//! network size with [`crate::data::Intrinsics::scaled_to`]), converted from the
+//! network size with [`crate::data::IndexIntrinsics::scaled_to`]), converted from the
 //! reader's index coordinates by adding 0.5 to `cx`, `cy`
 //! ([`crate::warp::Camera::from_index_intrinsics`], the same camera training
 //! used). `--intrinsics fx,fy,cx,cy` overrides them (network resolution,
@@ -282,10 +282,6 @@ pub fn sequence_intrinsics(root: &Path, seq: &str, spec: &NetSpec) -> CliResult<
     })
 }
 
-fn internal(e: impl std::fmt::Display) -> CliError {
-    CliError::Internal(anyhow::anyhow!("{e}"))
-}
-
 /// One net's folded, checked and quantised tensors.
 struct NetTensors {
     folded: Vec<FoldedTensor>,
@@ -294,8 +290,9 @@ struct NetTensors {
 }
 
 fn prepare(net: Net, tensors: Vec<FoldedTensor>, spec: &NetSpec, ckpt: &Path) -> CliResult<NetTensors> {
-    let program = Program::build(spec, net).map_err(|e| internal(format!("building the core program: {e:?}")))?;
-    check_against_program(&tensors, &program).map_err(|e| internal(format!("the model does not match the core's program: {e}")))?;
+    let program = Program::build(spec, net).map_err(|e| CliError::internal(format!("building the core program: {e:?}")))?;
+    check_against_program(&tensors, &program)
+        .map_err(|e| CliError::internal(format!("the model does not match the core's program: {e}")))?;
     let mut quantised = Vec::with_capacity(tensors.len());
     let mut stats = Vec::with_capacity(tensors.len());
     for t in &tensors {
@@ -319,7 +316,7 @@ pub fn export_run(run: &Path, out: &Path, opts: &ExportOptions) -> CliResult<Exp
     }
     let device = Device::flex();
     let (config, nets) = load_run(run, &device)?;
-    let spec = config.spec.to_spec().map_err(|e| CliError::input(run.join("config.json"), e))?;
+    let spec = config.net_spec().map_err(|e| CliError::input(run.join("config.json"), e))?;
     let intrinsics = match opts.intrinsics {
         Some(k) => IntrinsicsReport { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy, source: "--intrinsics".to_string() },
         None => data_intrinsics(&config, opts.data.as_deref(), &spec)?,
@@ -329,7 +326,7 @@ pub fn export_run(run: &Path, out: &Path, opts: &ExportOptions) -> CliResult<Exp
     let depth = prepare(Net::Depth, folded_tensors(&nets.depth.export_layers()), &spec, &ckpt)?;
     let pose = prepare(Net::Pose, folded_tensors(&nets.pose.export_layers()), &spec, &ckpt)?;
 
-    let len = image_len(&spec).map_err(|e| internal(format!("image length: {e:?}")))?;
+    let len = image_len(&spec).map_err(|e| CliError::internal(format!("image length: {e:?}")))?;
     // The writer wants a 2-byte aligned start: over-allocate one byte and skip to it.
     let mut buf = vec![0u8; len + 1];
     let off = buf.as_ptr() as usize % 2;
@@ -342,24 +339,25 @@ pub fn export_run(run: &Path, out: &Path, opts: &ExportOptions) -> CliResult<Exp
         // Lengths were checked against the program by `check_against_program`.
         dst.copy_from_slice(src);
     };
-    let written = write_image(&spec, k, fill, bytes).map_err(|e| internal(format!("writing the image: {e:?}")))?;
+    let written = write_image(&spec, k, fill, bytes).map_err(|e| CliError::internal(format!("writing the image: {e:?}")))?;
     let bytes = &mut bytes[..written];
     let mirror_average = opts.mirror_average || config.pose_mirror_average;
     let flags =
         if mirror_average { FLAG_POSE_MIRROR_AVERAGE } else { 0 } | if opts.photometric_refine { FLAG_POSE_PHOTOMETRIC_REFINE } else { 0 };
-    set_flags(bytes, flags).map_err(|e| internal(format!("setting the flags: {e:?}")))?;
+    set_flags(bytes, flags).map_err(|e| CliError::internal(format!("setting the flags: {e:?}")))?;
     let bytes = &*bytes;
 
     // Read it back the way the device does.
-    let img = FlashImage::new_checked(bytes).map_err(|e| internal(format!("the written image fails the core's checks: {e:?}")))?;
+    let img =
+        FlashImage::new_checked(bytes).map_err(|e| CliError::internal(format!("the written image fails the core's checks: {e:?}")))?;
     if img.spec() != &spec {
-        return Err(internal("the written image's spec differs from the run's"));
+        return Err(CliError::internal("the written image's spec differs from the run's"));
     }
     for (net, t) in [(Net::Depth, &depth), (Net::Pose, &pose)] {
         for (i, q) in t.quantised.iter().enumerate() {
-            let back = img.tensor(net, i).ok_or_else(|| internal(format!("tensor {i} missing from the image")))?;
+            let back = img.tensor(net, i).ok_or_else(|| CliError::internal(format!("tensor {i} missing from the image")))?;
             if back.iter().map(|v| v.to_bits()).ne(q.iter().map(|v| v.to_bits())) {
-                return Err(internal(format!("tensor {} reads back differently", t.folded[i].name)));
+                return Err(CliError::internal(format!("tensor {} reads back differently", t.folded[i].name)));
             }
         }
     }
@@ -517,7 +515,7 @@ pub fn run(args: &ExportArgs) -> CliResult {
     }
     eprintln!("{}", report.text());
     if args.json {
-        println!("{}", serde_json::to_string(&report).map_err(internal)?);
+        println!("{}", serde_json::to_string(&report).map_err(CliError::internal)?);
     }
     Ok(())
 }

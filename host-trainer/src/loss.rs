@@ -126,7 +126,8 @@ pub fn smoothness(disp: Tensor<4>, image: Tensor<4>) -> Tensor<1> {
 /// (`1/Z = a·x + b·y + c`), so this term is zero on planes, where the
 /// first-order [`smoothness`] pulls a wall seen at a grazing angle towards
 /// fronto-parallel. On the synthetic street it removed the far end's bias
-/// with two seeds; the near end stayed too far (`models/README.md`).
+/// with two seeds; the near end stayed too far (`docs/training.md`, section
+/// "Second-order smoothness").
 pub fn smoothness_second_order(disp: Tensor<4>, image: Tensor<4>) -> Tensor<1> {
     let mean = disp.clone().mean_dims(&[2, 3]);
     let d = disp / (mean + EPS);
@@ -203,12 +204,13 @@ pub fn residual_prior(residual: Tensor<4>) -> (Tensor<1>, Tensor<1>) {
 /// frame, fx ≈ 111 px, by ≈ 10 px), one reading of why PoseNets trained
 /// without this term answer a quarter of the true turn. The augmentation's
 /// rotation is known exactly, which makes this term a label-free target as
-/// large as the turn (`models/README.md` has what it did).
+/// large as the turn (`docs/training.md`, section "Rotation equivariance",
+/// has what it did).
 ///
 /// Translation is left to the photometric loss. The same target for it (`t'
 /// = R_a·t`, relative error) has gradients `1/|t|` against the rotation's
-/// `O(1)`, and a stage with it made the translation worse (`models/README.md`
-/// says how that was seen).
+/// `O(1)`, and a stage with it made the translation worse (`docs/training.md`,
+/// section "Rotation equivariance", says how that was seen).
 pub fn rotation_equivariance(a: Tensor<2>, r_plain: Tensor<2>, r_turned: Tensor<2>) -> Tensor<1> {
     let [b, _] = a.dims();
     let want = so3_exp(a).matmul(so3_exp(r_plain));

@@ -1,4 +1,4 @@
-//! `dpvo`: the host-side command line (DESIGN.md §7).
+//! `dpvo`: the host-side command line (docs/design.md §7).
 //!
 //! Exit codes: 0 success, 2 bad input or usage (the message names the file and
 //! what is wrong), 1 internal failure. `--json` prints exactly one JSON object on
@@ -33,7 +33,7 @@ enum Command {
     Configure(dpvo_trainer::configure::ConfigureArgs),
     /// Run a sequence through the core (the device's code): poses, depth, plots, figures.
     Run(run::RunArgs),
-    /// Check a flash image against its run: core (reference and optimized kernels), tract and Burn, with the bounds of DESIGN.md §5.
+    /// Check a flash image against its run: core (reference and optimized kernels), tract and Burn, with the bounds of docs/design.md §5.
     Check(dpvo_trainer::check::CheckArgs),
     /// Time the core (optimized and reference kernels) against tract and this CPU's FMA peak, at a preset.
     Bench(dpvo_trainer::bench::BenchArgs),

@@ -497,7 +497,7 @@ pub struct OnnxReport {
 /// Writes `run`'s networks as ONNX beside `given` ([`onnx_paths`]).
 pub fn export_onnx(run: &Path, given: &Path) -> CliResult<OnnxReport> {
     let (config, nets) = load_run(run, &Device::flex())?;
-    let spec = config.spec.to_spec().map_err(|e| CliError::input(run.join("config.json"), e))?;
+    let spec = config.net_spec().map_err(|e| CliError::input(run.join("config.json"), e))?;
     let (d, p) = run_onnx_bytes(&spec, &nets).map_err(|e| CliError::Internal(anyhow::anyhow!("ONNX export: {e}")))?;
     let (dp, pp) = onnx_paths(given);
     for (path, bytes) in [(&dp, &d), (&pp, &p)] {

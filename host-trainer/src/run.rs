@@ -24,7 +24,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use clap::{Args, ValueEnum};
+use clap::Args;
 use dpvo_core::nets::parallel::{ConvPart, Parallelism, MAX_PARTS};
 use dpvo_core::pipeline::{quantise_depth, KittiLine, VoPipeline};
 use dpvo_core::pose::odometry::FramePose;
@@ -38,20 +38,12 @@ use crate::data::kitti::Sequence;
 use crate::data::synth::{write_sequence, SceneKind, SynthConfig};
 use crate::eval::depth::{encode_u16_png, evaluate_depth_dirs, DepthOptions};
 use crate::eval::odometry::{evaluate_odometry, trajectory_distances, OdometryOptions};
+use crate::eval::poses_io::PoseFormat;
 use crate::eval::{plot, poses_io, Trajectory};
 use crate::flash_file::FlashBytes;
 
 /// The shipped model, relative to the repository root.
 pub const SHIPPED_MODEL: &str = "models/tiny.dpvo";
-
-/// Pose file format.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum PoseFormat {
-    /// 12 numbers per line, row-major `[R | t]` (KITTI).
-    Kitti,
-    /// `t x y z qx qy qz qw` (TUM RGB-D), time from `times.txt` (10 Hz without it).
-    Tum,
-}
 
 /// `dpvo run`.
 #[derive(Debug, Clone, Args)]

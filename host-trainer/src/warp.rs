@@ -5,7 +5,7 @@
 //! covers `[u, u+1) × [v, v+1)` and its centre is `(u + 0.5, v + 0.5)`, so the
 //! centre of the top-left pixel is `(0.5, 0.5)` — the convention of the flash
 //! image's intrinsics (`dpvo_core::flash_image::Intrinsics`). The KITTI reader's
-//! [`crate::data::Intrinsics`] use index coordinates (`x = u` at the centre of
+//! [`crate::data::IndexIntrinsics`] use index coordinates (`x = u` at the centre of
 //! pixel `u`, the OpenCV convention); [`Camera::from_index_intrinsics`] adds the
 //! 0.5. A horizontal flip of a `W`-wide image maps `ξ → W − ξ`, so its
 //! principal point becomes `cx' = W − cx` ([`Camera::flipped`]).
@@ -39,7 +39,7 @@ pub struct Camera {
 
 impl Camera {
     /// From the reader's index-coordinate intrinsics (`cx_cont = cx + 0.5`).
-    pub fn from_index_intrinsics(k: &crate::data::Intrinsics) -> Camera {
+    pub fn from_index_intrinsics(k: &crate::data::IndexIntrinsics) -> Camera {
         Camera { fx: k.fx as f32, fy: k.fy as f32, cx: (k.cx + 0.5) as f32, cy: (k.cy + 0.5) as f32 }
     }
 

@@ -1,4 +1,4 @@
-//! `dpvo bench`: the JSON keys of DESIGN.md §7 are finite and positive, the
+//! `dpvo bench`: the JSON keys of docs/design.md §7 are finite and positive, the
 //! ONNX files are written, the optimized core matches the reference bit for
 //! bit, and bad arguments exit 2.
 

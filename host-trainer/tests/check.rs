@@ -1,5 +1,5 @@
 //! `dpvo check`: on a briefly trained tiny run (the committed golden run) and
-//! its flash image every bound of DESIGN.md §5 holds (exit 0, the `--json`
+//! its flash image every bound of docs/design.md §5 holds (exit 0, the `--json`
 //! keys); a flash image of another run (other weights) breaks the depth bound
 //! (exit 1 naming it); bad input exits 2 naming the file. The translation
 //! figure judges a standstill at the sequence's median motion.
@@ -85,7 +85,7 @@ fn json(stdout: &str) -> serde_json::Map<String, serde_json::Value> {
     keys.sort();
     let mut want = KEYS.to_vec();
     want.sort();
-    assert_eq!(keys, want, "exactly the JSON keys of DESIGN.md §7");
+    assert_eq!(keys, want, "exactly the JSON keys of docs/design.md §7");
     m
 }
 

@@ -2,7 +2,7 @@
 //! core accepts, that is byte-identical when exported again, and whose tensors
 //! are the folded Burn weights rounded to f16; on the committed golden run
 //! the core's reference kernels agree with the Burn models (f32, inference
-//! mode) within the bounds of DESIGN.md §5. Bad runs exit 2 naming the file.
+//! mode) within the bounds of docs/design.md §5. Bad runs exit 2 naming the file.
 
 mod train_common;
 
@@ -73,7 +73,7 @@ fn the_core_accepts_the_image_with_the_runs_spec_and_intrinsics() {
     let a = Aligned::new(&f.image);
     let img = FlashImage::new_checked(a.bytes()).expect("the core accepts the export");
     let (config, _) = load_run(&f.run, &Device::flex()).unwrap();
-    assert_eq!(*img.spec(), config.spec.to_spec().unwrap());
+    assert_eq!(*img.spec(), config.net_spec().unwrap());
     assert_eq!(*img.spec(), train_common::small_spec());
     // Intrinsics: the training sequence's calibration at network resolution,
     // in continuous coordinates (index coordinates + 0.5).
@@ -267,7 +267,7 @@ fn a_given_run_agrees_within_the_bounds() {
     let r = export_run(&run, &out, &ExportOptions { data: data.clone(), ..Default::default() }).unwrap();
     eprintln!("{}", r.text());
     let (config, _) = load_run(&run, &Device::flex()).unwrap();
-    let spec = config.spec.to_spec().unwrap();
+    let spec = config.net_spec().unwrap();
     let seq =
         Sequence::open(data.as_deref().unwrap_or(&config.data), &config.sequences[0], (spec.width as u32, spec.height as u32)).unwrap();
     let frames: Vec<Vec<u8>> = (0..8.min(seq.len())).map(|i| seq.frame_rgb8(i).unwrap()).collect();

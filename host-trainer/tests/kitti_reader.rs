@@ -1,4 +1,4 @@
-//! Issue 3's tests of the KITTI-layout reader: on `dpvo synth` output and on
+//! Tests of the KITTI-layout reader: on `dpvo synth` output and on
 //! real KITTI frames (`../shared/data/kitti-gray-sample`), and its errors,
 //! which name the path and the problem.
 
@@ -6,7 +6,7 @@ mod synth_files;
 
 use std::path::{Path, PathBuf};
 
-use dpvo_trainer::data::camera::Intrinsics;
+use dpvo_trainer::data::camera::IndexIntrinsics;
 use dpvo_trainer::data::{DataError, Sequence};
 use image::ExtendedColorType;
 use nalgebra::Vector3;
@@ -102,8 +102,8 @@ fn reader_on_synthetic_output() {
     assert!(half.frame_rgb8(n).is_err(), "frame past the end");
 
     // Intrinsics.
-    let k = Intrinsics::kitti_like(192, 64);
-    let close = |a: Intrinsics, b: Intrinsics| {
+    let k = IndexIntrinsics::kitti_like(192, 64);
+    let close = |a: IndexIntrinsics, b: IndexIntrinsics| {
         assert_eq!((a.width, a.height), (b.width, b.height));
         for (x, y) in [(a.fx, b.fx), (a.fy, b.fy), (a.cx, b.cx), (a.cy, b.cy)] {
             assert!((x - y).abs() < 1e-6, "{a:?} vs {b:?}");

@@ -75,7 +75,7 @@ fn exporting_twice_gives_identical_bytes_equal_to_the_in_memory_model() {
     assert!(std::fs::read(dp).unwrap() == f.depth_onnx, "DepthNet ONNX differs between exports");
     assert!(std::fs::read(pp).unwrap() == f.pose_onnx, "PoseNet ONNX differs between exports");
     let (config, nets) = load_run(&f.run, &Device::flex()).unwrap();
-    let (d, p) = dpvo_trainer::onnx_export::run_onnx_bytes(&config.spec.to_spec().unwrap(), &nets).unwrap();
+    let (d, p) = dpvo_trainer::onnx_export::run_onnx_bytes(&config.net_spec().unwrap(), &nets).unwrap();
     assert!(d == f.depth_onnx && p == f.pose_onnx);
 }
 

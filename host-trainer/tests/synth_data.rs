@@ -1,4 +1,4 @@
-//! Issue 3's tests of the synthetic data: determinism of `dpvo synth` and
+//! Tests of the synthetic data: determinism of `dpvo synth` and
 //! geometric self-consistency of its ground truth (the assumption the
 //! photometric loss rests on). The reader's tests are in `kitti_reader.rs`.
 //!

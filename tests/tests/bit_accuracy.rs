@@ -4,7 +4,7 @@
 //! tract (f32, from the ONNX export), the core's reference kernels and its
 //! optimized kernels (f16) — on small synthetic frames.
 //!
-//! - End to end, every bound of DESIGN.md §5 holds (`dpvo check`'s library
+//! - End to end, every bound of docs/design.md §5 holds (`dpvo check`'s library
 //!   call) and the optimized kernels are bit-identical to the reference.
 //! - Per layer, every op's output of the core stays within
 //!   [`LAYER_BOUND`] of the same op in tract (error over the layer's largest

@@ -25,7 +25,7 @@ fn host(flash: &Path, data: &Path, out: &Path, threads: usize) -> u64 {
 }
 
 fn device(flash: &Path, data: &Path, out: &Path) {
-    let args = fw::RunArgs {
+    let args = fw::DeviceRunArgs {
         flash: flash.to_path_buf(),
         data: data.to_path_buf(),
         sequence: "00".into(),

@@ -1,7 +1,7 @@
 //! fp16 kernels: shapes and parameters here, the portable scalar reference in
 //! [`reference`].
 //!
-//! # Numerics contract (DESIGN.md §5)
+//! # Numerics contract (docs/design.md §5)
 //! Inputs, weights and outputs are IEEE binary16 ([`f16`]); arithmetic is f32;
 //! every stored value is rounded to nearest-even by `f16::from_f32`. Layout is
 //! CHW (one image, channels outermost). Each kernel documents its per-element

@@ -5,9 +5,10 @@
 //!
 //! # Why
 //! PoseNet under-turns: on held-out sequences it gives a third of the true yaw
-//! in the street's turns (`models/README.md`), and rotation drift dominates the
-//! trajectory error. Rotation is the part of the motion that direct alignment
-//! recovers best, because the warp of a rotation does not depend on depth.
+//! in the street's turns (`docs/training.md`, section "Rotation: PoseNet
+//! under-turns"), and rotation drift dominates the trajectory error. Rotation
+//! is the part of the motion that direct alignment recovers best, because the
+//! warp of a rotation does not depend on depth.
 //!
 //! # What is minimised
 //! `M = T_{ref←cur}` maps points in the current camera to the reference camera
@@ -34,7 +35,7 @@
 //! translation joins at full resolution ([`AlignConfig::translation_levels`]):
 //! with a narrow field of view a yaw and a sideways step move a coarse image
 //! almost alike, and freeing the translation there traded one for the other
-//! on the dark tunnel sequences (`models/README.md`, section "Photometric
+//! on the dark tunnel sequences (`docs/training.md`, section "Photometric
 //! refinement", has the sweep that chose the defaults on the validation
 //! sequences).
 //!

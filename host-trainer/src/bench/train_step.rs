@@ -37,7 +37,7 @@ use serde_json::json;
 
 use super::median;
 use crate::cli_error::{CliError, CliResult};
-use crate::data::Intrinsics;
+use crate::data::IndexIntrinsics;
 use crate::flex_ops::with_reference_ops;
 use crate::train::config::TrainConfig;
 use crate::train::data::Batch;
@@ -105,7 +105,7 @@ pub fn random_batch(spec: &NetSpec, b: usize, device: &Device) -> Batch {
     let (w, h) = (spec.width as usize, spec.height as usize);
     let frame = || Tensor::<4>::random([b, 3, h, w], Distribution::Uniform(0.0, 1.0), device);
     let (prev, target, next) = (frame(), frame(), frame());
-    let camera = Camera::from_index_intrinsics(&Intrinsics::kitti_like(w as u32, h as u32));
+    let camera = Camera::from_index_intrinsics(&IndexIntrinsics::kitti_like(w as u32, h as u32));
     let cameras = vec![camera; b];
     Batch {
         prev_in: prev.clone(),
@@ -184,7 +184,7 @@ pub fn run(args: &TrainBenchArgs) -> CliResult {
         .map_err(|e| CliError::Internal(anyhow::anyhow!("rayon pool: {e}")))?;
     let spec = NetSpec::preset(preset);
     let config = recipe_config(spec);
-    let spec = config.spec.to_spec().map_err(CliError::usage)?;
+    let spec = config.net_spec().map_err(CliError::usage)?;
     let device = make_device("flex")?;
     let time = || time_steps(&config, &spec, args.batch, args.steps, &device);
     let t = pool.install(|| if args.reference_ops { with_reference_ops(time) } else { time() });

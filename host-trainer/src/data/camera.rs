@@ -13,14 +13,15 @@ pub type Pose = Isometry3<f64>;
 /// synthetic camera keeps KITTI's horizontal field of view (≈ 81°) at any size.
 pub const KITTI_FX_PER_WIDTH: f64 = 718.856 / 1241.0;
 
-/// Pinhole intrinsics in pixels.
+/// Pinhole intrinsics in pixels, in index coordinates, with the image size
+/// (the flash image's `dpvo_core::Intrinsics` put pixel centres at `u + 0.5`).
 ///
 /// `project` maps a camera-frame point to index coordinates `x = fx X/Z + cx`,
 /// `y = fy Y/Z + cy`, in which `x = u` is the *centre* of pixel column `u` (the
 /// KITTI/OpenCV convention). In continuous image coordinates `ξ = x + 0.5`, pixel `u`
 /// covers `[u, u+1)` and its centre is `u + 0.5`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Intrinsics {
+pub struct IndexIntrinsics {
     /// Focal length along x, pixels.
     pub fx: f64,
     /// Focal length along y, pixels.
@@ -35,19 +36,19 @@ pub struct Intrinsics {
     pub height: u32,
 }
 
-impl Intrinsics {
+impl IndexIntrinsics {
     /// KITTI-like intrinsics for a `width × height` image: `fx = fy = 0.5793·width`
     /// (KITTI's horizontal field of view), principal point at the image centre,
     /// `cx = (width − 1)/2`, `cy = (height − 1)/2` (continuous `width/2`, `height/2`).
     pub fn kitti_like(width: u32, height: u32) -> Self {
         let f = KITTI_FX_PER_WIDTH * width as f64;
-        Intrinsics { fx: f, fy: f, cx: (width as f64 - 1.0) / 2.0, cy: (height as f64 - 1.0) / 2.0, width, height }
+        IndexIntrinsics { fx: f, fy: f, cx: (width as f64 - 1.0) / 2.0, cy: (height as f64 - 1.0) / 2.0, width, height }
     }
 
     /// From the first three columns of a 3×4 projection matrix (row-major, as in
     /// KITTI's `calib.txt`): `fx = P[0]`, `cx = P[2]`, `fy = P[5]`, `cy = P[6]`.
     pub fn from_projection(p: &[f64; 12], width: u32, height: u32) -> Self {
-        Intrinsics { fx: p[0], fy: p[5], cx: p[2], cy: p[6], width, height }
+        IndexIntrinsics { fx: p[0], fy: p[5], cx: p[2], cy: p[6], width, height }
     }
 
     /// The same camera resampled to `width × height`: continuous coordinates scale by
@@ -55,7 +56,14 @@ impl Intrinsics {
     pub fn scaled_to(&self, width: u32, height: u32) -> Self {
         let sx = width as f64 / self.width as f64;
         let sy = height as f64 / self.height as f64;
-        Intrinsics { fx: self.fx * sx, fy: self.fy * sy, cx: (self.cx + 0.5) * sx - 0.5, cy: (self.cy + 0.5) * sy - 0.5, width, height }
+        IndexIntrinsics {
+            fx: self.fx * sx,
+            fy: self.fy * sy,
+            cx: (self.cx + 0.5) * sx - 0.5,
+            cy: (self.cy + 0.5) * sy - 0.5,
+            width,
+            height,
+        }
     }
 
     /// Projects a camera-frame point to index coordinates; `None` behind the camera.
@@ -100,19 +108,14 @@ pub fn pose_to_row_major(p: &Pose) -> [f64; 12] {
     [m[(0, 0)], m[(0, 1)], m[(0, 2)], t.x, m[(1, 0)], m[(1, 1)], m[(1, 2)], t.y, m[(2, 0)], m[(2, 1)], m[(2, 2)], t.z]
 }
 
-/// Formats 12 numbers as one KITTI text line (`%e` with 9 digits, space-separated).
-pub fn format_row(v: &[f64; 12]) -> String {
-    let parts: Vec<String> = v.iter().map(|x| format!("{:.9e}", x)).collect();
-    parts.join(" ")
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn scaling_keeps_continuous_coordinates_proportional() {
-        let k = Intrinsics::from_projection(&[718.856, 0.0, 607.1928, 0.0, 0.0, 718.856, 185.2157, 0.0, 0.0, 0.0, 1.0, 0.0], 1241, 376);
+        let k =
+            IndexIntrinsics::from_projection(&[718.856, 0.0, 607.1928, 0.0, 0.0, 718.856, 185.2157, 0.0, 0.0, 0.0, 1.0, 0.0], 1241, 376);
         let s = k.scaled_to(192, 64);
         let p = Vector3::new(1.3, -0.4, 7.0);
         let (x, y) = k.project(&p).unwrap();
@@ -125,7 +128,7 @@ mod tests {
 
     #[test]
     fn kitti_like_centre_and_fov() {
-        let k = Intrinsics::kitti_like(192, 64);
+        let k = IndexIntrinsics::kitti_like(192, 64);
         assert_eq!((k.cx, k.cy), (95.5, 31.5));
         let half_fov = (96.0 / k.fx).atan().to_degrees();
         assert!((half_fov - 40.8).abs() < 0.2, "{half_fov}");
@@ -136,6 +139,5 @@ mod tests {
         let p = Isometry3::new(Vector3::new(1.0, -2.0, 3.5), Vector3::new(0.1, -0.2, 0.3));
         let q = pose_from_row_major(&pose_to_row_major(&p));
         assert!((p.to_homogeneous() - q.to_homogeneous()).abs().max() < 1e-12);
-        assert_eq!(format_row(&[0.0; 12]).split(' ').count(), 12);
     }
 }

@@ -12,7 +12,7 @@ use nalgebra::{Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 use super::camera::Pose;
 use super::noise::gradient1;
-use super::rng::SplitMix64;
+use super::rng::RandomStream;
 
 /// Unit forward vector for yaw `psi` (radians).
 pub fn forward(psi: f64) -> Vector3<f64> {
@@ -197,7 +197,7 @@ impl Jolt {
 /// Camera-to-map poses (KITTI camera axes) for `frames` frames along `line`, and the
 /// arc length of each frame. Deterministic in `seed`.
 pub fn camera_poses(line: &Centreline, spec: &MotionSpec, frames: usize, seed: u64) -> (Vec<Pose>, Vec<f64>) {
-    let mut rng = SplitMix64::new(seed ^ 0x6361_6d65_7261);
+    let mut rng = RandomStream::new(seed ^ 0x6361_6d65_7261);
     let sd = (rng.next_u64() & 0xffff_ffff) as u32;
     let mut jolts = Vec::new();
     if spec.abrupt {

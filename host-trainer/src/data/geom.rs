@@ -116,23 +116,23 @@ pub fn sphere(o: &Vector3<f64>, d: &Vector3<f64>, r: f64, face: u8) -> Span {
 /// A rigid local frame: `p_world = centre + axes · p_local` (columns of `axes` are the
 /// local x, y, z axes in world coordinates, orthonormal).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Frame {
+pub struct LocalFrame {
     /// Origin of the local frame, world coordinates (metres).
     pub centre: Vector3<f64>,
     /// Local axes as columns, world coordinates.
     pub axes: Matrix3<f64>,
 }
 
-impl Frame {
+impl LocalFrame {
     /// A frame whose local z is `forward` (horizontal or not), y is as close to world
     /// up as possible, x completes a right-handed basis.
-    pub fn looking(centre: Vector3<f64>, forward: Vector3<f64>) -> Frame {
+    pub fn looking(centre: Vector3<f64>, forward: Vector3<f64>) -> LocalFrame {
         let z = forward.normalize();
         let up = Vector3::y();
         let x = up.cross(&z);
         let x = if x.norm() < 1e-9 { Vector3::x() } else { x.normalize() };
         let y = z.cross(&x);
-        Frame { centre, axes: Matrix3::from_columns(&[x, y, z]) }
+        LocalFrame { centre, axes: Matrix3::from_columns(&[x, y, z]) }
     }
 
     /// World point to local coordinates.
@@ -180,7 +180,7 @@ pub struct SolidHit {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Solid {
     /// Placement.
-    pub frame: Frame,
+    pub frame: LocalFrame,
     /// Geometry.
     pub shape: Shape,
     /// Radius of a bounding sphere around `frame.centre` (metres).
@@ -193,7 +193,7 @@ pub struct Solid {
 
 impl Solid {
     /// A solid, with its bounding radius computed from the shape.
-    pub fn new(frame: Frame, shape: Shape, material: u16, tag: u32) -> Solid {
+    pub fn new(frame: LocalFrame, shape: Shape, material: u16, tag: u32) -> Solid {
         let bound = match shape {
             Shape::Box(h) => h.norm(),
             Shape::Cylinder(r, h) => (r * r + h * h).sqrt(),
@@ -251,7 +251,7 @@ mod tests {
 
     #[test]
     fn box_cylinder_sphere_hits() {
-        let f = Frame::looking(Vector3::new(0.0, 0.0, 10.0), Vector3::z());
+        let f = LocalFrame::looking(Vector3::new(0.0, 0.0, 10.0), Vector3::z());
         let o = Vector3::zeros();
         let d = Vector3::new(0.0, 0.0, 1.0);
         let b = Solid::new(f, Shape::Box(Vector3::new(1.0, 1.0, 2.0)), 0, 0);

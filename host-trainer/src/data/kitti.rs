@@ -14,7 +14,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::camera::{Intrinsics, Pose};
+use super::camera::{IndexIntrinsics, Pose};
 use super::kitti_format::{read_calib, read_depth_png, read_poses, read_times, DataError, DepthMap};
 use super::resample::resize_rgb8;
 
@@ -25,8 +25,8 @@ pub struct Sequence {
     images: Vec<PathBuf>,
     native: (u32, u32),
     size: (u32, u32),
-    native_k: Intrinsics,
-    k: Intrinsics,
+    native_k: IndexIntrinsics,
+    k: IndexIntrinsics,
     poses: Option<Vec<Pose>>,
     times: Option<Vec<f64>>,
     depth_dir: Option<PathBuf>,
@@ -87,7 +87,7 @@ impl Sequence {
         let calib_path = dir.join("calib.txt");
         let calib = read_calib(&calib_path)?;
         let p = calib.projection(if grayscale { "P0" } else { "P2" }).ok_or(DataError::NoProjection { path: calib_path })?;
-        let native_k = Intrinsics::from_projection(&p, native.0, native.1);
+        let native_k = IndexIntrinsics::from_projection(&p, native.0, native.1);
         let frames = images.len();
         let pose_path = root.join("poses").join(format!("{sequence}.txt"));
         let poses = if pose_path.is_file() {
@@ -161,12 +161,12 @@ impl Sequence {
     }
 
     /// Intrinsics at the network resolution.
-    pub fn intrinsics(&self) -> Intrinsics {
+    pub fn intrinsics(&self) -> IndexIntrinsics {
         self.k
     }
 
     /// Intrinsics of the files.
-    pub fn native_intrinsics(&self) -> Intrinsics {
+    pub fn native_intrinsics(&self) -> IndexIntrinsics {
         self.native_k
     }
 

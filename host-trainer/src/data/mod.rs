@@ -7,7 +7,7 @@
 //!   `x = fx·X/Z + cx`, `y = fy·Y/Z + cy`, which are the continuous coordinates minus
 //!   0.5: `x = u` is the centre of pixel `u`. Resizing `W×H → W'×H'` scales continuous
 //!   coordinates, so `fx' = fx·W'/W`, `fy' = fy·H'/H`, `cx' = (cx + 0.5)·W'/W − 0.5`,
-//!   `cy' = (cy + 0.5)·H'/H − 0.5` ([`camera::Intrinsics::scaled_to`]).
+//!   `cy' = (cy + 0.5)·H'/H − 0.5` ([`camera::IndexIntrinsics::scaled_to`]).
 //! - **Camera frame** (KITTI): x right, y down, z forward, metres. Poses are
 //!   camera-to-world, `p_world = R·p_cam + t`; a sequence's world frame is its first
 //!   camera.
@@ -46,7 +46,7 @@ mod tunnel_materials;
 mod urban_materials;
 mod urban_strip;
 
-pub use camera::{Intrinsics, Pose};
+pub use camera::{IndexIntrinsics, Pose};
 pub use kitti::Sequence;
 pub use kitti_format::{DataError, DepthMap};
 pub use synth::{write_sequence, SceneKind, SynthConfig, Synthesizer};

@@ -1,6 +1,6 @@
 //! The ray-casting renderer shared by the synthetic scenes, and the sensor model.
 //!
-//! One primary ray per pixel, through the pixel centre (`Intrinsics::ray(u, v)`, i.e.
+//! One primary ray per pixel, through the pixel centre (`IndexIntrinsics::ray(u, v)`, i.e.
 //! continuous coordinates `(u + 0.5, v + 0.5)`), so the depth written for a pixel is
 //! exactly the depth of the surface whose colour the pixel shows. Rows are rendered in
 //! parallel with rayon; every pixel is a pure function of (scene, frame, pixel), so the
@@ -9,13 +9,13 @@
 use nalgebra::Vector3;
 use rayon::prelude::*;
 
-use super::camera::{Intrinsics, Pose};
+use super::camera::{IndexIntrinsics, Pose};
 use super::rng::{hash, normal};
 use super::texture::{linear_to_srgb, Rgb};
 
 /// What one ray sees.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Sample {
+pub struct RaySample {
     /// Depth along the camera's optical axis, metres; 0 when nothing is hit (sky).
     pub depth: f64,
     /// Radiance reaching the camera, linear light (before exposure).
@@ -44,12 +44,12 @@ pub trait SceneModel: Sync {
 
     /// Prepares frame `frame` seen from `cam` (camera-to-map pose, metres) through a
     /// camera with intrinsics `k`.
-    fn view<'a>(&'a self, frame: usize, cam: &Pose, k: &Intrinsics) -> Self::View<'a>;
+    fn view<'a>(&'a self, frame: usize, cam: &Pose, k: &IndexIntrinsics) -> Self::View<'a>;
 
     /// Traces the ray `origin + t·dir` (map frame; `dir` scaled so that `t` is the depth
     /// along the optical axis). `pixel_angle` is the angle one pixel subtends (radians),
     /// for texture filtering.
-    fn trace(&self, view: &Self::View<'_>, origin: &Vector3<f64>, dir: &Vector3<f64>, pixel_angle: f64) -> Sample;
+    fn trace(&self, view: &Self::View<'_>, origin: &Vector3<f64>, dir: &Vector3<f64>, pixel_angle: f64) -> RaySample;
 
     /// The sensor settings of frame `frame`.
     fn sensor(&self, frame: usize) -> Sensor;
@@ -70,7 +70,7 @@ pub struct RenderedFrame {
 
 /// Renders frame `frame` of `scene` from camera pose `cam` (camera-to-map) with
 /// intrinsics `k`.
-pub fn render<S: SceneModel>(scene: &S, frame: usize, cam: &Pose, k: &Intrinsics) -> RenderedFrame {
+pub fn render<S: SceneModel>(scene: &S, frame: usize, cam: &Pose, k: &IndexIntrinsics) -> RenderedFrame {
     let (w, h) = (k.width as usize, k.height as usize);
     let view = scene.view(frame, cam, k);
     let sensor = scene.sensor(frame);
@@ -106,10 +106,10 @@ mod tests {
 
     impl SceneModel for Wall {
         type View<'a> = ();
-        fn view<'a>(&'a self, _: usize, _: &Pose, _: &Intrinsics) -> Self::View<'a> {}
-        fn trace(&self, _: &(), o: &Vector3<f64>, d: &Vector3<f64>, _: f64) -> Sample {
+        fn view<'a>(&'a self, _: usize, _: &Pose, _: &IndexIntrinsics) -> Self::View<'a> {}
+        fn trace(&self, _: &(), o: &Vector3<f64>, d: &Vector3<f64>, _: f64) -> RaySample {
             let t = (5.0 - o.z) / d.z;
-            Sample { depth: t, radiance: [0.2, 0.2, 0.2] }
+            RaySample { depth: t, radiance: [0.2, 0.2, 0.2] }
         }
         fn sensor(&self, _: usize) -> Sensor {
             Sensor { exposure: 1.0, read_noise: 0.0, shot_noise: 0.0, seed: 0 }
@@ -118,7 +118,7 @@ mod tests {
 
     #[test]
     fn depth_is_along_the_optical_axis() {
-        let k = Intrinsics::kitti_like(32, 16);
+        let k = IndexIntrinsics::kitti_like(32, 16);
         let f = render(&Wall, 0, &Pose::identity(), &k);
         assert!(f.depth.iter().all(|&d| (d - 5.0).abs() < 1e-6));
         assert!(f.rgb.iter().all(|&c| c == f.rgb[0]));

@@ -1,5 +1,5 @@
 //! Image resampling to the network resolution, consistent with
-//! [`Intrinsics::scaled_to`](super::camera::Intrinsics::scaled_to).
+//! [`IndexIntrinsics::scaled_to`](super::camera::IndexIntrinsics::scaled_to).
 //!
 //! Both use continuous coordinates in which source pixel `u` covers `[u, u+1)`;
 //! resizing `W → W'` maps continuous `ξ` to `ξ·W'/W`. Per axis:

@@ -1,18 +1,13 @@
 //! Deterministic pseudo-random numbers for the synthetic generator.
 //!
-//! Everything the generator draws comes from [`SplitMix64`] streams seeded from
+//! Everything the generator draws comes from [`RandomStream`]s seeded from
 //! `--seed`, or from the stateless [`hash`] functions (for per-pixel sensor noise and
 //! procedural textures, so that pixels can be computed in any order, on any thread,
 //! with byte-identical results). No platform or library RNG is involved, so a seed
 //! means the same sequence on every machine and every version of the dependencies.
 
-/// The SplitMix64 finaliser: a fast, well-mixed 64-bit bijection.
-#[inline]
-pub fn mix64(mut z: u64) -> u64 {
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
+pub use dpvo_core::flash_writer::mix64;
+use dpvo_core::flash_writer::SplitMix64;
 
 /// Hashes a tuple of integers into 64 well-mixed bits (order matters).
 #[inline]
@@ -40,23 +35,21 @@ pub fn normal(bits: u64) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
-/// A SplitMix64 stream (Steele, Lea & Flood 2014): 64-bit state, period 2^64.
+/// A seeded random stream: the core's [`SplitMix64`] and the draws the
+/// generator and the trainer make from it.
 #[derive(Debug, Clone)]
-pub struct SplitMix64 {
-    state: u64,
-}
+pub struct RandomStream(SplitMix64);
 
-impl SplitMix64 {
+impl RandomStream {
     /// A stream seeded with `seed`.
     pub fn new(seed: u64) -> Self {
-        SplitMix64 { state: seed }
+        RandomStream(SplitMix64(seed))
     }
 
     /// The next 64 random bits.
     #[inline]
     pub fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        mix64(self.state)
+        self.0.next_u64()
     }
 
     /// Uniform in `[0, 1)`.
@@ -95,8 +88,8 @@ impl SplitMix64 {
     }
 
     /// An independent stream derived from this one and `tag` (does not advance `self`).
-    pub fn fork(&self, tag: u64) -> SplitMix64 {
-        SplitMix64::new(hash(&[self.state, tag]))
+    pub fn fork(&self, tag: u64) -> RandomStream {
+        RandomStream::new(hash(&[self.0 .0, tag]))
     }
 }
 
@@ -107,14 +100,14 @@ mod tests {
     #[test]
     fn known_first_values() {
         // Reference values of SplitMix64 seeded with 0 (from the published algorithm).
-        let mut r = SplitMix64::new(0);
+        let mut r = RandomStream::new(0);
         assert_eq!(r.next_u64(), 0xe220_a839_7b1d_cdaf);
         assert_eq!(r.next_u64(), 0x6e78_9e6a_a1b9_65f4);
     }
 
     #[test]
     fn uniform_and_normal_moments() {
-        let mut r = SplitMix64::new(7);
+        let mut r = RandomStream::new(7);
         let n = 20_000;
         let (mut s, mut s2, mut g, mut g2) = (0.0, 0.0, 0.0, 0.0);
         for _ in 0..n {
@@ -135,7 +128,7 @@ mod tests {
 
     #[test]
     fn below_stays_in_range_and_forks_differ() {
-        let mut r = SplitMix64::new(3);
+        let mut r = RandomStream::new(3);
         for _ in 0..1000 {
             assert!(r.below(5) < 5);
         }

@@ -11,12 +11,12 @@
 
 use nalgebra::Vector3;
 
-use super::camera::{Intrinsics, Pose};
+use super::camera::{IndexIntrinsics, Pose};
 use super::camera_path::{forward, Centreline, MotionSpec};
-use super::geom::{cylinder_z, slab, Frame, Shape, Solid, Span};
+use super::geom::{cylinder_z, slab, LocalFrame, Shape, Solid, Span};
 use super::noise::{gradient1, smoothstep};
-use super::render::{Sample, SceneModel, Sensor};
-use super::rng::SplitMix64;
+use super::render::{RaySample, SceneModel, Sensor};
+use super::rng::RandomStream;
 use super::texture::Rgb;
 use super::tunnel_materials::{self as mat, Surface};
 
@@ -51,7 +51,7 @@ pub(crate) enum Finish {
 #[derive(Debug, Clone)]
 pub(crate) struct Segment {
     /// Origin at the start node on the axis; local z along the axis, y "up".
-    pub frame: Frame,
+    pub frame: LocalFrame,
     pub len: f64,
     pub ext0: f64,
     pub ext1: f64,
@@ -74,7 +74,7 @@ pub(crate) struct Segment {
 impl Segment {
     fn new(a: Vector3<f64>, b: Vector3<f64>, radius: f64, ext0: f64, ext1: f64, s0: f64) -> Segment {
         let len = (b - a).norm();
-        let frame = Frame::looking(a, b - a);
+        let frame = LocalFrame::looking(a, b - a);
         let mid = frame.centre + frame.axes.column(2) * ((len + ext1 - ext0) / 2.0);
         Segment {
             frame,
@@ -143,7 +143,7 @@ pub struct TunnelView<'a> {
 impl TunnelScene {
     /// Builds a drift long enough for `frames` frames at up to 0.8 m/frame.
     pub fn new(seed: u64, frames: usize) -> TunnelScene {
-        let mut rng = SplitMix64::new(seed ^ 0x7475_6e6e_656c);
+        let mut rng = RandomStream::new(seed ^ 0x7475_6e6e_656c);
         let need = frames as f64 * 0.85 + 40.0;
         // Main drift nodes: heading kept within ±70° of the start so it never loops.
         let mut nodes = vec![Vector3::zeros()];
@@ -318,7 +318,7 @@ fn point_segment_distance(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) 
 }
 
 /// Pipes along the walls (in runs over several segments), crates and drums on the floor.
-fn place_solids(segs: &[Segment], rng: &mut SplitMix64) -> Vec<Solid> {
+fn place_solids(segs: &[Segment], rng: &mut RandomStream) -> Vec<Solid> {
     let mut solids = Vec::new();
     let mut pipe: Option<(f64, f64, f64, u32)> = None;
     for (i, seg) in segs.iter().enumerate() {
@@ -331,7 +331,7 @@ fn place_solids(segs: &[Segment], rng: &mut SplitMix64) -> Vec<Solid> {
         if let Some((side, phi, r, tag)) = pipe {
             let rho = seg.radius - r - 0.1;
             let c = seg.frame.centre + x * (side * rho * phi.sin()) + y * (rho * phi.cos()) + z * (seg.len / 2.0);
-            let frame = Frame { centre: c, axes: nalgebra::Matrix3::from_columns(&[x, z, -y]) };
+            let frame = LocalFrame { centre: c, axes: nalgebra::Matrix3::from_columns(&[x, z, -y]) };
             solids.push(Solid::new(frame, Shape::Cylinder(r, seg.len / 2.0), PIPE, tag));
         }
         // A few crates and drums along the walls, away from the camera's lane.
@@ -347,7 +347,7 @@ fn place_solids(segs: &[Segment], rng: &mut SplitMix64) -> Vec<Solid> {
                 let yaw = rng.range(-0.4, 0.4);
                 let c = seg.frame.centre + x * lat + y * (h.y - seg.floor) + z * along;
                 let fwd = z * yaw.cos() + x * yaw.sin();
-                let mut frame = Frame::looking(c, fwd);
+                let mut frame = LocalFrame::looking(c, fwd);
                 // Sit flat on the (possibly sloping) floor: keep the segment's up.
                 let xx = y.cross(&fwd).normalize();
                 frame.axes = nalgebra::Matrix3::from_columns(&[xx, y, fwd]);
@@ -356,7 +356,7 @@ fn place_solids(segs: &[Segment], rng: &mut SplitMix64) -> Vec<Solid> {
                 let r = 0.29;
                 let lat = side * (half_floor - r - 0.3);
                 let c = seg.frame.centre + x * lat + y * (0.44 - seg.floor) + z * along;
-                let frame = Frame { centre: c, axes: ax };
+                let frame = LocalFrame { centre: c, axes: ax };
                 solids.push(Solid::new(frame, Shape::Cylinder(r, 0.44), DRUM, tag));
             }
         }
@@ -367,7 +367,7 @@ fn place_solids(segs: &[Segment], rng: &mut SplitMix64) -> Vec<Solid> {
 /// Lamp power, exposure and haze per frame: slow auto-exposure drift, occasional
 /// sudden exposure changes (×0.55–0.75 or ×1.4–1.8 for a few frames) and dark
 /// stretches where the lamp dims to 15–35 %.
-fn lighting_schedule(frames: usize, rng: &mut SplitMix64) -> Vec<Lighting> {
+fn lighting_schedule(frames: usize, rng: &mut RandomStream) -> Vec<Lighting> {
     let sd = rng.next_u64() as u32;
     let mut lamp = vec![1.0; frames];
     let mut jump = vec![1.0; frames];
@@ -411,7 +411,7 @@ fn lighting_schedule(frames: usize, rng: &mut SplitMix64) -> Vec<Lighting> {
 impl SceneModel for TunnelScene {
     type View<'a> = TunnelView<'a>;
 
-    fn view<'a>(&'a self, frame: usize, cam: &Pose, _k: &Intrinsics) -> TunnelView<'a> {
+    fn view<'a>(&'a self, frame: usize, cam: &Pose, _k: &IndexIntrinsics) -> TunnelView<'a> {
         let c = cam.translation.vector;
         let segments = self.segments.iter().filter(|s| s.distance_to(&c) < RANGE).collect();
         let solids = self.solids.iter().filter(|s| (s.frame.centre - c).norm() - s.bound < RANGE).collect();
@@ -420,9 +420,9 @@ impl SceneModel for TunnelScene {
         TunnelView { segments, solids, lamp_dir, light }
     }
 
-    fn trace(&self, view: &TunnelView<'_>, o: &Vector3<f64>, d: &Vector3<f64>, pixel_angle: f64) -> Sample {
+    fn trace(&self, view: &TunnelView<'_>, o: &Vector3<f64>, d: &Vector3<f64>, pixel_angle: f64) -> RaySample {
         let Some((t_wall, k, face)) = self.cast(&view.segments, o, d) else {
-            return Sample { depth: 0.0, radiance: [0.0; 3] };
+            return RaySample { depth: 0.0, radiance: [0.0; 3] };
         };
         let mut t = t_wall;
         let mut surface = Surface::Segment(view.segments[k], face);
@@ -447,7 +447,7 @@ impl SceneModel for TunnelScene {
         let inscatter = 0.012 * power * profile * (1.0 - (-sigma * dist.min(25.0)).exp());
         let radiance =
             [albedo[0] * e * att + inscatter * 0.95, albedo[1] * e * att + inscatter * 0.9, albedo[2] * e * att + inscatter * 0.8];
-        Sample { depth: t, radiance }
+        RaySample { depth: t, radiance }
     }
 
     fn sensor(&self, frame: usize) -> Sensor {

@@ -12,11 +12,11 @@
 
 use nalgebra::Vector3;
 
-use super::camera::{Intrinsics, Pose};
+use super::camera::{IndexIntrinsics, Pose};
 use super::camera_path::{forward, left, Centreline, MotionSpec};
-use super::geom::{Frame, Shape, Solid, SolidHit, Span};
-use super::render::{Sample, SceneModel, Sensor};
-use super::rng::SplitMix64;
+use super::geom::{LocalFrame, Shape, Solid, SolidHit, Span};
+use super::render::{RaySample, SceneModel, Sensor};
+use super::rng::RandomStream;
 use super::texture::{add, mul, scale};
 use super::urban_materials as mat;
 use super::urban_strip::{make_strip, Strip, GROUND};
@@ -102,16 +102,16 @@ pub(crate) enum UrbanHit<'a> {
 
 /// The four solids of a car (body, cabin, two axles) facing `fwd` at ground point `base`.
 fn car(base: Vector3<f64>, fwd: Vector3<f64>, tag: u32) -> Vec<Solid> {
-    let f = Frame::looking(base, fwd);
+    let f = LocalFrame::looking(base, fwd);
     let (x, y, z) = (f.axes.column(0).into_owned(), f.axes.column(1).into_owned(), f.axes.column(2).into_owned());
     let at = |lx: f64, ly: f64, lz: f64| base + x * lx + y * ly + z * lz;
     let mut v = vec![
-        Solid::new(Frame { centre: at(0.0, 0.68, 0.0), axes: f.axes }, Shape::Box(Vector3::new(0.88, 0.36, 2.15)), CAR_BODY, tag),
-        Solid::new(Frame { centre: at(0.0, 1.28, -0.25), axes: f.axes }, Shape::Box(Vector3::new(0.78, 0.26, 1.1)), CAR_CABIN, tag),
+        Solid::new(LocalFrame { centre: at(0.0, 0.68, 0.0), axes: f.axes }, Shape::Box(Vector3::new(0.88, 0.36, 2.15)), CAR_BODY, tag),
+        Solid::new(LocalFrame { centre: at(0.0, 1.28, -0.25), axes: f.axes }, Shape::Box(Vector3::new(0.78, 0.26, 1.1)), CAR_CABIN, tag),
     ];
     let wheel_axes = nalgebra::Matrix3::from_columns(&[y, x, -z]);
     for lz in [-1.35, 1.35] {
-        v.push(Solid::new(Frame { centre: at(0.0, 0.33, lz), axes: wheel_axes }, Shape::Cylinder(0.33, 0.9), WHEEL, tag));
+        v.push(Solid::new(LocalFrame { centre: at(0.0, 0.33, lz), axes: wheel_axes }, Shape::Cylinder(0.33, 0.9), WHEEL, tag));
     }
     v
 }
@@ -120,7 +120,7 @@ impl UrbanScene {
     /// Builds a city route long enough for `frames` frames at up to 2 m/frame, with
     /// `movers` moving cars.
     pub fn new(seed: u64, frames: usize, movers: usize) -> UrbanScene {
-        let mut rng = SplitMix64::new(seed ^ 0x7572_6261_6e);
+        let mut rng = RandomStream::new(seed ^ 0x7572_6261_6e);
         let need = frames as f64 * 2.1 + 60.0;
         let mut nodes = vec![Vector3::zeros()];
         let mut widths = Vec::new();
@@ -359,7 +359,7 @@ fn furnish(
     n: usize,
     nodes: &[Vector3<f64>],
     openings: &[(usize, f64, f64)],
-    rng: &mut SplitMix64,
+    rng: &mut RandomStream,
     groups: &mut Vec<Group>,
 ) {
     let axes = st.frame.axes;
@@ -398,7 +398,7 @@ fn furnish(
             }
             let c = at(sgn * (st.rw + sw / 2.0), 0.075, (r0 + r1) / 2.0);
             let slab = Solid::new(
-                Frame { centre: c, axes },
+                LocalFrame { centre: c, axes },
                 Shape::Box(Vector3::new(sw / 2.0 + 0.02, 0.075, (r1 - r0) / 2.0)),
                 SIDEWALK,
                 rng.next_u64() as u32,
@@ -425,16 +425,17 @@ fn furnish(
                     let lx = sgn * (st.rw + 1.2);
                     let h = rng.range(2.6, 3.6);
                     let cr = rng.range(1.4, 2.2);
-                    let trunk = Solid::new(Frame { centre: at(lx, h / 2.0, zt), axes }, Shape::Cylinder(0.14, h / 2.0), TRUNK, tag);
-                    let crown = Solid::new(Frame { centre: at(lx, h + cr * 0.8, zt), axes }, Shape::Sphere(cr), CROWN, tag);
+                    let trunk = Solid::new(LocalFrame { centre: at(lx, h / 2.0, zt), axes }, Shape::Cylinder(0.14, h / 2.0), TRUNK, tag);
+                    let crown = Solid::new(LocalFrame { centre: at(lx, h + cr * 0.8, zt), axes }, Shape::Sphere(cr), CROWN, tag);
                     groups.push(Group::new(vec![trunk, crown]));
                 } else if rng.chance(0.5) {
-                    let pole = Solid::new(Frame { centre: at(sgn * (st.rw + 0.45), 3.5, zt), axes }, Shape::Cylinder(0.08, 3.5), POLE, tag);
+                    let pole =
+                        Solid::new(LocalFrame { centre: at(sgn * (st.rw + 0.45), 3.5, zt), axes }, Shape::Cylinder(0.08, 3.5), POLE, tag);
                     groups.push(Group::new(vec![pole]));
                 } else if rng.chance(0.5) {
                     let h = Vector3::new(rng.range(0.4, 0.8), rng.range(0.4, 0.7), rng.range(0.5, 1.0));
                     let c = at(sgn * (st.w - h.x - 0.3), 0.15 + h.y, zt);
-                    groups.push(Group::new(vec![Solid::new(Frame { centre: c, axes }, Shape::Box(h), CRATE, tag)]));
+                    groups.push(Group::new(vec![Solid::new(LocalFrame { centre: c, axes }, Shape::Box(h), CRATE, tag)]));
                 }
                 zt += tree_gap * rng.range(0.8, 1.2);
             }
@@ -445,7 +446,7 @@ fn furnish(
 impl SceneModel for UrbanScene {
     type View<'a> = UrbanView<'a>;
 
-    fn view<'a>(&'a self, frame: usize, cam: &Pose, k: &Intrinsics) -> UrbanView<'a> {
+    fn view<'a>(&'a self, frame: usize, cam: &Pose, k: &IndexIntrinsics) -> UrbanView<'a> {
         let c = cam.translation.vector;
         let strips = self.strips.iter().filter(|s| (s.bound_centre - c).norm() - s.bound_radius < RANGE).collect();
         let casters: Vec<&Group> = self.groups.iter().filter(|g| (g.centre - c).norm() - g.radius < RANGE).collect();
@@ -480,7 +481,7 @@ impl SceneModel for UrbanScene {
         UrbanView { strips, visible, casters, movers }
     }
 
-    fn trace(&self, view: &UrbanView<'_>, o: &Vector3<f64>, d: &Vector3<f64>, pixel_angle: f64) -> Sample {
+    fn trace(&self, view: &UrbanView<'_>, o: &Vector3<f64>, d: &Vector3<f64>, pixel_angle: f64) -> RaySample {
         let dn = d.norm();
         let dhat = d / dn;
         let (mut t, mut hit) = match self.cast(&view.strips, o, d) {
@@ -499,7 +500,7 @@ impl SceneModel for UrbanScene {
             }
         }
         let Some(hit) = hit else {
-            return Sample { depth: 0.0, radiance: mat::sky(self.tex_seed, &dhat, &self.sun) };
+            return RaySample { depth: 0.0, radiance: mat::sky(self.tex_seed, &dhat, &self.sun) };
         };
         let p = o + d * t;
         let dist = t * dn;
@@ -509,7 +510,7 @@ impl SceneModel for UrbanScene {
         let sun = if lit { scale([1.0, 0.94, 0.84], 2.6 * sun_cos) } else { [0.0; 3] };
         let sky = scale([0.50, 0.58, 0.72], 0.55 * (0.65 + 0.35 * n.y) * mat::occlusion(&hit, &p));
         let radiance = mul(albedo, add(sun, sky));
-        Sample { depth: t, radiance }
+        RaySample { depth: t, radiance }
     }
 
     fn sensor(&self, _frame: usize) -> Sensor {

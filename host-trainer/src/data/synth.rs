@@ -1,7 +1,7 @@
 //! The synthetic sequence generator behind `dpvo synth`: builds a seeded scene and
 //! camera trajectory, renders frames, and writes them in KITTI odometry layout.
 //!
-//! Output (DESIGN.md §6), for dataset root `DIR` and sequence `NN`:
+//! Output (docs/design.md §6), for dataset root `DIR` and sequence `NN`:
 //! - `DIR/sequences/NN/image_2/%06d.png`: 8-bit sRGB frames;
 //! - `DIR/sequences/NN/depth/%06d.png`: 16-bit depth along the optical axis, metres ×
 //!   256 (rounded), 0 where there is no surface (sky) or beyond 255.99 m;
@@ -14,9 +14,10 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
+use dpvo_core::output_format::KittiLine;
 use rayon::prelude::*;
 
-use super::camera::{format_row, pose_to_row_major, Intrinsics, Pose};
+use super::camera::{pose_to_row_major, IndexIntrinsics, Pose};
 use super::camera_path::camera_poses;
 use super::kitti_format::{encode_depth_png, encode_rgb_png};
 use super::render::{render, RenderedFrame};
@@ -76,7 +77,7 @@ enum World {
 pub struct Synthesizer {
     cfg: SynthConfig,
     world: World,
-    intrinsics: Intrinsics,
+    intrinsics: IndexIntrinsics,
     /// Camera-to-map poses (the scene's own frame, y up).
     map_poses: Vec<Pose>,
     /// Camera-to-world poses, world = first camera.
@@ -105,7 +106,7 @@ impl Synthesizer {
         let inv0 = map_poses[0].inverse();
         let mut poses: Vec<Pose> = map_poses.iter().map(|p| inv0 * p).collect();
         poses[0] = Pose::identity();
-        Synthesizer { cfg: cfg.clone(), world, intrinsics: Intrinsics::kitti_like(cfg.width, cfg.height), map_poses, poses }
+        Synthesizer { cfg: cfg.clone(), world, intrinsics: IndexIntrinsics::kitti_like(cfg.width, cfg.height), map_poses, poses }
     }
 
     /// Number of frames.
@@ -119,7 +120,7 @@ impl Synthesizer {
     }
 
     /// The camera intrinsics (KITTI-like for the configured size).
-    pub fn intrinsics(&self) -> Intrinsics {
+    pub fn intrinsics(&self) -> IndexIntrinsics {
         self.intrinsics
     }
 
@@ -154,10 +155,11 @@ pub struct SynthSummary {
     pub seconds: f64,
 }
 
-/// `calib.txt` contents for intrinsics `k`: `P0:`–`P3:` = `K [I | 0]` and `Tr:` = identity.
-pub fn calib_text(k: &Intrinsics) -> String {
-    let p = format_row(&k.projection_row_major());
-    let tr = format_row(&[1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
+/// `calib.txt` contents for intrinsics `k`: `P0:`–`P3:` = `K [I | 0]` and
+/// `Tr:` = identity, each 12 numbers as the core writes a KITTI pose line.
+pub fn calib_text(k: &IndexIntrinsics) -> String {
+    let p = KittiLine(k.projection_row_major());
+    let tr = KittiLine([1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
     format!("P0: {p}\nP1: {p}\nP2: {p}\nP3: {p}\nTr: {tr}\n")
 }
 
@@ -201,7 +203,7 @@ pub fn write_sequence(cfg: &SynthConfig, root: &Path, sequence: &str, progress: 
             Ok(())
         })?;
     }
-    let poses: String = (0..synth.len()).map(|i| format_row(&pose_to_row_major(&synth.pose(i))) + "\n").collect();
+    let poses: String = (0..synth.len()).map(|i| format!("{}\n", KittiLine(pose_to_row_major(&synth.pose(i))))).collect();
     write_atomic(&root.join("poses").join(format!("{sequence}.txt")), poses.as_bytes())?;
     bar.finish_and_clear();
     Ok(SynthSummary { sequence_dir: seq_dir, frames: synth.len(), seconds: start.elapsed().as_secs_f64() })

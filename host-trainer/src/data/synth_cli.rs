@@ -1,5 +1,5 @@
 //! `dpvo synth`: render a synthetic sequence with exact ground truth in KITTI layout
-//! (DESIGN.md §6–§7).
+//! (docs/design.md §6–§7).
 
 use std::path::PathBuf;
 

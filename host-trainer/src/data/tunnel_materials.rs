@@ -12,7 +12,7 @@ use nalgebra::Vector3;
 
 use super::geom::{Solid, SolidHit};
 use super::noise::{fbm3, gradient3, octave_weight, ridged3, smoothstep};
-use super::rng::{hash, unit, SplitMix64};
+use super::rng::{hash, unit, RandomStream};
 use super::scene_tunnel::{Finish, Segment, TunnelScene, CAP0, CAP1, CRATE, DRUM, FLOOR, PIPE, WALL};
 use super::texture::{box_coverage, mix, pulse_coverage, scale, srgb, vary, Rgb};
 
@@ -26,7 +26,7 @@ pub(crate) enum Surface<'a> {
 }
 
 /// Rock colours (base, secondary, strata), linear light, seeded.
-pub(crate) fn rock_palette(rng: &mut SplitMix64) -> [Rgb; 3] {
+pub(crate) fn rock_palette(rng: &mut RandomStream) -> [Rgb; 3] {
     let sets: [[Rgb; 3]; 5] = [
         [srgb(118, 112, 104), srgb(84, 80, 76), srgb(150, 140, 122)], // granite
         [srgb(132, 104, 78), srgb(96, 72, 52), srgb(164, 130, 92)],   // sandstone
@@ -242,7 +242,7 @@ mod tests {
 
     #[test]
     fn palettes_are_plausible() {
-        let mut r = SplitMix64::new(1);
+        let mut r = RandomStream::new(1);
         for _ in 0..10 {
             let p = rock_palette(&mut r);
             assert!(p.iter().flatten().all(|&c| c > 0.02 && c < 0.6));

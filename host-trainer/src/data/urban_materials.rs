@@ -10,7 +10,7 @@
 use nalgebra::Vector3;
 
 use super::noise::{fbm2, fbm3, octave_weight, ridged3, smoothstep};
-use super::rng::{hash, unit, SplitMix64};
+use super::rng::{hash, unit, RandomStream};
 use super::scene_urban::{UrbanHit, UrbanScene, CAR_BODY, CAR_CABIN, CRATE, CROWN, POLE, SIDEWALK, TRUNK, WHEEL};
 use super::texture::{box_coverage, grid_coverage, mix, pulse_coverage, scale, srgb, vary, Rgb};
 use super::urban_strip::{Strip, CAP0, CAP1, F_LEFT, F_RIGHT};
@@ -46,7 +46,7 @@ pub(crate) struct Building {
 }
 
 /// A seeded building covering `[z0, z1)` along its street.
-pub(crate) fn building(rng: &mut SplitMix64, z0: f64, z1: f64) -> Building {
+pub(crate) fn building(rng: &mut RandomStream, z0: f64, z1: f64) -> Building {
     let walls = [
         srgb(206, 190, 160),
         srgb(180, 176, 168),
@@ -424,7 +424,7 @@ mod tests {
 
     #[test]
     fn buildings_are_tall_enough() {
-        let mut rng = SplitMix64::new(4);
+        let mut rng = RandomStream::new(4);
         for _ in 0..50 {
             let b = building(&mut rng, 0.0, 12.0);
             assert!(b.height > 10.0 && b.height < 40.0);

@@ -4,8 +4,8 @@
 
 use nalgebra::Vector3;
 
-use super::geom::{slab, Frame, Span};
-use super::rng::SplitMix64;
+use super::geom::{slab, LocalFrame, Span};
+use super::rng::RandomStream;
 use super::urban_materials::{self as mat, Building};
 
 /// Face ids of a strip (`F_LEFT` is the facade at local x = +w).
@@ -19,7 +19,7 @@ pub(crate) const CAP1: u8 = 24;
 #[derive(Debug, Clone)]
 pub(crate) struct Strip {
     /// Origin on the centreline at the start, x left, y up, z along.
-    pub frame: Frame,
+    pub frame: LocalFrame,
     pub len: f64,
     pub ext0: f64,
     pub ext1: f64,
@@ -84,7 +84,7 @@ impl Strip {
 /// ends, with its buildings drawn from `rng`.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn make_strip(
-    rng: &mut SplitMix64,
+    rng: &mut RandomStream,
     a: Vector3<f64>,
     b: Vector3<f64>,
     w: f64,
@@ -95,7 +95,7 @@ pub(crate) fn make_strip(
     junction: [bool; 2],
 ) -> Strip {
     let len = (b - a).norm();
-    let frame = Frame::looking(a, b - a);
+    let frame = LocalFrame::looking(a, b - a);
     let mut sides: [Vec<Building>; 2] = [Vec::new(), Vec::new()];
     for side in &mut sides {
         let mut z = -ext0 - rng.range(0.0, 10.0);

@@ -1,4 +1,4 @@
-//! `dpvo eval odometry|depth` (DESIGN.md §7): the library evaluation with a
+//! `dpvo eval odometry|depth` (docs/design.md §7): the library evaluation with a
 //! readable report on stdout, or with `--json` exactly one JSON object on stdout
 //! (and a one-line account of what was done on stderr).
 
@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use super::depth::{evaluate_depth_dirs, DepthOptions, DepthReport};
 use super::odometry::{evaluate_odometry, AlignMode, OdometryOptions, OdometryReport};
-use super::poses_io::{associate_by_timestamp, read_kitti, read_tum};
+use super::poses_io::{associate_by_timestamp, read_kitti, read_tum, PoseFormat};
 use super::{plot, EvalError, Trajectory};
 use crate::cli_error::{CliError, CliResult};
 
@@ -20,15 +20,6 @@ pub enum EvalCommand {
     Odometry(OdometryArgs),
     /// Depth metrics (AbsRel, SqRel, RMSE, RMSE log, δ<1.25ᵏ) of 16-bit PNG depth maps.
     Depth(DepthArgs),
-}
-
-/// Pose file format.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum PoseFormat {
-    /// 12 numbers a line (row-major [R|t], camera to world), or 13 with a leading frame index.
-    Kitti,
-    /// `timestamp tx ty tz qx qy qz qw`; the estimate is matched to ground truth by timestamp.
-    Tum,
 }
 
 /// Arguments of `dpvo eval odometry`.

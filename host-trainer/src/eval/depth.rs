@@ -1,5 +1,5 @@
 //! Depth metrics as the community computes them (Eigen et al.; the
-//! monodepth/SfMLearner evaluation), and KITTI depth PNG files (DESIGN.md §6).
+//! monodepth/SfMLearner evaluation), and KITTI depth PNG files (docs/design.md §6).
 //!
 //! Per image, with depths in metres:
 //! 1. valid pixels: `min < gt < max` (and inside the Garg crop when asked:
@@ -264,7 +264,7 @@ pub struct DepthReport {
 }
 
 impl DepthReport {
-    /// Exactly the keys of DESIGN.md §7.
+    /// Exactly the keys of docs/design.md §7.
     pub fn summary_json(&self) -> serde_json::Value {
         let m = &self.mean;
         serde_json::json!({

@@ -1,4 +1,4 @@
-//! Evaluation that reproduces the community's tools (DESIGN.md §8).
+//! Evaluation that reproduces the community's tools (docs/design.md §8).
 //!
 //! - [`odometry`]: the KITTI segment metric (t_err %, r_err °/100 m), ATE and RPE,
 //!   with the alignment modes of the kitti-odom-eval tool;
@@ -22,7 +22,7 @@ pub mod poses_io;
 
 pub use depth::{depth_metrics, evaluate_depth_dirs, DepthMetrics, DepthOptions, DepthReport};
 pub use odometry::{evaluate_odometry, AlignMode, OdometryOptions, OdometryReport};
-pub use poses_io::{Pose, Trajectory};
+pub use poses_io::{PoseMatrix, Trajectory};
 
 /// Why an evaluation could not be done.
 #[derive(Debug, thiserror::Error)]

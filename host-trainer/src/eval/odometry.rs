@@ -1,6 +1,6 @@
 //! Odometry metrics exactly as the kitti-odom-eval tool computes them
 //! (Huangying Zhan's `kitti_odometry.py`, itself the KITTI devkit's segment
-//! metric plus alignment, ATE and RPE). DESIGN.md §8.
+//! metric plus alignment, ATE and RPE). docs/design.md §8.
 //!
 //! Frames and units: poses are camera-to-world `T_wc` (metres). Steps:
 //! 1. **Rebase**: with `k` the first estimated frame, every estimated pose becomes
@@ -23,7 +23,7 @@ use nalgebra::Vector3;
 use serde::Serialize;
 
 use super::align::{scale_only, umeyama, Similarity};
-use super::{EvalError, Pose, Trajectory};
+use super::{EvalError, PoseMatrix, Trajectory};
 
 /// How the estimate is fitted to the ground truth before measuring (the tool's `--align`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, Serialize)]
@@ -148,7 +148,7 @@ pub struct OdometryReport {
 }
 
 impl OdometryReport {
-    /// Exactly the keys of DESIGN.md §7: `t_err_pct`, `r_err_deg_per_100m`,
+    /// Exactly the keys of docs/design.md §7: `t_err_pct`, `r_err_deg_per_100m`,
     /// `ate_rmse_m`, `rpe_trans_m`, `rpe_rot_deg`, `segments`.
     pub fn summary_json(&self) -> serde_json::Value {
         serde_json::json!({
@@ -168,18 +168,18 @@ impl OdometryReport {
 }
 
 /// Rotation angle of a relative pose, radians: `acos(clamp((tr R − 1)/2, −1, 1))`.
-pub fn rotation_error(e: &Pose) -> f64 {
+pub fn rotation_error(e: &PoseMatrix) -> f64 {
     let d = 0.5 * (e[(0, 0)] + e[(1, 1)] + e[(2, 2)] - 1.0);
     d.clamp(-1.0, 1.0).acos()
 }
 
 /// Length of the translation of a relative pose, metres.
-pub fn translation_error(e: &Pose) -> f64 {
+pub fn translation_error(e: &PoseMatrix) -> f64 {
     (e[(0, 3)].powi(2) + e[(1, 3)].powi(2) + e[(2, 3)].powi(2)).sqrt()
 }
 
 /// Cumulative path length (m) of the camera centres, 0 at the first pose.
-pub fn trajectory_distances(poses: &[Pose]) -> Vec<f64> {
+pub fn trajectory_distances(poses: &[PoseMatrix]) -> Vec<f64> {
     let mut dist = Vec::with_capacity(poses.len());
     let mut acc = 0.0;
     for (i, p) in poses.iter().enumerate() {
@@ -193,11 +193,11 @@ pub fn trajectory_distances(poses: &[Pose]) -> Vec<f64> {
     dist
 }
 
-fn inv(p: &Pose) -> Result<Pose, EvalError> {
+fn inv(p: &PoseMatrix) -> Result<PoseMatrix, EvalError> {
     p.try_inverse().ok_or_else(|| EvalError::Invalid("a pose matrix is not invertible".into()))
 }
 
-fn centre(p: &Pose) -> Vector3<f64> {
+fn centre(p: &PoseMatrix) -> Vector3<f64> {
     p.fixed_view::<3, 1>(0, 3).into_owned()
 }
 
@@ -373,7 +373,7 @@ pub fn evaluate_odometry(gt: &Trajectory, est: &Trajectory, opts: &OdometryOptio
     let r_err = segs.iter().map(|s| s.r_err).sum::<f64>() / n;
     let ate = ate_rmse(&gt_r, &est_a);
     let (rpe_t, rpe_r, rpe_pairs) = rpe(&gt_r, &est_a)?;
-    let gt_at_est: Vec<Pose> = est.frames().iter().map(|&f| *gt_r.get(f).unwrap()).collect();
+    let gt_at_est: Vec<PoseMatrix> = est.frames().iter().map(|&f| *gt_r.get(f).unwrap()).collect();
     Ok(OdometryReport {
         t_err_pct: t_err * 100.0,
         r_err_deg_per_100m: r_err.to_degrees() * 100.0,

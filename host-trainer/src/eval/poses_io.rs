@@ -3,7 +3,7 @@
 //! A [`Trajectory`] is a set of camera-to-world poses `T_wc` (4×4, `f64`,
 //! metres), each tagged with the number of the frame it belongs to. Files:
 //!
-//! - KITTI (DESIGN.md §6): one line per frame, the top 3×4 block `[R|t]` row-major,
+//! - KITTI (docs/design.md §6): one line per frame, the top 3×4 block `[R|t]` row-major,
 //!   12 numbers; or 13 numbers whose first is the frame index (the form the
 //!   kitti-odom-eval tool accepts, for estimates that start late or skip frames).
 //!   A 12-number line gets the frame index of its position among the pose lines.
@@ -20,38 +20,50 @@ use std::path::Path;
 use nalgebra::{Matrix3, Matrix4, Quaternion, Rotation3, UnitQuaternion, Vector3};
 
 use super::EvalError;
-use crate::atomic_write::write_atomic;
+
+/// A pose file's format: `--format` of `dpvo run` (writing) and of
+/// `dpvo eval odometry` (reading).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PoseFormat {
+    /// KITTI: 12 numbers a line, row-major `[R | t]` camera to world; read also
+    /// with 13, the frame index first.
+    Kitti,
+    /// TUM RGB-D: `timestamp tx ty tz qx qy qz qw`. `dpvo run` takes the time
+    /// from `times.txt` (10 Hz without it); `dpvo eval` matches the estimate
+    /// to the ground truth by timestamp.
+    Tum,
+}
 
 /// A camera-to-world pose `T_wc`: rotation `R_wc` in the top-left 3×3 block,
 /// camera centre in world coordinates (metres) in the last column, `[0 0 0 1]`
 /// below. Read as written: a rotation block that is not exactly orthonormal is
 /// kept as it is (the community tools invert the full 4×4 matrix too).
-pub type Pose = Matrix4<f64>;
+pub type PoseMatrix = Matrix4<f64>;
 
 /// Camera-to-world poses keyed by frame index, in ascending frame order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Trajectory {
     frames: Vec<usize>,
-    poses: Vec<Pose>,
+    poses: Vec<PoseMatrix>,
     timestamps: Option<Vec<f64>>,
 }
 
 impl Trajectory {
     /// Poses of frames `0..poses.len()`.
-    pub fn from_poses(poses: Vec<Pose>) -> Self {
+    pub fn from_poses(poses: Vec<PoseMatrix>) -> Self {
         Trajectory { frames: (0..poses.len()).collect(), poses, timestamps: None }
     }
 
     /// Poses of the given frames, sorted by frame here. Fails on a repeated
     /// frame, a length mismatch or a non-finite entry.
-    pub fn new(frames: Vec<usize>, poses: Vec<Pose>) -> Result<Self, EvalError> {
+    pub fn new(frames: Vec<usize>, poses: Vec<PoseMatrix>) -> Result<Self, EvalError> {
         if frames.len() != poses.len() {
             return Err(EvalError::Invalid(format!("{} frame indices for {} poses", frames.len(), poses.len())));
         }
         if let Some(f) = poses.iter().position(|p| p.iter().any(|v| !v.is_finite())) {
             return Err(EvalError::Invalid(format!("pose of frame {} is not finite", frames[f])));
         }
-        let mut pairs: Vec<(usize, Pose)> = frames.into_iter().zip(poses).collect();
+        let mut pairs: Vec<(usize, PoseMatrix)> = frames.into_iter().zip(poses).collect();
         pairs.sort_by_key(|p| p.0);
         if let Some(w) = pairs.windows(2).find(|w| w[0].0 == w[1].0) {
             return Err(EvalError::Invalid(format!("frame {} appears twice", w[0].0)));
@@ -76,12 +88,12 @@ impl Trajectory {
     }
 
     /// Poses `T_wc`, in the order of [`Trajectory::frames`].
-    pub fn poses(&self) -> &[Pose] {
+    pub fn poses(&self) -> &[PoseMatrix] {
         &self.poses
     }
 
     /// Mutable poses (same order); frames stay as they are.
-    pub fn poses_mut(&mut self) -> &mut [Pose] {
+    pub fn poses_mut(&mut self) -> &mut [PoseMatrix] {
         &mut self.poses
     }
 
@@ -96,7 +108,7 @@ impl Trajectory {
     }
 
     /// Pose of `frame`, if present.
-    pub fn get(&self, frame: usize) -> Option<&Pose> {
+    pub fn get(&self, frame: usize) -> Option<&PoseMatrix> {
         self.index_of(frame).map(|i| &self.poses[i])
     }
 
@@ -148,8 +160,8 @@ fn numeric_lines(text: &str) -> Result<Vec<(usize, Vec<f64>)>, ParseError> {
 }
 
 /// Builds `[R|t]` from 12 row-major numbers.
-fn pose_from_12(v: &[f64]) -> Pose {
-    let mut p = Pose::identity();
+fn pose_from_12(v: &[f64]) -> PoseMatrix {
+    let mut p = PoseMatrix::identity();
     for r in 0..3 {
         for c in 0..4 {
             p[(r, c)] = v[r * 4 + c];
@@ -228,7 +240,7 @@ pub fn parse_tum(text: &str) -> Result<Trajectory, ParseError> {
             return Err(ParseError { line, msg: "quaternion has zero length".into() });
         }
         let r = UnitQuaternion::from_quaternion(q).to_rotation_matrix();
-        let mut p = Pose::identity();
+        let mut p = PoseMatrix::identity();
         p.fixed_view_mut::<3, 3>(0, 0).copy_from(r.matrix());
         p.fixed_view_mut::<3, 1>(0, 3).copy_from(&Vector3::new(v[1], v[2], v[3]));
         poses.push(p);
@@ -292,7 +304,10 @@ fn num(out: &mut String, v: f64) {
     }
 }
 
-/// KITTI text: 12 numbers a line, or 13 (leading frame index) when `with_index`.
+/// KITTI text with every number in its shortest exact form: 12 numbers a
+/// line, or 13 (leading frame index) when `with_index`. A test fixture: the
+/// pose files `dpvo run` and `dpvo-fw` write are the core's `KittiLine`s.
+#[cfg(test)]
 pub fn to_kitti_string(traj: &Trajectory, with_index: bool) -> String {
     let mut s = String::with_capacity(traj.len() * 200);
     for (f, p) in traj.frames().iter().zip(traj.poses()) {
@@ -307,12 +322,6 @@ pub fn to_kitti_string(traj: &Trajectory, with_index: bool) -> String {
         }
     }
     s
-}
-
-/// Writes a KITTI pose file atomically: 12 numbers a line when the frames are
-/// `0..n`, else 13 with the frame index first.
-pub fn write_kitti(path: &Path, traj: &Trajectory) -> anyhow::Result<()> {
-    write_atomic(path, to_kitti_string(traj, !traj.is_dense_from_zero()).as_bytes())
 }
 
 /// TUM text, one line per pose with the given timestamps (seconds).
@@ -331,11 +340,6 @@ pub fn to_tum_string(traj: &Trajectory, timestamps: &[f64]) -> anyhow::Result<St
         s.push('\n');
     }
     Ok(s)
-}
-
-/// Writes a TUM pose file atomically.
-pub fn write_tum(path: &Path, traj: &Trajectory, timestamps: &[f64]) -> anyhow::Result<()> {
-    write_atomic(path, to_tum_string(traj, timestamps)?.as_bytes())
 }
 
 #[cfg(test)]
@@ -375,11 +379,11 @@ mod tests {
     #[test]
     fn kitti_and_tum_round_trip() {
         let r = Rotation3::from_euler_angles(0.1, -0.4, 1.2);
-        let mut p = Pose::identity();
+        let mut p = PoseMatrix::identity();
         p.fixed_view_mut::<3, 3>(0, 0).copy_from(r.matrix());
         p[(0, 3)] = 1.5e-7;
         p[(2, 3)] = -123.456;
-        let t = Trajectory::new(vec![5, 2], vec![p, Pose::identity()]).unwrap();
+        let t = Trajectory::new(vec![5, 2], vec![p, PoseMatrix::identity()]).unwrap();
         assert_eq!(parse_kitti(&to_kitti_string(&t, true)).unwrap(), t);
         let dense = Trajectory::from_poses(t.poses().to_vec());
         assert_eq!(parse_kitti(&to_kitti_string(&dense, false)).unwrap(), dense);

@@ -1,4 +1,4 @@
-//! Burn models mirroring the core's networks (DESIGN.md §3): [`DepthNet`] and
+//! Burn models mirroring the core's networks (docs/design.md §3): [`DepthNet`] and
 //! [`PoseNet`], built from a [`dpvo_core::NetSpec`] with the same layers, in the
 //! same order and under the same names as [`dpvo_core::graph::Program::build`].
 //!
@@ -24,7 +24,7 @@ pub mod depth_net;
 pub mod pose_net;
 
 pub use depth_net::DepthNet;
-pub use pose_net::{PoseNet, PoseOutput};
+pub use pose_net::{PoseNet, PoseTensors};
 
 use burn::module::{Module, Param};
 use burn::nn::{BatchNorm, BatchNormConfig};
@@ -77,7 +77,8 @@ pub struct ModelInit {
     /// that starts 10× too small needs thousands of steps to grow: measured on
     /// the synthetic turns (4–10°/frame), a run's rotation scale rose close to
     /// that limit (0.0023 → 0.0079 in 1661 steps, as `dpvo export` reports)
-    /// while its turns stayed under half their size (`models/README.md`).
+    /// while its turns stayed under half their size (`docs/training.md`,
+    /// section "Rotation: PoseNet under-turns").
     pub rotation_scale: f32,
     /// Initial bias of `depth.dec.disp`: the initial depth is
     /// `softplus(bias)·depth_scale + depth_offset`.

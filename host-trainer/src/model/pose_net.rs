@@ -60,7 +60,7 @@ pub struct PoseNet {
 
 /// PoseNet's outputs for a batch of snippets.
 #[derive(Debug, Clone)]
-pub struct PoseOutput {
+pub struct PoseTensors {
     /// so(3) rotations `[B, 2, 3]`: slot 0 target→prev, slot 1 target→next.
     pub rotation: Tensor<3>,
     /// Translations t0 `[B, 2, 3]`, same slots.
@@ -71,7 +71,7 @@ pub struct PoseOutput {
     pub mask_logits: Option<Tensor<4>>,
 }
 
-impl PoseOutput {
+impl PoseTensors {
     /// Rotation of slot `s` (0 prev, 1 next): `[B, 3]`.
     pub fn rot(&self, s: usize) -> Tensor<2> {
         let [b, _, _] = self.rotation.dims();
@@ -177,7 +177,7 @@ impl PoseNet {
 
     /// Runs on normalised `[B, 9, H, W]` input; the residual decoder runs when
     /// `with_field` (and the spec has it).
-    pub fn forward(&self, x: Tensor<4>, with_field: bool) -> PoseOutput {
+    pub fn forward(&self, x: Tensor<4>, with_field: bool) -> PoseTensors {
         let mut levels = Vec::with_capacity(5);
         let mut x = x;
         for (k, layer) in self.enc.iter().enumerate() {
@@ -207,12 +207,12 @@ impl PoseNet {
             delta = Some(f.clone().narrow(1, 0, 6));
             mask_logits = Some(f.narrow(1, 6, 2));
         }
-        PoseOutput { rotation, translation, delta, mask_logits }
+        PoseTensors { rotation, translation, delta, mask_logits }
     }
 
     /// Runs on three image batches in `[0, 1]` (`[B, 3, H, W]` each), stacked
     /// `[prev, target, next]` and normalised as the core does.
-    pub fn forward_images(&self, prev: Tensor<4>, target: Tensor<4>, next: Tensor<4>, with_field: bool) -> PoseOutput {
+    pub fn forward_images(&self, prev: Tensor<4>, target: Tensor<4>, next: Tensor<4>, with_field: bool) -> PoseTensors {
         let x = Tensor::cat(vec![prev, target, next], 1);
         self.forward(normalise(x, self.spec.input_mean, self.spec.input_std), with_field)
     }

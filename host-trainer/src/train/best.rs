@@ -4,9 +4,9 @@
 //! `dpvo train --continue-from RUN/best` take it as they take any run.
 //!
 //! Why: between two validations one run's depth AbsRel moves by up to 0.11
-//! at the `tiny` recipe's constant rate (models/README.md), so the last
-//! checkpoint is often not the best one. SC-SfMLearner keeps its best model
-//! by validation error the same way.
+//! at the `tiny` recipe's constant rate (docs/training.md, section
+//! "Run-to-run spread"), so the last checkpoint is often not the best one.
+//! SC-SfMLearner keeps its best model by validation error the same way.
 //!
 //! The score of a validation is the mean depth AbsRel over the validation
 //! sequences when all of them have depth ground truth, else the mean t_err

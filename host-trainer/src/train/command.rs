@@ -171,7 +171,7 @@ pub fn run(args: &TrainArgs) -> CliResult {
         trainer.config.lr_at(trainer.step),
         trainer.spec().width,
         trainer.spec().height,
-        trainer.config.spec.preset,
+        trainer.config.spec.preset.name(),
         trainer.step
     );
     let s = trainer.run(stop, true, true)?;

@@ -3,7 +3,6 @@
 use std::fs;
 use std::path::{Path, PathBuf};
 
-use dpvo_core::spec::{Preset, RotationParam, UpsampleMode};
 use dpvo_core::NetSpec;
 use serde::{Deserialize, Serialize};
 
@@ -35,14 +34,17 @@ use crate::model::ModelInit;
 ///   validation AbsRel from 0.392 to 0.260 at 500 steps. [5, 21] without
 ///   the occlusion mask, on the full 4513 steps, was worse than [5] without
 ///   it in both scenes (validation 0.251 / 0.225 against 0.202 / 0.186,
-///   `models/README.md`);
+///   `docs/training.md`, section "Ablation of stage 1");
 /// - `gain_target` 0.45 (the input normalisation's mean): see the field.
 ///
 /// These defaults are the paper's method. The shipped `models/tiny.dpvo` was
 /// trained without the geometry term and without PoseNet's residual field
-/// (`models/tiny.recipe.json` and `--ablation no-geometry`, `models/README.md`
-/// gives the measurements): on the synthetic sequences both cost depth
-/// accuracy at every validation up to 3000 steps.
+/// (`models/tiny.recipe.json` and `--ablation no-geometry`; `docs/training.md`,
+/// section "Ablation of stage 1", gives the measurements): on the synthetic
+/// sequences both cost depth accuracy at every validation up to 3000 steps.
+///
+/// Every key has a serde default: one absent from an older run directory's
+/// `config.json` takes its `LossConfig::default()` value.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct LossConfig {
@@ -51,8 +53,8 @@ pub struct LossConfig {
     /// Weight of the edge-aware disparity smoothness.
     pub smoothness: f32,
     /// Order of the smoothness's derivatives: 1 ([`crate::loss::smoothness`],
-    /// the default, and every run saved before the key existed) or 2
-    /// ([`crate::loss::smoothness_second_order`], zero on planes).
+    /// the default) or 2 ([`crate::loss::smoothness_second_order`], zero on
+    /// planes). Absent in older run directories: 1.
     pub smoothness_order: u8,
     /// Weight of the scale-aware geometry consistency.
     pub geometry: f32,
@@ -96,7 +98,7 @@ pub struct LossConfig {
     /// see [`crate::loss::rotation_equivariance`]): PoseNet on the snippet
     /// with its source cameras turned by the augmentation's known `R` must
     /// answer `R` composed with its answer on the unturned snippet. 0: off
-    /// (the default, and every run saved before the key existed).
+    /// (the default; absent in older run directories: 0).
     pub rotation_equivariance: f32,
     /// With rotation augmentation: whether the photometric and the other
     /// image terms compare the turned sources (true, the default) or the
@@ -108,8 +110,8 @@ pub struct LossConfig {
     /// photometric error is the smaller of the two sources' (monodepth2,
     /// Godard et al. 2019; see [`crate::loss::min_over_sources`]) instead of
     /// each source's counted on its own. The target-into-source directions
-    /// have one source each and are unchanged. Off by default (and in every
-    /// run saved before the key existed).
+    /// have one source each and are unchanged. Off by default (absent in
+    /// older run directories: false).
     pub photometric_min_over_sources: bool,
     /// monodepth2's auto-mask ([`crate::loss::auto_mask`]), per direction: a
     /// pixel counts in the photometric term only where the warped source
@@ -129,8 +131,7 @@ pub struct LossConfig {
     /// gradient reaches only a pixel around each match, and a coarse depth
     /// moves whole regions, so large low-texture ones get pulled in from
     /// their textured edges). The geometry and cycle terms stay on the full
-    /// resolution. 0: off (the default, and every run saved before the key
-    /// existed).
+    /// resolution. 0: off (the default; absent in older run directories: 0).
     pub coarse_depth_levels: usize,
 }
 
@@ -163,115 +164,19 @@ impl Default for LossConfig {
     }
 }
 
-/// The network spec in JSON form (every field of [`NetSpec`]).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SpecConfig {
-    /// `paper`, `edge`, `tiny` or `custom`.
-    pub preset: String,
-    /// Input width.
-    pub width: u16,
-    /// Input height.
-    pub height: u16,
-    /// DepthNet encoder widths.
-    pub enc_widths: [u16; 5],
-    /// DepthNet decoder widths.
-    pub dec_widths: [u16; 5],
-    /// PoseNet encoder widths.
-    pub pose_widths: [u16; 5],
-    /// PoseNet residual decoder widths.
-    pub pose_dec_widths: [u16; 5],
-    /// DE reduction ratio.
-    pub de_reduction: u8,
-    /// DE minimum hidden units.
-    pub de_min_hidden: u8,
-    /// DE modules present.
-    pub de_modules: bool,
-    /// Residual translation decoder present.
-    pub residual_field: bool,
-    /// `nearest` or `bilinear`.
-    pub upsample: String,
-    /// Depth scale.
-    pub depth_scale: f32,
-    /// Depth offset.
-    pub depth_offset: f32,
-    /// Input mean.
-    pub input_mean: f32,
-    /// Input std.
-    pub input_std: f32,
-}
-
-impl From<&NetSpec> for SpecConfig {
-    fn from(s: &NetSpec) -> Self {
-        SpecConfig {
-            preset: s.preset.name().to_string(),
-            width: s.width,
-            height: s.height,
-            enc_widths: s.enc_widths,
-            dec_widths: s.dec_widths,
-            pose_widths: s.pose_widths,
-            pose_dec_widths: s.pose_dec_widths,
-            de_reduction: s.de_reduction,
-            de_min_hidden: s.de_min_hidden,
-            de_modules: s.de_modules,
-            residual_field: s.residual_field,
-            upsample: match s.upsample {
-                UpsampleMode::Nearest => "nearest",
-                UpsampleMode::Bilinear => "bilinear",
-            }
-            .to_string(),
-            depth_scale: s.depth_scale,
-            depth_offset: s.depth_offset,
-            input_mean: s.input_mean,
-            input_std: s.input_std,
-        }
-    }
-}
-
-impl SpecConfig {
-    /// The [`NetSpec`], validated.
-    pub fn to_spec(&self) -> Result<NetSpec, String> {
-        let preset = Preset::from_name(&self.preset).unwrap_or(Preset::Custom);
-        let upsample = match self.upsample.as_str() {
-            "nearest" => UpsampleMode::Nearest,
-            "bilinear" => UpsampleMode::Bilinear,
-            other => return Err(format!("unknown upsample mode {other:?}")),
-        };
-        let spec = NetSpec {
-            preset,
-            width: self.width,
-            height: self.height,
-            enc_widths: self.enc_widths,
-            dec_widths: self.dec_widths,
-            pose_widths: self.pose_widths,
-            pose_dec_widths: self.pose_dec_widths,
-            de_reduction: self.de_reduction,
-            de_min_hidden: self.de_min_hidden,
-            de_modules: self.de_modules,
-            residual_field: self.residual_field,
-            upsample,
-            rotation: RotationParam::AxisAngle,
-            depth_scale: self.depth_scale,
-            depth_offset: self.depth_offset,
-            input_mean: self.input_mean,
-            input_std: self.input_std,
-        };
-        spec.validate().map_err(|e| format!("invalid network spec: {e:?}"))?;
-        Ok(spec)
-    }
-}
-
 /// Everything a run is made of.
 ///
 /// `batch` 4 and `lr` 1e-3 for `tiny` on CPU: the paper trains with batch 8 and
 /// 1e-3 on a GPU; on 2 CPU cores a step costs about linearly in the batch, so
 /// batch 4 gives twice the updates per hour. The learning rate stays at the
-/// paper's 1e-3, which trained `models/tiny.dpvo` (an earlier 826-step run at
-/// 5e-4, the linear scaling rule, with the older head init had not left a
-/// flat depth map).
+/// paper's 1e-3 rather than the linear scaling rule's 5e-4 for half the
+/// batch: lower rates from the first step (3e-4, 1e-4) gave worse validation
+/// depth over 2000 steps (`docs/training.md`, section "The learning rate").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
-    /// Networks.
-    pub spec: SpecConfig,
+    /// Networks (the core's spec through its `serde` feature; validated by
+    /// [`TrainConfig::net_spec`]).
+    pub spec: NetSpec,
     /// Dataset root (KITTI layout).
     pub data: PathBuf,
     /// Training sequences.
@@ -285,10 +190,11 @@ pub struct TrainConfig {
     /// Steps at which the learning rate is multiplied by `lr_gamma`, in
     /// increasing order (monodepth2's step schedule; empty: constant). The
     /// rate depends on the step alone, so `--resume` continues on the same
-    /// schedule. Runs saved before this key existed used none.
+    /// schedule. Absent in older run directories: empty.
     #[serde(default)]
     pub lr_milestones: Vec<u64>,
-    /// Factor applied at each of `lr_milestones`.
+    /// Factor applied at each of `lr_milestones` (default 0.1; absent in older
+    /// run directories: 0.1).
     #[serde(default = "tenth")]
     pub lr_gamma: f64,
     /// Adam β1.
@@ -307,39 +213,41 @@ pub struct TrainConfig {
     pub brightness: f64,
     /// Rotation augmentation: the largest yaw (degrees) by which each source
     /// frame's camera is turned (pitch and roll a third of it; 0: off; see
-    /// [`super::rotation_aug`]). Runs saved before this key existed used 0.
+    /// [`super::rotation_aug`]). Default 0; absent in older run directories: 0.
     #[serde(default)]
     pub rotation_deg: f64,
     /// With rotation augmentation: the share of samples whose sources are
-    /// turned; the others keep their sources as filmed (turns of 0). Runs
-    /// saved before this key existed used 1.
+    /// turned; the others keep their sources as filmed (turns of 0). Default
+    /// 1; absent in older run directories: 1.
     #[serde(default = "all_samples")]
     pub rotation_share: f64,
     /// Train PoseNet only: DepthNet is frozen (`Module::freeze`: its weights
     /// and its batch-norm running statistics stay as they are, and batch norm
     /// normalises with the running statistics). For a second stage that
     /// teaches an already trained PoseNet something new (rotation
-    /// augmentation) without disturbing a good depth network. Runs saved
-    /// before this key existed used false.
+    /// augmentation) without disturbing a good depth network. Default false;
+    /// absent in older run directories: false.
     #[serde(default)]
     pub freeze_depth: bool,
     /// Pose inference averages PoseNet on each snippet and on its left-right
     /// mirror image (mirrored back): validation measures the trajectory that
     /// way, and `dpvo export` sets the flash image's mirror-average flag, so
-    /// the core runs what was validated. Runs saved before this key existed
-    /// used false.
+    /// the core runs what was validated. Default false; absent in older run
+    /// directories: false.
     #[serde(default)]
     pub pose_mirror_average: bool,
     /// Losses.
     pub loss: LossConfig,
-    /// How the heads start (runs saved before this key existed used
-    /// `pose_head_std` 0.01, `depth_bias` 0; see [`ModelInit`]).
+    /// How the heads start (see [`ModelInit`]); it shapes only a fresh run's
+    /// weights, since `--resume` and `--continue-from` load theirs from the
+    /// checkpoint. Absent in older run directories: `ModelInit::default()`.
     #[serde(default)]
     pub init: ModelInit,
     /// Steps between checkpoints.
     pub checkpoint_every: u64,
     /// Keep every checkpoint as `RUN/checkpoints/step-NNNNNN.bin` (for
-    /// `dpvo average`), not only the latest.
+    /// `dpvo average`), not only the latest. Default false; absent in older
+    /// run directories: false.
     #[serde(default)]
     pub keep_checkpoints: bool,
     /// Steps between validations (0: only at the end).
@@ -361,10 +269,16 @@ fn tenth() -> f64 {
 }
 
 impl TrainConfig {
+    /// The network spec, validated.
+    pub fn net_spec(&self) -> Result<NetSpec, String> {
+        self.spec.validate().map_err(|e| format!("invalid network spec: {e:?}"))?;
+        Ok(self.spec)
+    }
+
     /// A configuration with the documented defaults for `spec` and `data`.
     pub fn new(spec: &NetSpec, data: PathBuf, sequences: Vec<String>) -> TrainConfig {
         TrainConfig {
-            spec: SpecConfig::from(spec),
+            spec: *spec,
             data,
             sequences,
             val_sequences: Vec::new(),
@@ -449,4 +363,47 @@ pub(crate) fn apply_config_file(config: TrainConfig, path: &Path) -> CliResult<T
     let mut base = serde_json::to_value(&config).map_err(|e| CliError::Internal(e.into()))?;
     overlay(&mut base, over, "").map_err(|k| CliError::input(path, format!("unknown config key {k:?}")))?;
     serde_json::from_value(base).map_err(|e| CliError::input(path, e))
+}
+
+#[cfg(test)]
+mod tests {
+    use dpvo_core::spec::Preset;
+
+    use super::*;
+
+    /// The shipped run's `config.json` reads into the core's spec (the tiny
+    /// preset without the residual field) and writes its `spec` back key for
+    /// key, so run directories saved before and after read the same.
+    #[test]
+    fn shipped_config_spec_round_trips() {
+        let text = include_str!("../../../models/tiny.config.json");
+        let value: serde_json::Value = serde_json::from_str(text).unwrap();
+        let config: TrainConfig = serde_json::from_value(value.clone()).unwrap();
+        let want = NetSpec { residual_field: false, ..NetSpec::preset(Preset::Tiny) };
+        assert_eq!(config.net_spec().unwrap(), want);
+        // Through text, as config.json is written (f32 in its shortest form).
+        let written: serde_json::Value = serde_json::from_str(&serde_json::to_string(&config.spec).unwrap()).unwrap();
+        assert_eq!(written, value["spec"]);
+    }
+
+    /// A misspelt preset or upsample mode, or a key the spec does not have,
+    /// is refused with its name, not read as something else.
+    #[test]
+    fn unknown_spec_names_are_refused() {
+        let spec = serde_json::to_value(NetSpec::preset(Preset::Tiny)).unwrap();
+        for (key, bad) in [("preset", "tinny"), ("upsample", "bicubic"), ("no_such_key", "1")] {
+            let mut v = spec.clone();
+            v[key] = serde_json::Value::String(bad.into());
+            let e = serde_json::from_value::<NetSpec>(v).unwrap_err().to_string();
+            assert!(e.contains(if key == "no_such_key" { key } else { bad }), "{key}: {e}");
+        }
+    }
+
+    /// A spec that deserialises but breaks the core's rules fails `net_spec`.
+    #[test]
+    fn net_spec_validates() {
+        let mut config = TrainConfig::new(&NetSpec::preset(Preset::Tiny), PathBuf::from("d"), vec!["00".into()]);
+        config.spec.width = 100;
+        assert!(config.net_spec().unwrap_err().contains("multiples of 32"));
+    }
 }

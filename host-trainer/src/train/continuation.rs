@@ -9,7 +9,8 @@
 //! a run's `best/`: its logs are then the run's, which the resume cuts back to
 //! the best step. Used for
 //! PoseNet-only stages (`freeze_depth`, `rotation_deg`) after a joint run;
-//! see `models/README.md`.
+//! see `docs/training.md`, sections "Rotation: PoseNet under-turns" and
+//! "Rotation equivariance".
 
 use std::fs;
 use std::path::{Path, PathBuf};

@@ -3,8 +3,8 @@
 //!
 //! Sample `k` of the whole run (step `k / B`, slot `k % B`) is snippet
 //! `perm_e[k mod N]` of epoch `e = k / N`, where `perm_e` is a Fisher–Yates
-//! shuffle from `SplitMix64(hash(seed, e))`; its flip and brightness come from
-//! `SplitMix64(hash(seed, AUG, k))`. No generator state is carried from step to
+//! shuffle from `RandomStream(hash(seed, e))`; its flip and brightness come from
+//! `RandomStream(hash(seed, AUG, k))`. No generator state is carried from step to
 //! step, so a resumed run (which restores the step counter) sees exactly the
 //! batches, in exactly the order, of an uninterrupted one.
 //!
@@ -26,7 +26,7 @@ use std::path::Path;
 use burn::tensor::{Device, Tensor};
 
 use super::rotation_aug::{random_rotation, rotate_view};
-use crate::data::rng::{hash, unit, SplitMix64};
+use crate::data::rng::{hash, unit, RandomStream};
 use crate::data::{DataError, Sequence};
 use crate::warp::{BatchCamera, Camera};
 
@@ -149,7 +149,7 @@ impl SnippetSet {
         if self.cached_epoch.as_ref().is_none_or(|(e, _)| *e != epoch) {
             let n = self.snippets.len();
             let mut p: Vec<usize> = (0..n).collect();
-            let mut rng = SplitMix64::new(hash(&[self.seed, ORDER, epoch]));
+            let mut rng = RandomStream::new(hash(&[self.seed, ORDER, epoch]));
             for i in (1..n).rev() {
                 let j = (rng.next_u64() % (i as u64 + 1)) as usize;
                 p.swap(i, j);
@@ -163,7 +163,7 @@ impl SnippetSet {
     pub fn sample(&mut self, k: u64) -> Sample {
         let n = self.snippets.len() as u64;
         let idx = self.permutation(k / n)[(k % n) as usize];
-        let mut rng = SplitMix64::new(hash(&[self.seed, AUG, k]));
+        let mut rng = RandomStream::new(hash(&[self.seed, AUG, k]));
         let Augmentation { flip_prob, brightness, rotation_deg, rotation_share } = self.aug;
         let flip = unit(rng.next_u64()) < flip_prob;
         let bright = 1.0 + (2.0 * unit(rng.next_u64()) - 1.0) * brightness;

@@ -51,7 +51,7 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 
 use checkpoint::CkptState;
 pub use command::{make_device, run, TrainArgs};
-pub use config::{LossConfig, SpecConfig, TrainConfig};
+pub use config::{LossConfig, TrainConfig};
 use data::{Augmentation, LoadedSequence, SnippetSet};
 pub use step::{compute_losses, LossTerms, Nets, TERMS};
 use validate::{validate_sequence, ValMetrics};
@@ -130,10 +130,6 @@ fn data_err(e: crate::data::DataError) -> CliError {
     CliError::Input(e.to_string())
 }
 
-fn internal(e: impl std::fmt::Display) -> CliError {
-    CliError::Internal(anyhow::anyhow!("{e}"))
-}
-
 impl Trainer {
     /// Starts a new run in `run` with `config` (fails if `run` already holds a
     /// checkpoint), or resumes it (`resume`: the config is read from
@@ -151,7 +147,7 @@ impl Trainer {
             }
             config
         };
-        let spec = config.spec.to_spec().map_err(CliError::usage)?;
+        let spec = config.net_spec().map_err(CliError::usage)?;
         if config.batch == 0 {
             return Err(CliError::usage("--batch must be at least 1"));
         }
@@ -216,7 +212,7 @@ impl Trainer {
             step = state.step;
             logs::resume_at(run, step).map_err(CliError::Internal)?;
         } else {
-            let json = serde_json::to_string_pretty(&config).map_err(internal)?;
+            let json = serde_json::to_string_pretty(&config).map_err(CliError::internal)?;
             write_atomic(&run.join("config.json"), json.as_bytes())?;
             logs::start(run).map_err(CliError::Internal)?;
             let kept = run.join(checkpoint::KEPT_DIR);
@@ -300,10 +296,10 @@ impl Trainer {
 
     /// The checkpoint of the current state ([`checkpoint`]).
     fn checkpoint_bytes(&self) -> CliResult<Vec<u8>> {
-        let model = self.nets.clone().into_record().into_bytes().map_err(internal)?;
-        let opt = self.optim.into_bytes().map_err(internal)?;
+        let model = self.nets.clone().into_record().into_bytes().map_err(CliError::internal)?;
+        let opt = self.optim.into_bytes().map_err(CliError::internal)?;
         let state = CkptState { step: self.step, seed: self.config.seed };
-        checkpoint::encode(&state, &model, &opt).map_err(internal)
+        checkpoint::encode(&state, &model, &opt).map_err(CliError::internal)
     }
 
     /// The best validation so far (`RUN/best/`).
@@ -329,7 +325,7 @@ impl Trainer {
             metric: metric.to_string(),
             sequences: ms.iter().map(|m| m.sequence.clone()).collect(),
         };
-        let config = serde_json::to_string_pretty(&self.config).map_err(internal)?;
+        let config = serde_json::to_string_pretty(&self.config).map_err(CliError::internal)?;
         best::write(&self.run, config.as_bytes(), &self.checkpoint_bytes()?, &record).map_err(CliError::Internal)?;
         self.best = Some(record);
         Ok(())
@@ -443,7 +439,7 @@ impl Trainer {
             interrupted,
             best: self.best.clone(),
         };
-        let json = serde_json::to_string_pretty(&summary).map_err(internal)?;
+        let json = serde_json::to_string_pretty(&summary).map_err(CliError::internal)?;
         write_atomic(&self.run.join("summary.json"), json.as_bytes())?;
         Ok(summary)
     }
@@ -461,7 +457,7 @@ pub fn read_run_config(run: &Path) -> CliResult<(TrainConfig, NetSpec)> {
     let p = run.join("config.json");
     let text = fs::read_to_string(&p).map_err(|e| CliError::input(&p, format!("cannot read ({e}); is this a run directory?")))?;
     let config: TrainConfig = serde_json::from_str(&text).map_err(|e| CliError::input(&p, e))?;
-    let spec = config.spec.to_spec().map_err(|e| CliError::input(&p, e))?;
+    let spec = config.net_spec().map_err(|e| CliError::input(&p, e))?;
     Ok((config, spec))
 }
 

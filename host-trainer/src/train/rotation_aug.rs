@@ -15,19 +15,20 @@
 //! photometric loss stays exact: the motion the networks must predict becomes
 //! `T_{t→s'} = R·T_{t→s}`, and nothing else changes.
 //!
-//! Measured (`models/README.md`): with it PoseNet follows the sign of real
-//! turns (correlation 0.82) but predicts under a tenth of their size, and depth
-//! trains worse, so it is off by default (`TrainConfig::rotation_deg` 0).
+//! Measured (`docs/training.md`, section "Rotation: PoseNet under-turns"):
+//! with it PoseNet follows the sign of real turns (correlation 0.82) but
+//! predicts under a tenth of their size, and depth trains worse, so it is off
+//! by default (`TrainConfig::rotation_deg` 0).
 
 use nalgebra::{Rotation3, Vector3};
 
-use crate::data::rng::{unit, SplitMix64};
+use crate::data::rng::{unit, RandomStream};
 use crate::warp::Camera;
 
 /// A random rotation vector (so(3), radians): yaw (about y) uniform in
 /// `±max_deg`, pitch (x) and roll (z) uniform in `±max_deg / 3` — a vehicle's
 /// camera turns mostly about its vertical axis.
-pub fn random_rotation(rng: &mut SplitMix64, max_deg: f64) -> [f64; 3] {
+pub fn random_rotation(rng: &mut RandomStream, max_deg: f64) -> [f64; 3] {
     let a = max_deg.to_radians();
     let mut u = || 2.0 * unit(rng.next_u64()) - 1.0;
     let (pitch, yaw, roll) = (u() * a / 3.0, u() * a, u() * a / 3.0);
@@ -201,7 +202,7 @@ mod tests {
 
     #[test]
     fn random_rotations_stay_in_range_and_yaw_dominates() {
-        let mut rng = SplitMix64::new(hash(&[7, 8]));
+        let mut rng = RandomStream::new(hash(&[7, 8]));
         let max = 4.0f64;
         let (mut yaw_abs, mut other_abs) = (0.0, 0.0);
         for _ in 0..2000 {

@@ -4,8 +4,9 @@
 //! plus the score of a constant-velocity straight-line estimate for reference.
 
 use burn::tensor::{Device, Tensor};
+use dpvo_core::pose::odometry::{Odometry, Source};
 use dpvo_core::{Motion, PoseOutput};
-use nalgebra::{Matrix4, Rotation3, Vector3};
+use nalgebra::{Isometry3, Matrix4};
 use serde::Serialize;
 
 use super::data::{frame_tensor, LoadedSequence};
@@ -44,7 +45,6 @@ const BATCH: usize = 8;
 pub fn predict_trajectory(nets: &Nets, seq: &LoadedSequence, device: &Device, mirror_average: bool) -> Vec<Matrix4<f64>> {
     let (w, h) = (seq.seq.size().0 as usize, seq.seq.size().1 as usize);
     let n = seq.frames.len();
-    let mut rel: Vec<Matrix4<f64>> = Vec::new(); // rel[i]: T_{i→i+1} (maps cam i to cam i+1)
     if n < 3 {
         return vec![Matrix4::identity(); n];
     }
@@ -73,27 +73,22 @@ pub fn predict_trajectory(nets: &Nets, seq: &LoadedSequence, device: &Device, mi
             outs.extend(plain);
         }
     }
-    let mat = |m: &Motion| {
-        let [rx, ry, rz] = m.rotation.map(f64::from);
-        let r = Rotation3::new(Vector3::new(rx, ry, rz));
-        let mut t = Matrix4::identity();
-        t.fixed_view_mut::<3, 3>(0, 0).copy_from(r.matrix());
-        for (i, v) in m.translation.iter().enumerate() {
-            t[(i, 3)] = *v as f64;
-        }
-        t
-    };
-    // T_{0→1} = inverse of T_{1→0} (prev slot of the snippet centred at 1).
-    let t10 = mat(&outs[0].prev);
-    rel.push(t10.try_inverse().unwrap_or_else(Matrix4::identity));
-    for o in &outs {
-        rel.push(mat(&o.next));
+    chain_snippets(&outs).iter().map(|p| p.to_homogeneous()).collect()
+}
+
+/// Camera-to-world poses of frames `0..=snippets.len() + 1` (frame 0 alone
+/// without snippets) chained by the core's integrator ([`Odometry`], as `dpvo run` and the device chain them):
+/// frame 1 from the first snippet's "prev" motion `T_{1→0}`, frame `c + 1`
+/// from the "next" motion `T_{c→c+1}` of the snippet centred at `c`. A
+/// non-finite motion holds the last pose, as on the device.
+pub fn chain_snippets(snippets: &[PoseOutput]) -> Vec<Isometry3<f64>> {
+    let mut odometry = Odometry::<1>::new();
+    let mut poses = vec![odometry.current().pose];
+    if let Some(first) = snippets.first() {
+        poses.push(odometry.advance_by_net(Some(&first.prev), Source::Prev).pose);
     }
-    let mut poses = vec![Matrix4::identity()];
-    for t in rel.iter().take(n - 1) {
-        // X_{i+1} = T X_i  ⇒  P_{i+1} = P_i · T⁻¹.
-        let last = *poses.last().expect("non-empty");
-        poses.push(last * t.try_inverse().unwrap_or_else(Matrix4::identity));
+    for s in snippets {
+        poses.push(odometry.advance_by_net(Some(&s.next), Source::Next).pose);
     }
     poses
 }
@@ -175,4 +170,35 @@ pub fn validate_sequence(
         }
     }
     m
+}
+
+#[cfg(test)]
+mod tests {
+    use dpvo_core::pose::se3::motion_from_isometry;
+    use nalgebra::{Isometry3, Vector3};
+
+    use super::*;
+
+    /// Motions taken from a known camera-to-world trajectory (`T_{t→s} =
+    /// P_s⁻¹ · P_t`, both slots of every snippet) chain back to it: the
+    /// convention shared with the core's pipeline, whose chaining this is.
+    #[test]
+    fn chained_snippets_give_back_the_trajectory() {
+        let truth: Vec<Isometry3<f64>> = (0..9)
+            .map(|k| {
+                let k = k as f64;
+                Isometry3::new(Vector3::new(0.3 * k.sin(), -0.05 * k, 1.1 * k), Vector3::new(0.01 * k, 0.04 * k, -0.02 * k))
+            })
+            .collect();
+        let motion = |t: usize, s: usize| motion_from_isometry(&(truth[s].inverse() * truth[t]));
+        let snippets: Vec<PoseOutput> =
+            (1..truth.len() - 1).map(|c| PoseOutput { prev: motion(c, c - 1), next: motion(c, c + 1) }).collect();
+        let chained = chain_snippets(&snippets);
+        assert_eq!(chained.len(), truth.len());
+        for (k, (a, b)) in chained.iter().zip(&truth).enumerate() {
+            let err = (a.translation.vector - b.translation.vector).norm() + a.rotation.angle_to(&b.rotation);
+            assert!(err < 1e-5, "frame {k}: {a:?} vs {b:?}");
+        }
+        assert_eq!(chain_snippets(&[]).len(), 1);
+    }
 }

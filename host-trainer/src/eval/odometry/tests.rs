@@ -57,7 +57,7 @@ fn drive(n: usize) -> Trajectory {
             yaw += 0.02 * (0.05 * f).sin();
             let r = Rotation3::from_euler_angles(0.01 * (0.3 * f).sin(), yaw, 0.005 * (0.2 * f).cos());
             c += r * Vector3::new(0.0, 0.01 * (0.1 * f).sin(), 1.0);
-            let mut p = Pose::identity();
+            let mut p = PoseMatrix::identity();
             p.fixed_view_mut::<3, 3>(0, 0).copy_from(r.matrix());
             p.fixed_view_mut::<3, 1>(0, 3).copy_from(&c);
             p
@@ -82,7 +82,7 @@ fn assert_zero(r: &OdometryReport, tol: f64) {
     }
 }
 
-fn map_poses(t: &Trajectory, f: impl Fn(&Pose) -> Pose) -> Trajectory {
+fn map_poses(t: &Trajectory, f: impl Fn(&PoseMatrix) -> PoseMatrix) -> Trajectory {
     Trajectory::new(t.frames().to_vec(), t.poses().iter().map(f).collect()).unwrap()
 }
 
@@ -120,7 +120,7 @@ fn scaled_copy_scores_zero_under_7dof_and_scale() {
 #[test]
 fn rigidly_moved_copy_scores_zero_under_6dof_and_7dof() {
     let gt = kitti("gt_poses/09.txt");
-    let mut m = Pose::identity();
+    let mut m = PoseMatrix::identity();
     m.fixed_view_mut::<3, 3>(0, 0).copy_from(Rotation3::from_euler_angles(0.4, -2.0, 1.0).matrix());
     m.fixed_view_mut::<3, 1>(0, 3).copy_from(&Vector3::new(120.0, -4.0, 33.0));
     let est = map_poses(&gt, |p| m * p);
@@ -161,7 +161,7 @@ fn bad_inputs_are_reported() {
     let too_many = drive(101);
     let e = evaluate_odometry(&gt, &too_many, &short_opts(AlignMode::SevenDof)).unwrap_err();
     assert!(e.to_string().contains("101 estimated poses but only 100"), "{e}");
-    let stray = Trajectory::new(vec![0, 500], vec![Pose::identity(); 2]).unwrap();
+    let stray = Trajectory::new(vec![0, 500], vec![PoseMatrix::identity(); 2]).unwrap();
     let e = evaluate_odometry(&gt, &stray, &short_opts(AlignMode::SevenDof)).unwrap_err();
     assert!(e.to_string().contains("frame 500 has no ground truth"), "{e}");
     let o = OdometryOptions { lengths_m: vec![150.0, 400.0], ..short_opts(AlignMode::SevenDof) };
@@ -169,7 +169,7 @@ fn bad_inputs_are_reported() {
     assert!(e.contains("[150, 400]") && e.contains("too long") && e.contains("99.0 m"), "{e}");
     let o = OdometryOptions { step_frames: 0, ..short_opts(AlignMode::None) };
     assert!(evaluate_odometry(&gt, &gt, &o).is_err());
-    let one = Trajectory::new(vec![3], vec![Pose::identity()]).unwrap();
+    let one = Trajectory::new(vec![3], vec![PoseMatrix::identity()]).unwrap();
     assert!(evaluate_odometry(&gt, &one, &short_opts(AlignMode::SevenDof)).is_err());
 }
 
@@ -196,7 +196,7 @@ proptest! {
         t in prop::array::uniform3(-500.0f64..500.0),
     ) {
         let gt = drive(120);
-        let mut m = Pose::identity();
+        let mut m = PoseMatrix::identity();
         m.fixed_view_mut::<3, 3>(0, 0).copy_from(Rotation3::from_euler_angles(a, b, c).matrix());
         m.fixed_view_mut::<3, 1>(0, 3).copy_from(&Vector3::from(t));
         let est = map_poses(&scaled(&gt, s), |p| m * p);
