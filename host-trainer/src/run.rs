@@ -9,7 +9,8 @@
 //! - `depth/%06d.png` — 16-bit depth at network resolution, network units × 256
 //!   (byte-identical to `dpvo-fw`); `depth_preview/%06d.png` — colour-mapped;
 //! - `trajectory.png` — top view (x–z), the estimate aligned to the ground truth
-//!   when `poses/NN.txt` exists; `segment_errors.png` then too;
+//!   when `poses/NN.txt` exists; `segment_errors.png` and `scale_drift.png`
+//!   ([`crate::eval::scale_drift`]) then too;
 //! - `report.json` — what ran and the figures.
 //!
 //! # Scale
@@ -295,14 +296,25 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
                 Ok(r) => {
                     plot::plot_trajectory_report(&traj_png, &r)?;
                     plot::plot_segment_errors(&out.join("segment_errors.png"), &r.per_length)?;
+                    plot::plot_scale_drift(&out.join("scale_drift.png"), &r.scale_drift)?;
                     let mut j = r.summary_json();
                     j["align"] = json!(r.align.name());
                     j["lengths_m"] = json!(lengths);
                     j["scale_to_gt"] = json!(r.alignment.scale);
                     j["gt_path_m"] = json!(path_len);
                     eprintln!(
-                        "dpvo run: odometry (7dof, lengths {:?} m): t_err {:.3} %, r_err {:.3} °/100m, ATE {:.3} m, RPE {:.4} m / {:.4} °; scale to ground truth {:.4}",
-                        lengths, r.t_err_pct, r.r_err_deg_per_100m, r.ate_rmse_m, r.rpe_trans_m, r.rpe_rot_deg, r.alignment.scale
+                        "dpvo run: odometry (7dof, lengths {:?} m): t_err {:.3} %, r_err {:.3} °/100m, ATE {:.3} m, RPE {:.4} m / {:.4} °; scale to ground truth {:.4}, scale drift {:.2} % per 100 m (spread {:.2} %, {} windows of {} m)",
+                        lengths,
+                        r.t_err_pct,
+                        r.r_err_deg_per_100m,
+                        r.ate_rmse_m,
+                        r.rpe_trans_m,
+                        r.rpe_rot_deg,
+                        r.alignment.scale,
+                        r.scale_drift.drift_pct_per_100m,
+                        r.scale_drift.spread_pct,
+                        r.scale_drift.windows.len(),
+                        r.scale_drift.window_m
                     );
                     odometry = j;
                 }

@@ -43,14 +43,30 @@ fn eval_odometry_json_reproduces_the_tool() {
     let est = shared_data("kitti-odometry/example_0/09.txt");
     let plots = tempfile::tempdir().unwrap();
     let m = json_of(&dpvo(&[&"eval", &"odometry", &gt, &est, &"--align", &"7dof", &"--plot", &plots.path(), &"--json"]));
-    assert_eq!(keys(&m), ["ate_rmse_m", "r_err_deg_per_100m", "rpe_rot_deg", "rpe_trans_m", "segments", "t_err_pct"]);
+    assert_eq!(
+        keys(&m),
+        [
+            "ate_rmse_m",
+            "r_err_deg_per_100m",
+            "rpe_rot_deg",
+            "rpe_trans_m",
+            "scale_drift_pct_per_100m",
+            "scale_spread_pct",
+            "scale_windows",
+            "segments",
+            "t_err_pct"
+        ]
+    );
     let f = |k: &str| format!("{:.3}", m[k].as_f64().unwrap());
     assert_eq!(
         [f("t_err_pct"), f("r_err_deg_per_100m"), f("ate_rmse_m"), f("rpe_trans_m"), f("rpe_rot_deg")],
         ["2.884", "0.249", "8.387", "0.343", "0.063"]
     );
     assert!(m["segments"].as_u64().unwrap() > 0);
-    for p in ["trajectory.png", "segment_errors.png"] {
+    // KITTI 09 is 1.7 km: 10 m windows, each with a finite scale drift figure.
+    assert!(m["scale_windows"].as_u64().unwrap() > 100);
+    assert!(m["scale_drift_pct_per_100m"].as_f64().unwrap().is_finite() && m["scale_spread_pct"].as_f64().unwrap() > 0.0);
+    for p in ["trajectory.png", "segment_errors.png", "scale_drift.png"] {
         assert!(plots.path().join(p).is_file(), "{p} not written");
     }
 }

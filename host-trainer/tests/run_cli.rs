@@ -17,8 +17,13 @@ fn demo_writes_every_output_with_figures() {
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).expect("stdout is one JSON object");
     assert_eq!(j["frames"], 10);
     assert_eq!(j["preset"], "custom");
-    for key in ["t_err_pct", "r_err_deg_per_100m", "ate_rmse_m", "rpe_trans_m", "rpe_rot_deg", "segments", "scale_to_gt"] {
+    for key in ["t_err_pct", "r_err_deg_per_100m", "ate_rmse_m", "rpe_trans_m", "rpe_rot_deg", "segments", "scale_to_gt", "scale_windows"] {
         assert!(j["odometry"][key].is_number(), "odometry.{key} missing: {}", j["odometry"]);
+    }
+    // A short demo path may be too short for a scale trend: then null, not a made-up number.
+    for key in ["scale_drift_pct_per_100m", "scale_spread_pct"] {
+        let v = j["odometry"].get(key).unwrap_or_else(|| panic!("odometry.{key} missing: {}", j["odometry"]));
+        assert!(v.is_null() || v.as_f64().is_some_and(f64::is_finite), "odometry.{key}: {v}");
     }
     for key in ["abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"] {
         assert!(j["depth"][key].is_number(), "depth.{key} missing: {}", j["depth"]);
@@ -30,7 +35,7 @@ fn demo_writes_every_output_with_figures() {
     let count = |d: &str| std::fs::read_dir(out.join(d)).unwrap().count();
     assert_eq!((count("depth"), count("depth_preview")), (10, 10), "one PNG per frame, no temporary files");
     assert_eq!(image::image_dimensions(out.join("depth/000009.png")).unwrap(), (64, 32), "depth at network resolution");
-    for f in ["trajectory.png", "segment_errors.png", "report.json"] {
+    for f in ["trajectory.png", "segment_errors.png", "scale_drift.png", "report.json"] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
 }

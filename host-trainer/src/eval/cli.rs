@@ -38,13 +38,17 @@ pub struct OdometryArgs {
     /// Start a segment every STEP ground-truth frames.
     #[arg(long, default_value_t = 10)]
     pub step: usize,
+    /// Window of the scale drift, metres of ground-truth travel.
+    #[arg(long, default_value_t = crate::eval::scale_drift::DEFAULT_WINDOW_M)]
+    pub scale_window: f64,
     /// Format of both pose files.
     #[arg(long, value_enum, default_value_t = PoseFormat::Kitti)]
     pub format: PoseFormat,
-    /// Write trajectory.png and segment_errors.png into this directory.
+    /// Write trajectory.png, segment_errors.png and scale_drift.png into this directory.
     #[arg(long, value_name = "DIR")]
     pub plot: Option<PathBuf>,
-    /// Print one JSON object (t_err_pct, r_err_deg_per_100m, ate_rmse_m, rpe_trans_m, rpe_rot_deg, segments).
+    /// Print one JSON object (t_err_pct, r_err_deg_per_100m, ate_rmse_m, rpe_trans_m, rpe_rot_deg, segments,
+    /// scale_drift_pct_per_100m, scale_spread_pct, scale_windows).
     #[arg(long)]
     pub json: bool,
 }
@@ -112,11 +116,12 @@ fn run_odometry(a: &OdometryArgs) -> CliResult {
     if a.format == PoseFormat::Tum {
         est = associate_by_timestamp(&gt, &est, TUM_MAX_DT_S).map_err(|e| cli_error(e, &pair))?;
     }
-    let opts = OdometryOptions { align: a.align, lengths_m: a.lengths.clone(), step_frames: a.step };
+    let opts = OdometryOptions { align: a.align, lengths_m: a.lengths.clone(), step_frames: a.step, scale_window_m: a.scale_window };
     let r = evaluate_odometry(&gt, &est, &opts).map_err(|e| cli_error(e, &pair))?;
     if let Some(dir) = &a.plot {
         plot::plot_trajectory_report(&dir.join("trajectory.png"), &r)?;
         plot::plot_segment_errors(&dir.join("segment_errors.png"), &r.per_length)?;
+        plot::plot_scale_drift(&dir.join("scale_drift.png"), &r.scale_drift)?;
     }
     let short = lengths_note(&r);
     if a.json {
@@ -125,7 +130,8 @@ fn run_odometry(a: &OdometryArgs) -> CliResult {
     } else {
         print!("{}", odometry_table(a, &r));
         if let Some(dir) = &a.plot {
-            println!("plots        {}, {}", dir.join("trajectory.png").display(), dir.join("segment_errors.png").display());
+            let names = ["trajectory.png", "segment_errors.png", "scale_drift.png"].map(|f| dir.join(f).display().to_string());
+            println!("plots        {}", names.join(", "));
         }
         if !short.is_empty() {
             eprintln!("dpvo eval odometry: note{short}");
@@ -196,6 +202,15 @@ fn odometry_table(a: &OdometryArgs, r: &OdometryReport) -> String {
     let _ = writeln!(s, "{:>12} {:>9} {:>10.3} {:>15.3}\n", "all", r.segments, r.t_err_pct, r.r_err_deg_per_100m);
     let _ = writeln!(s, "ATE RMSE     {:.3} m", r.ate_rmse_m);
     let _ = writeln!(s, "RPE          {:.3} m, {:.3}° ({} consecutive frame pairs)", r.rpe_trans_m, r.rpe_rot_deg, r.rpe_pairs);
+    let d = &r.scale_drift;
+    let _ = writeln!(
+        s,
+        "scale drift  {:.2} % per 100 m, spread {:.2} % ({} windows of {} m)",
+        d.drift_pct_per_100m,
+        d.spread_pct,
+        d.windows.len(),
+        d.window_m
+    );
     s
 }
 

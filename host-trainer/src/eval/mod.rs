@@ -4,6 +4,8 @@
 //!   with the alignment modes of the kitti-odom-eval tool;
 //! - [`depth`]: the monodepth-style depth metrics and 16-bit PNG depth files;
 //! - [`plot`]: trajectory and error plots and a colour-mapped depth preview;
+//! - [`scale_drift`]: the estimate's scale along the path, its drift per 100 m
+//!   and its spread;
 //! - [`poses_io`]: KITTI (12/13 numbers) and TUM pose files;
 //! - [`align`]: Umeyama similarity / rigid alignment of point sets;
 //! - [`cli`]: `dpvo eval odometry|depth`.
@@ -19,6 +21,7 @@ pub mod depth;
 pub mod odometry;
 pub mod plot;
 pub mod poses_io;
+pub mod scale_drift;
 
 pub use depth::{depth_metrics, evaluate_depth_dirs, DepthMetrics, DepthOptions, DepthReport};
 pub use odometry::{evaluate_odometry, AlignMode, OdometryOptions, OdometryReport};

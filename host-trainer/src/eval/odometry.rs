@@ -23,6 +23,7 @@ use nalgebra::Vector3;
 use serde::Serialize;
 
 use super::align::{scale_only, umeyama, Similarity};
+use super::scale_drift::{scale_drift, ScaleDrift, DEFAULT_WINDOW_M};
 use super::{EvalError, PoseMatrix, Trajectory};
 
 /// How the estimate is fitted to the ground truth before measuring (the tool's `--align`).
@@ -73,11 +74,19 @@ pub struct OdometryOptions {
     pub lengths_m: Vec<f64>,
     /// Start a segment at every `step_frames`-th ground-truth frame (default 10).
     pub step_frames: usize,
+    /// Window of the scale drift, metres of ground-truth travel (default 10;
+    /// [`scale_drift`](super::scale_drift)).
+    pub scale_window_m: f64,
 }
 
 impl Default for OdometryOptions {
     fn default() -> Self {
-        OdometryOptions { align: AlignMode::SevenDof, lengths_m: (1..=8).map(|i| 100.0 * i as f64).collect(), step_frames: 10 }
+        OdometryOptions {
+            align: AlignMode::SevenDof,
+            lengths_m: (1..=8).map(|i| 100.0 * i as f64).collect(),
+            step_frames: 10,
+            scale_window_m: DEFAULT_WINDOW_M,
+        }
     }
 }
 
@@ -145,11 +154,15 @@ pub struct OdometryReport {
     pub gt_rebased: Trajectory,
     /// Rebased and aligned estimate (for plots).
     pub est_aligned: Trajectory,
+    /// The estimate's scale along the path and its drift.
+    pub scale_drift: ScaleDrift,
 }
 
 impl OdometryReport {
     /// Exactly the keys of docs/design.md §7: `t_err_pct`, `r_err_deg_per_100m`,
-    /// `ate_rmse_m`, `rpe_trans_m`, `rpe_rot_deg`, `segments`.
+    /// `ate_rmse_m`, `rpe_trans_m`, `rpe_rot_deg`, `segments`,
+    /// `scale_drift_pct_per_100m`, `scale_spread_pct` (null when too few
+    /// windows), `scale_windows`.
     pub fn summary_json(&self) -> serde_json::Value {
         serde_json::json!({
             "t_err_pct": self.t_err_pct,
@@ -158,6 +171,9 @@ impl OdometryReport {
             "rpe_trans_m": self.rpe_trans_m,
             "rpe_rot_deg": self.rpe_rot_deg,
             "segments": self.segments,
+            "scale_drift_pct_per_100m": self.scale_drift.drift_pct_per_100m,
+            "scale_spread_pct": self.scale_drift.spread_pct,
+            "scale_windows": self.scale_drift.windows.len(),
         })
     }
 
@@ -337,6 +353,9 @@ pub fn evaluate_odometry(gt: &Trajectory, est: &Trajectory, opts: &OdometryOptio
     if opts.step_frames == 0 {
         return Err(EvalError::Invalid("the segment step must be at least 1 frame".into()));
     }
+    if !(opts.scale_window_m.is_finite() && opts.scale_window_m > 0.0) {
+        return Err(EvalError::Invalid(format!("the scale window must be positive metres, got {}", opts.scale_window_m)));
+    }
     let (gt_r, est_a, alignment) = rebase_and_align(gt, est, opts.align)?;
     let segs = segment_errors(&gt_r, &est_a, &opts.lengths_m, opts.step_frames)?;
     let frame_range = (est.frames()[0], est.frames()[est.len() - 1]);
@@ -374,6 +393,8 @@ pub fn evaluate_odometry(gt: &Trajectory, est: &Trajectory, opts: &OdometryOptio
     let ate = ate_rmse(&gt_r, &est_a);
     let (rpe_t, rpe_r, rpe_pairs) = rpe(&gt_r, &est_a)?;
     let gt_at_est: Vec<PoseMatrix> = est.frames().iter().map(|&f| *gt_r.get(f).unwrap()).collect();
+    let gt_rebased = Trajectory::new(est.frames().to_vec(), gt_at_est)?;
+    let scale_drift = scale_drift(&gt_rebased, &est_a, opts.scale_window_m);
     Ok(OdometryReport {
         t_err_pct: t_err * 100.0,
         r_err_deg_per_100m: r_err.to_degrees() * 100.0,
@@ -389,8 +410,9 @@ pub fn evaluate_odometry(gt: &Trajectory, est: &Trajectory, opts: &OdometryOptio
         gt_poses: gt.len(),
         frame_range,
         rpe_pairs,
-        gt_rebased: Trajectory::new(est.frames().to_vec(), gt_at_est)?,
+        gt_rebased,
         est_aligned: est_a,
+        scale_drift,
     })
 }
 

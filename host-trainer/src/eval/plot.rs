@@ -1,5 +1,5 @@
-//! PNG figures: trajectory top view, segment error against length, and a
-//! colour-mapped depth preview.
+//! PNG figures: trajectory top view, segment error against length, the
+//! scale along the path, and a colour-mapped depth preview.
 //!
 //! Charts are drawn with plotters into memory and written atomically. Text
 //! needs a system font (plotters' `ttf` feature); when none can be loaded the
@@ -15,6 +15,7 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use super::odometry::{LengthErrors, OdometryReport};
+use super::scale_drift::ScaleDrift;
 use crate::atomic_write::write_atomic;
 
 type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
@@ -163,6 +164,52 @@ pub fn plot_segment_errors(path: &Path, per_length: &[LengthErrors]) -> anyhow::
         }
         Ok(())
     })
+}
+
+/// The estimate's scale of each window against the distance travelled (m),
+/// with the fitted trend `s(d) = s̄ · e^{β (d − d̄)}` (the module docs of
+/// [`super::scale_drift`]) as a line. A report without windows draws an
+/// empty frame.
+pub fn plot_scale_drift(path: &Path, drift: &ScaleDrift) -> anyhow::Result<()> {
+    let pts: Vec<(f64, f64)> = drift.windows.iter().map(|w| (w.distance_m, w.scale)).collect();
+    let (x0, x1) = span(pts.iter().map(|p| p.0), 0.05);
+    let (y0, y1) = span(pts.iter().map(|p| p.1).chain([0.0]), 0.1);
+    let trend = trend_line(drift, x0, x1);
+    render(path, (900, 500), |root, text| {
+        root.fill(&WHITE)?;
+        let mut b = ChartBuilder::on(root);
+        b.margin(20);
+        if text {
+            let title = format!("Scale drift {:.2} %/100 m, spread {:.2} %", drift.drift_pct_per_100m, drift.spread_pct);
+            b.caption(title, ("sans-serif", 20)).x_label_area_size(45).y_label_area_size(60);
+        }
+        let mut chart = b.build_cartesian_2d(x0..x1, y0..y1)?;
+        if text {
+            chart
+                .configure_mesh()
+                .x_desc("Distance travelled (m)")
+                .y_desc("Scale (estimate / truth)")
+                .label_style(("sans-serif", 15))
+                .draw()?;
+        } else {
+            chart.plotting_area().draw(&Rectangle::new([(x0, y0), (x1, y1)], BLACK.stroke_width(1)))?;
+        }
+        chart.draw_series(pts.iter().map(|&p| Circle::new(p, 4, EST_COLOUR.filled())))?;
+        chart.draw_series(LineSeries::new(trend.iter().copied(), GT_COLOUR.stroke_width(2)))?;
+        Ok(())
+    })
+}
+
+/// The fitted trend at 50 points over `[x0, x1]` (none without a drift).
+fn trend_line(drift: &ScaleDrift, x0: f64, x1: f64) -> Vec<(f64, f64)> {
+    if !drift.drift_pct_per_100m.is_finite() {
+        return Vec::new();
+    }
+    let n = drift.windows.len() as f64;
+    let mean_d = drift.windows.iter().map(|w| w.distance_m).sum::<f64>() / n;
+    let mean_ln = drift.windows.iter().map(|w| w.scale.ln()).sum::<f64>() / n;
+    let beta = (1.0 + drift.drift_pct_per_100m / 100.0).ln() / 100.0;
+    (0..50).map(|i| x0 + (x1 - x0) * i as f64 / 49.0).map(|d| (d, (mean_ln + beta * (d - mean_d)).exp())).collect()
 }
 
 /// Matplotlib's "magma" at nine evenly spaced points.

@@ -151,6 +151,7 @@ pub fn validate_sequence(
             align: AlignMode::SevenDof,
             lengths_m: (1..=5).map(|k| (len * k as f64 / 10.0).max(1e-3)).collect(),
             step_frames: 10.min(n.max(2) / 2).max(1),
+            ..OdometryOptions::default()
         };
         let gt_t = Trajectory::from_poses(gt);
         if let Ok(r) = evaluate_odometry(&gt_t, &Trajectory::from_poses(est), &opts) {

@@ -67,7 +67,7 @@ fn drive(n: usize) -> Trajectory {
 }
 
 fn short_opts(align: AlignMode) -> OdometryOptions {
-    OdometryOptions { align, lengths_m: vec![10.0, 20.0, 40.0], step_frames: 5 }
+    OdometryOptions { align, lengths_m: vec![10.0, 20.0, 40.0], step_frames: 5, ..OdometryOptions::default() }
 }
 
 /// All five figures zero: within `tol` for t_err, ATE and RPE translation, and
