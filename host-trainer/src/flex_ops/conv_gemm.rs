@@ -19,6 +19,8 @@
 //! Shapes: x `[N, C_in, H, W]`, weight `[C_out, C_in, kh, kw]`, output and
 //! its gradient g `[N, C_out, H_out, W_out]`; all contiguous, row-major, f32.
 
+use std::cell::RefCell;
+
 use gemm::{gemm, Parallelism};
 use rayon::prelude::*;
 
@@ -49,26 +51,57 @@ pub struct ConvShape {
     pub w_out: usize,
 }
 
-/// The patch matrix of one image, `[(ci, ky, kx), (oy, ox)]`, into `col`.
-fn patches(x: &[f32], col: &mut [f32], s: ConvShape) {
-    let plane_out = s.h_out * s.w_out;
-    col.par_chunks_mut(plane_out).enumerate().for_each(|(row, dst)| {
-        let (ci, tap) = (row / (s.kh * s.kw), row % (s.kh * s.kw));
-        let (ky, kx) = (tap / s.kw, tap % s.kw);
-        let plane = &x[ci * s.h * s.w..(ci + 1) * s.h * s.w];
-        for (oy, d) in dst.chunks_exact_mut(s.w_out).enumerate() {
-            let iy = (oy * s.stride + ky) as isize - s.pad as isize;
-            if !(0..s.h as isize).contains(&iy) {
-                d.fill(0.0);
-                continue;
-            }
-            let src = &plane[iy as usize * s.w..(iy as usize + 1) * s.w];
-            for (ox, v) in d.iter_mut().enumerate() {
-                let ix = (ox * s.stride + kx) as isize - s.pad as isize;
-                *v = if (0..s.w as isize).contains(&ix) { src[ix as usize] } else { 0.0 };
-            }
+/// Row `row` = `(ci, ky, kx)` of one image's patch matrix, `[(oy, ox)]`, into `dst`.
+fn patch_row(x: &[f32], row: usize, dst: &mut [f32], s: ConvShape) {
+    let (ci, tap) = (row / (s.kh * s.kw), row % (s.kh * s.kw));
+    let (ky, kx) = (tap / s.kw, tap % s.kw);
+    let plane = &x[ci * s.h * s.w..(ci + 1) * s.h * s.w];
+    for (oy, d) in dst.chunks_exact_mut(s.w_out).enumerate() {
+        let iy = (oy * s.stride + ky) as isize - s.pad as isize;
+        if !(0..s.h as isize).contains(&iy) {
+            d.fill(0.0);
+            continue;
         }
-    });
+        let src = &plane[iy as usize * s.w..(iy as usize + 1) * s.w];
+        for (ox, v) in d.iter_mut().enumerate() {
+            let ix = (ox * s.stride + kx) as isize - s.pad as isize;
+            *v = if (0..s.w as isize).contains(&ix) { src[ix as usize] } else { 0.0 };
+        }
+    }
+}
+
+/// The patch matrix of one image, `[(ci, ky, kx), (oy, ox)]`, into `col`, on this thread.
+fn patches(x: &[f32], col: &mut [f32], s: ConvShape) {
+    for (row, dst) in col.chunks_exact_mut(s.plane_out()).enumerate() {
+        patch_row(x, row, dst, s);
+    }
+}
+
+/// [`patches`], its rows shared among the pool's threads.
+fn patches_parallel(x: &[f32], col: &mut [f32], s: ConvShape) {
+    col.par_chunks_exact_mut(s.plane_out()).enumerate().for_each(|(row, dst)| patch_row(x, row, dst, s));
+}
+
+thread_local! {
+    /// Each thread's patch-matrix buffer, kept between calls: a fresh
+    /// multi-megabyte allocation per image is a fresh mapping whose page
+    /// faults cost more than the product and serialise the threads.
+    static SCRATCH: RefCell<Vec<f32>> = const { RefCell::new(Vec::new()) };
+}
+
+/// `f` of this thread's scratch buffer of `len` values (contents
+/// unspecified); of a fresh buffer when this thread's is in use (a rayon call
+/// inside `f` may run another task here).
+fn with_scratch<R>(len: usize, f: impl FnOnce(&mut [f32]) -> R) -> R {
+    SCRATCH.with(|cell| match cell.try_borrow_mut() {
+        Ok(mut buf) => {
+            if buf.len() < len {
+                buf.resize(len, 0.0);
+            }
+            f(&mut buf[..len])
+        }
+        Err(_) => f(&mut vec![0.0; len]),
+    })
 }
 
 impl ConvShape {
@@ -127,10 +160,9 @@ pub fn forward(x: &[f32], weight: &[f32], s: ConvShape) -> Vec<f32> {
         return y;
     }
     let col_len = if s.is_pointwise() { 0 } else { taps * plane_out };
-    y.par_chunks_mut(s.c_out * plane_out).enumerate().for_each_init(
-        || vec![0.0f32; col_len],
-        |col, (b, yb)| {
-            let xb = &x[b * plane_in..(b + 1) * plane_in];
+    y.par_chunks_mut(s.c_out * plane_out).enumerate().for_each(|(b, yb)| {
+        let xb = &x[b * plane_in..(b + 1) * plane_in];
+        with_scratch(col_len, |col| {
             let rhs: &[f32] = if s.is_pointwise() {
                 xb
             } else {
@@ -151,8 +183,8 @@ pub fn forward(x: &[f32], weight: &[f32], s: ConvShape) -> Vec<f32> {
                     (rhs.as_ptr(), 1, plane_out as isize),
                 );
             }
-        },
-    );
+        });
+    });
     y
 }
 
@@ -164,16 +196,15 @@ pub fn input_grad(g: &[f32], weight: &[f32], s: ConvShape) -> Vec<f32> {
         return dx;
     }
     let col_len = if s.is_pointwise() { 0 } else { taps * plane_out };
-    dx.par_chunks_mut(plane_in).enumerate().for_each_init(
-        || vec![0.0f32; col_len],
-        |dcol, (b, dxb)| {
-            let gb = &g[b * s.c_out * plane_out..(b + 1) * s.c_out * plane_out];
-            let dst: &mut [f32] = if s.is_pointwise() { dxb } else { dcol };
+    dx.par_chunks_mut(plane_in).enumerate().for_each(|(b, dxb)| {
+        let gb = &g[b * s.c_out * plane_out..(b + 1) * s.c_out * plane_out];
+        with_scratch(col_len, |dcol| {
+            let dst: &mut [f32] = if s.is_pointwise() { &mut *dxb } else { &mut *dcol };
             // SAFETY: `dst` is `taps × plane_out`; the left factor is `Wᵀ`,
             // `taps × c_out`, read from `weight` (`c_out × taps`: column
             // stride `taps`, row stride 1); `gb` is `c_out × plane_out`
             // (row stride `plane_out`). Every index lies inside its slice,
-            // and `dst` (a chunk of `dx`, or this task's buffer) overlaps neither.
+            // and `dst` (a chunk of `dx`, or this thread's buffer) overlaps neither.
             unsafe {
                 product(
                     taps,
@@ -187,8 +218,8 @@ pub fn input_grad(g: &[f32], weight: &[f32], s: ConvShape) -> Vec<f32> {
             if !s.is_pointwise() {
                 col2im(dcol, dxb, s);
             }
-        },
-    );
+        });
+    });
     dx
 }
 
@@ -225,41 +256,42 @@ pub fn weight_grad(x: &[f32], g: &[f32], s: ConvShape) -> Vec<f32> {
     if plane_out == 0 || taps == 0 || s.c_out == 0 {
         return dw;
     }
-    let mut col = vec![0.0f32; taps * plane_out];
     let threads = rayon::current_num_threads();
     let parallelism = if threads > 1 { Parallelism::Rayon(threads) } else { Parallelism::None };
-    for b in 0..s.n {
-        patches(&x[b * s.c_in * s.h * s.w..(b + 1) * s.c_in * s.h * s.w], &mut col, s);
-        let gb = &g[b * s.c_out * plane_out..(b + 1) * s.c_out * plane_out];
-        // SAFETY: dst is `c_out × taps` (row stride `taps`), lhs `gb` is
-        // `c_out × plane_out` (row stride `plane_out`), rhs is `colᵀ`,
-        // `plane_out × taps` read from `col` (`taps × plane_out`, row
-        // stride `plane_out`); every index gemm forms lies inside its slice,
-        // and the three do not overlap.
-        unsafe {
-            gemm(
-                s.c_out,
-                taps,
-                plane_out,
-                dw.as_mut_ptr(),
-                1,
-                taps as isize,
-                b > 0,
-                gb.as_ptr(),
-                1,
-                plane_out as isize,
-                col.as_ptr(),
-                plane_out as isize,
-                1,
-                1.0,
-                1.0,
-                false,
-                false,
-                false,
-                parallelism,
-            );
+    with_scratch(taps * plane_out, |col| {
+        for b in 0..s.n {
+            patches_parallel(&x[b * s.c_in * s.h * s.w..(b + 1) * s.c_in * s.h * s.w], col, s);
+            let gb = &g[b * s.c_out * plane_out..(b + 1) * s.c_out * plane_out];
+            // SAFETY: dst is `c_out × taps` (row stride `taps`), lhs `gb` is
+            // `c_out × plane_out` (row stride `plane_out`), rhs is `colᵀ`,
+            // `plane_out × taps` read from `col` (`taps × plane_out`, row
+            // stride `plane_out`); every index gemm forms lies inside its slice,
+            // and the three do not overlap.
+            unsafe {
+                gemm(
+                    s.c_out,
+                    taps,
+                    plane_out,
+                    dw.as_mut_ptr(),
+                    1,
+                    taps as isize,
+                    b > 0,
+                    gb.as_ptr(),
+                    1,
+                    plane_out as isize,
+                    col.as_ptr(),
+                    plane_out as isize,
+                    1,
+                    1.0,
+                    1.0,
+                    false,
+                    false,
+                    false,
+                    parallelism,
+                );
+            }
         }
-    }
+    });
     dw
 }
 
