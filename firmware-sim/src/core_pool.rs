@@ -20,7 +20,7 @@ use std::sync::OnceLock;
 
 use dpvo_core::nets::parallel::{ConvPart, Parallelism, Runner, MAX_PARTS};
 
-use crate::FwError;
+use crate::cli_error::CliError;
 
 /// What one split convolution hands to the pool, lifetimes erased.
 struct Job {
@@ -39,9 +39,9 @@ static BUSY: AtomicBool = AtomicBool::new(false);
 
 /// Starts `threads − 1` worker threads (once per process; the caller is the
 /// first core) and returns the [`Parallelism`] that uses them.
-pub fn start(threads: usize) -> Result<Parallelism, FwError> {
+pub fn start(threads: usize) -> Result<Parallelism, CliError> {
     if !(1..=MAX_PARTS).contains(&threads) {
-        return Err(FwError::Usage(format!("--threads {threads}: must be 1 to {MAX_PARTS}")));
+        return Err(CliError::usage(format!("--threads {threads}: must be 1 to {MAX_PARTS}")));
     }
     if threads == 1 {
         return Ok(Parallelism::SERIAL);
@@ -53,10 +53,10 @@ pub fn start(threads: usize) -> Result<Parallelism, FwError> {
         threads
     });
     if started != threads {
-        return Err(FwError::Usage(format!("the core pool already runs {started} threads")));
+        return Err(CliError::usage(format!("the core pool already runs {started} threads")));
     }
     let runner: Runner = run_parts;
-    Parallelism::new(threads, runner).map_err(|e| FwError::Usage(format!("--threads {threads}: {e}")))
+    Parallelism::new(threads, runner).map_err(|e| CliError::usage(format!("--threads {threads}: {e}")))
 }
 
 /// Takes and runs parts of the current job until none is left.

@@ -26,20 +26,20 @@ use dpvo_core::pose::odometry::FramePose;
 use dpvo_core::FlashImage;
 
 use crate::alloc_guard::{self, Counts};
+use crate::cli_error::CliError;
 use crate::feed::Frames;
-use crate::FwError;
 
 /// The byte the arena is filled with at boot.
 pub const ARENA_CANARY: u8 = 0xA5;
 
 /// Reads the flash image once; `flip_bit` flips bit `k` (byte `k / 8`, bit
 /// `k % 8`, LSB first) after loading, to emulate a corrupted flash.
-pub fn load_flash(path: &Path, flip_bit: Option<u64>) -> Result<Vec<u8>, FwError> {
-    let mut bytes = std::fs::read(path).map_err(|e| FwError::input(path, format!("cannot read flash image: {e}")))?;
+pub fn load_flash(path: &Path, flip_bit: Option<u64>) -> Result<Vec<u8>, CliError> {
+    let mut bytes = std::fs::read(path).map_err(|e| CliError::input(path, format!("cannot read flash image: {e}")))?;
     if let Some(k) = flip_bit {
         let bits = bytes.len() as u64 * 8;
         if k >= bits {
-            return Err(FwError::input(path, format!("--flip-bit {k} is outside the image ({bits} bits)")));
+            return Err(CliError::input(path, format!("--flip-bit {k} is outside the image ({bits} bits)")));
         }
         bytes[(k / 8) as usize] ^= 1 << (k % 8);
     }
@@ -48,8 +48,8 @@ pub fn load_flash(path: &Path, flip_bit: Option<u64>) -> Result<Vec<u8>, FwError
 
 /// The boot check: the core validates the whole image (magic, version,
 /// lengths, CRC, spec, tensor table) or the device refuses to start.
-pub fn boot<'f>(path: &Path, flash: &'f [u8]) -> Result<FlashImage<'f>, FwError> {
-    FlashImage::new_checked(flash).map_err(|e| FwError::input(path, format!("flash image refused: {e}")))
+pub fn boot<'f>(path: &Path, flash: &'f [u8]) -> Result<FlashImage<'f>, CliError> {
+    FlashImage::new_checked(flash).map_err(|e| CliError::input(path, format!("flash image refused: {e}")))
 }
 
 /// Run settings.
@@ -118,7 +118,7 @@ pub fn drop_mask(n: usize, p: f64, seed: u64) -> Vec<bool> {
 }
 
 /// Boots the pipeline on one arena and runs every frame through it.
-pub fn run(image: &FlashImage<'_>, frames: &Frames, s: &Settings) -> Result<RunOutput, FwError> {
+pub fn run(image: &FlashImage<'_>, frames: &Frames, s: &Settings) -> Result<RunOutput, CliError> {
     let layout = VoPipeline::arena_layout(image);
     let arena_bytes = s.arena_bytes.unwrap_or(layout.total());
     let mut arena = vec![ARENA_CANARY; arena_bytes];
@@ -138,10 +138,14 @@ pub fn run(image: &FlashImage<'_>, frames: &Frames, s: &Settings) -> Result<RunO
     let mut misses = 0usize;
 
     let (heap, loop_s, used) = {
-        let mut vo = VoPipeline::new(image, &mut arena).map_err(|e| FwError::Usage(format!("arena refused: {e}")))?;
+        let mut vo = VoPipeline::new(image, &mut arena).map_err(|e| CliError::usage(format!("arena refused: {e}")))?;
         vo.set_parallelism(s.parallelism);
         if frames.frame_bytes != vo.frame_bytes() {
-            return Err(FwError::Internal(format!("feed gives {} bytes a frame, the core wants {}", frames.frame_bytes, vo.frame_bytes())));
+            return Err(CliError::internal(format!(
+                "feed gives {} bytes a frame, the core wants {}",
+                frames.frame_bytes,
+                vo.frame_bytes()
+            )));
         }
         let used = skip + vo.layout().total();
 
@@ -167,11 +171,11 @@ pub fn run(image: &FlashImage<'_>, frames: &Frames, s: &Settings) -> Result<RunO
             });
             let r = match r {
                 Ok(r) => r,
-                Err(e) => return Err(FwError::Internal(format!("frame {k}: {e}"))),
+                Err(e) => return Err(CliError::internal(format!("frame {k}: {e}"))),
             };
             if r.depth_written {
                 if let Err(e) = quantise_depth(&depth_f, &mut depth_q[k * hw..(k + 1) * hw]) {
-                    return Err(FwError::Internal(format!("frame {k}: {e}")));
+                    return Err(CliError::internal(format!("frame {k}: {e}")));
                 }
                 has_depth[k] = true;
             }
@@ -200,7 +204,7 @@ pub fn run(image: &FlashImage<'_>, frames: &Frames, s: &Settings) -> Result<RunO
     };
 
     if poses.len() != n || poses.iter().enumerate().any(|(k, p)| p.frame as usize != k) {
-        return Err(FwError::Internal(format!("the pipeline gave {} poses for {n} frames", poses.len())));
+        return Err(CliError::internal(format!("the pipeline gave {} poses for {n} frames", poses.len())));
     }
     let touched = arena.iter().rposition(|&b| b != ARENA_CANARY).map_or(0, |i| i + 1);
     Ok(RunOutput {

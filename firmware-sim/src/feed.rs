@@ -18,7 +18,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::FwError;
+use crate::cli_error::CliError;
 
 /// A sequence's frame files, in order.
 #[derive(Debug, Clone)]
@@ -30,23 +30,23 @@ pub struct FrameFiles {
 }
 
 /// Finds the frames of sequence `seq` under `data` (at most `limit` of them).
-pub fn discover(data: &Path, seq: &str, limit: Option<usize>) -> Result<FrameFiles, FwError> {
+pub fn discover(data: &Path, seq: &str, limit: Option<usize>) -> Result<FrameFiles, CliError> {
     if !data.is_dir() {
-        return Err(FwError::input(data, "data directory does not exist or is not a directory"));
+        return Err(CliError::input(data, "data directory does not exist or is not a directory"));
     }
     let seq_dir = data.join("sequences").join(seq);
     if !seq_dir.is_dir() {
-        return Err(FwError::input(&seq_dir, "sequence directory does not exist"));
+        return Err(CliError::input(&seq_dir, "sequence directory does not exist"));
     }
     let image_dir = ["image_2", "image_0"]
         .iter()
         .map(|d| seq_dir.join(d))
         .find(|d| d.is_dir())
-        .ok_or_else(|| FwError::input(&seq_dir, "has neither image_2/ nor image_0/"))?;
-    let entries = std::fs::read_dir(&image_dir).map_err(|e| FwError::input(&image_dir, format!("cannot list: {e}")))?;
+        .ok_or_else(|| CliError::input(&seq_dir, "has neither image_2/ nor image_0/"))?;
+    let entries = std::fs::read_dir(&image_dir).map_err(|e| CliError::input(&image_dir, format!("cannot list: {e}")))?;
     let mut numbers = Vec::new();
     for entry in entries {
-        let entry = entry.map_err(|e| FwError::input(&image_dir, format!("cannot list: {e}")))?;
+        let entry = entry.map_err(|e| CliError::input(&image_dir, format!("cannot list: {e}")))?;
         let name = entry.file_name();
         let Some(name) = name.to_str() else { continue };
         if let Some(stem) = name.strip_suffix(".png") {
@@ -57,11 +57,11 @@ pub fn discover(data: &Path, seq: &str, limit: Option<usize>) -> Result<FrameFil
     }
     numbers.sort_unstable();
     if numbers.is_empty() {
-        return Err(FwError::input(&image_dir, "holds no %06d.png frames"));
+        return Err(CliError::input(&image_dir, "holds no %06d.png frames"));
     }
     for (i, &n) in numbers.iter().enumerate() {
         if n != i {
-            return Err(FwError::input(&frame_path(&image_dir, i), "frame missing (frames must be numbered from 000000 without gaps)"));
+            return Err(CliError::input(&frame_path(&image_dir, i), "frame missing (frames must be numbered from 000000 without gaps)"));
         }
     }
     let count = limit.map_or(numbers.len(), |l| l.min(numbers.len()));
@@ -75,20 +75,20 @@ fn frame_path(dir: &Path, i: usize) -> PathBuf {
 
 /// One PNG file → interleaved RGB at `width × height` (see the module docs:
 /// this is the conversion the host must reuse).
-pub fn decode_frame(path: &Path, width: u32, height: u32) -> Result<Vec<u8>, FwError> {
+pub fn decode_frame(path: &Path, width: u32, height: u32) -> Result<Vec<u8>, CliError> {
     let img = image::ImageReader::open(path)
-        .map_err(|e| FwError::input(path, format!("cannot open: {e}")))?
+        .map_err(|e| CliError::input(path, format!("cannot open: {e}")))?
         .with_guessed_format()
-        .map_err(|e| FwError::input(path, format!("cannot read: {e}")))?
+        .map_err(|e| CliError::input(path, format!("cannot read: {e}")))?
         .decode()
-        .map_err(|e| FwError::input(path, format!("not a decodable image: {e}")))?;
+        .map_err(|e| CliError::input(path, format!("not a decodable image: {e}")))?;
     let rgb = img.to_rgb8();
     let (w, h) = (rgb.width() as usize, rgb.height() as usize);
     let (dw, dh) = (width as usize, height as usize);
     let mut out = vec![0u8; dpvo_core::resize::rgb_len(dw, dh)];
     let mut scratch = vec![0f32; dpvo_core::resize::scratch_len(h, dw)];
     dpvo_core::resize::resize_rgb8(rgb.as_raw(), w, h, &mut out, dw, dh, &mut scratch)
-        .map_err(|e| FwError::input(path, format!("cannot resize {w}x{h} to {dw}x{dh}: {e}")))?;
+        .map_err(|e| CliError::input(path, format!("cannot resize {w}x{h} to {dw}x{dh}: {e}")))?;
     Ok(out)
 }
 
@@ -115,7 +115,7 @@ impl Frames {
 }
 
 /// Decodes every frame of `seq` to `width × height` RGB.
-pub fn load(seq: &FrameFiles, width: u32, height: u32) -> Result<Frames, FwError> {
+pub fn load(seq: &FrameFiles, width: u32, height: u32) -> Result<Frames, CliError> {
     let t = Instant::now();
     let frame_bytes = 3 * width as usize * height as usize;
     let mut data = Vec::with_capacity(seq.files.len() * frame_bytes);

@@ -12,46 +12,15 @@
 //! `OUT/depth/%06d.png` and `OUT/report.json`, and print the report.
 
 pub mod alloc_guard;
+pub mod cli_error;
 pub mod core_pool;
 pub mod device;
 pub mod feed;
 pub mod report;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-/// Why a run failed, and so its exit code.
-#[derive(Debug, thiserror::Error)]
-pub enum FwError {
-    /// A named input is missing or wrong (exit 2).
-    #[error("{}: {what}", path.display())]
-    Input {
-        /// The file or directory.
-        path: PathBuf,
-        /// What is wrong with it.
-        what: String,
-    },
-    /// A bad argument (exit 2).
-    #[error("{0}")]
-    Usage(String),
-    /// A failure of the simulator itself (exit 1).
-    #[error("internal error: {0}")]
-    Internal(String),
-}
-
-impl FwError {
-    /// A bad input file or directory.
-    pub fn input(path: &Path, what: impl Into<String>) -> FwError {
-        FwError::Input { path: path.to_path_buf(), what: what.into() }
-    }
-
-    /// The process exit code of docs/design.md §7.
-    pub fn exit_code(&self) -> u8 {
-        match self {
-            FwError::Input { .. } | FwError::Usage(_) => 2,
-            FwError::Internal(_) => 1,
-        }
-    }
-}
+use crate::cli_error::CliError;
 
 /// `dpvo-fw run`.
 #[derive(Debug, Clone, clap::Args)]
@@ -96,15 +65,15 @@ pub struct DeviceRunArgs {
 }
 
 /// Boots from `a.flash` and runs the sequence; see the crate docs.
-pub fn run(a: &DeviceRunArgs) -> Result<(), FwError> {
+pub fn run(a: &DeviceRunArgs) -> Result<(), CliError> {
     if !(0.0..=1.0).contains(&a.drop_frames) {
-        return Err(FwError::Usage(format!("--drop-frames {} must be in 0..=1", a.drop_frames)));
+        return Err(CliError::usage(format!("--drop-frames {} must be in 0..=1", a.drop_frames)));
     }
     if a.fps.is_some_and(|f| !(f.is_finite() && f > 0.0)) {
-        return Err(FwError::Usage("--fps must be a positive number".into()));
+        return Err(CliError::usage("--fps must be a positive number"));
     }
     if a.frames == Some(0) {
-        return Err(FwError::Usage("--frames must be at least 1".into()));
+        return Err(CliError::usage("--frames must be at least 1"));
     }
 
     // Flash: read once, read-only from here on, validated at boot.
@@ -125,7 +94,7 @@ pub fn run(a: &DeviceRunArgs) -> Result<(), FwError> {
         // Check now, before the feed's work; the pipeline checks again when it binds.
         let probe_needed = layout.total();
         if n < probe_needed {
-            return Err(FwError::Usage(format!(
+            return Err(CliError::usage(format!(
                 "--arena-bytes {n} refused: {}",
                 dpvo_core::Error::ArenaTooSmall { needed: probe_needed, got: n }
             )));
@@ -138,7 +107,7 @@ pub fn run(a: &DeviceRunArgs) -> Result<(), FwError> {
     let frames = feed::load(&seq, w, h)?;
     eprintln!("dpvo-fw: feed ready in {:.1} ms; running", frames.decode_ms);
 
-    std::fs::create_dir_all(a.out.join("depth")).map_err(|e| FwError::input(&a.out, format!("cannot create output directory: {e}")))?;
+    std::fs::create_dir_all(a.out.join("depth")).map_err(|e| CliError::input(&a.out, format!("cannot create output directory: {e}")))?;
 
     let settings = device::Settings {
         arena_bytes: a.arena_bytes,
@@ -163,7 +132,7 @@ pub fn run(a: &DeviceRunArgs) -> Result<(), FwError> {
         pose_photometric_refine: image.pose_photometric_refine(),
     };
     let rep = report::Report::new(&out, &cx);
-    let json = serde_json::to_string_pretty(&rep).map_err(|e| FwError::Internal(format!("JSON: {e}")))?;
+    let json = serde_json::to_string_pretty(&rep).map_err(|e| CliError::internal(format!("JSON: {e}")))?;
     report::write_atomic(&a.out.join("report.json"), format!("{json}\n").as_bytes())?;
     eprintln!(
         "dpvo-fw: {} frames ({} dropped, {} estimated), latency p50 {:.2} ms p99 {:.2} ms, {} allocations in the loop, arena {}/{} bytes; wrote {}",
@@ -181,7 +150,7 @@ pub fn run(a: &DeviceRunArgs) -> Result<(), FwError> {
         println!("{json}");
     }
     if rep.allocations_in_loop != 0 {
-        return Err(FwError::Internal(format!("{} heap allocations in the per-frame loop", rep.allocations_in_loop)));
+        return Err(CliError::internal(format!("{} heap allocations in the per-frame loop", rep.allocations_in_loop)));
     }
     Ok(())
 }

@@ -20,15 +20,15 @@ use dpvo_core::pose::odometry::FramePose;
 use image::{ImageBuffer, ImageFormat, Luma};
 use serde::Serialize;
 
+use crate::cli_error::CliError;
 use crate::device::{FrameTiming, RunOutput};
-use crate::FwError;
 
 /// Writes `bytes` to `path` atomically (temporary file beside it, then rename).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FwError> {
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CliError> {
     let dir = path.parent().unwrap_or(Path::new("."));
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
     let tmp: PathBuf = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    let io = |e: std::io::Error| FwError::Internal(format!("{}: cannot write: {e}", path.display()));
+    let io = |e: std::io::Error| CliError::internal(format!("{}: cannot write: {e}", path.display()));
     let mut f = std::fs::File::create(&tmp).map_err(io)?;
     f.write_all(bytes).map_err(io)?;
     f.sync_all().map_err(io)?;
@@ -47,16 +47,16 @@ pub fn poses_text(poses: &[FramePose]) -> String {
 }
 
 /// A 16-bit grayscale PNG of a quantised depth map (`width · height` values).
-pub fn encode_depth_png(depth: &[u16], width: u32, height: u32) -> Result<Vec<u8>, FwError> {
+pub fn encode_depth_png(depth: &[u16], width: u32, height: u32) -> Result<Vec<u8>, CliError> {
     let img: ImageBuffer<Luma<u16>, Vec<u16>> =
-        ImageBuffer::from_raw(width, height, depth.to_vec()).ok_or_else(|| FwError::Internal("depth map of the wrong size".into()))?;
+        ImageBuffer::from_raw(width, height, depth.to_vec()).ok_or_else(|| CliError::internal("depth map of the wrong size"))?;
     let mut out = Cursor::new(Vec::new());
-    img.write_to(&mut out, ImageFormat::Png).map_err(|e| FwError::Internal(format!("PNG encoding: {e}")))?;
+    img.write_to(&mut out, ImageFormat::Png).map_err(|e| CliError::internal(format!("PNG encoding: {e}")))?;
     Ok(out.into_inner())
 }
 
 /// Writes `OUT/poses.txt` and `OUT/depth/%06d.png`.
-pub fn write_outputs(out: &Path, run: &RunOutput, width: u32, height: u32) -> Result<(), FwError> {
+pub fn write_outputs(out: &Path, run: &RunOutput, width: u32, height: u32) -> Result<(), CliError> {
     write_atomic(&out.join("poses.txt"), poses_text(&run.poses).as_bytes())?;
     let depth_dir = out.join("depth");
     let hw = width as usize * height as usize;

@@ -5,7 +5,6 @@ pub mod atomic_write;
 pub mod average;
 pub mod bench;
 pub mod check;
-pub mod cli_error;
 pub mod configure;
 pub mod data;
 pub mod eval;
@@ -20,3 +19,6 @@ pub mod quantize;
 pub mod run;
 pub mod train;
 pub mod warp;
+
+/// The command-line error type and its exit codes, shared with `dpvo-fw`.
+pub use dpvo_firmware_sim::cli_error;

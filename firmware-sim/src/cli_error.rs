@@ -1,4 +1,5 @@
-//! The error type every `dpvo` subcommand returns, mapped to the exit codes of
+//! The error type of both command lines, `dpvo` (which re-exports this
+//! module as `dpvo_trainer::cli_error`) and `dpvo-fw`, mapped to the exit codes of
 //! docs/design.md §7: 2 for bad input or usage (the message names the file and the
 //! problem), 1 for an internal failure.
 
