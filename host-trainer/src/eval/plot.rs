@@ -167,8 +167,7 @@ pub fn plot_segment_errors(path: &Path, per_length: &[LengthErrors]) -> anyhow::
 }
 
 /// The estimate's scale of each window against the distance travelled (m),
-/// with the fitted trend `s(d) = s̄ · e^{β (d − d̄)}` (the module docs of
-/// [`super::scale_drift`]) as a line. A report without windows draws an
+/// with the fitted trend ([`super::scale_drift::ScaleFit`]) as a line. A report without windows draws an
 /// empty frame.
 pub fn plot_scale_drift(path: &Path, drift: &ScaleDrift) -> anyhow::Result<()> {
     let pts: Vec<(f64, f64)> = drift.windows.iter().map(|w| (w.distance_m, w.scale)).collect();
@@ -200,16 +199,10 @@ pub fn plot_scale_drift(path: &Path, drift: &ScaleDrift) -> anyhow::Result<()> {
     })
 }
 
-/// The fitted trend at 50 points over `[x0, x1]` (none without a drift).
+/// The fitted trend at 50 points over `[x0, x1]` (none without a fit).
 fn trend_line(drift: &ScaleDrift, x0: f64, x1: f64) -> Vec<(f64, f64)> {
-    if !drift.drift_pct_per_100m.is_finite() {
-        return Vec::new();
-    }
-    let n = drift.windows.len() as f64;
-    let mean_d = drift.windows.iter().map(|w| w.distance_m).sum::<f64>() / n;
-    let mean_ln = drift.windows.iter().map(|w| w.scale.ln()).sum::<f64>() / n;
-    let beta = (1.0 + drift.drift_pct_per_100m / 100.0).ln() / 100.0;
-    (0..50).map(|i| x0 + (x1 - x0) * i as f64 / 49.0).map(|d| (d, (mean_ln + beta * (d - mean_d)).exp())).collect()
+    let Some(fit) = drift.fit else { return Vec::new() };
+    (0..50).map(|i| x0 + (x1 - x0) * i as f64 / 49.0).map(|d| (d, fit.scale_at(d))).collect()
 }
 
 /// Matplotlib's "magma" at nine evenly spaced points.

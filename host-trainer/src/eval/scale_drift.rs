@@ -44,6 +44,24 @@ pub struct ScaleWindow {
     pub scale: f64,
 }
 
+/// The least-squares line `ln s(d) = mean_ln_scale + slope_per_m · (d − mean_distance_m)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ScaleFit {
+    /// Mean of the windows' mid-point distances, metres.
+    pub mean_distance_m: f64,
+    /// Mean of the windows' `ln s`.
+    pub mean_ln_scale: f64,
+    /// Slope `β` of `ln s` per metre.
+    pub slope_per_m: f64,
+}
+
+impl ScaleFit {
+    /// The fitted scale at distance `d` (metres).
+    pub fn scale_at(&self, d: f64) -> f64 {
+        (self.mean_ln_scale + self.slope_per_m * (d - self.mean_distance_m)).exp()
+    }
+}
+
 /// The scale along the path and its trend (see the module docs).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct ScaleDrift {
@@ -55,6 +73,8 @@ pub struct ScaleDrift {
     pub drift_pct_per_100m: f64,
     /// Spread of the scale about its trend, % (NaN with under three windows).
     pub spread_pct: f64,
+    /// The fitted line (none with under two windows).
+    pub fit: Option<ScaleFit>,
 }
 
 fn centre(p: &PoseMatrix) -> Vector3<f64> {
@@ -89,15 +109,17 @@ pub fn scale_drift(gt: &Trajectory, est: &Trajectory, window_m: f64) -> ScaleDri
             })
         })
         .collect();
-    let (drift_pct_per_100m, spread_pct) = trend(&windows);
-    ScaleDrift { window_m, windows, drift_pct_per_100m, spread_pct }
+    let fit = fit(&windows);
+    let drift_pct_per_100m = fit.map_or(f64::NAN, |f| 100.0 * ((100.0 * f.slope_per_m).exp() - 1.0));
+    let spread_pct = fit.map_or(f64::NAN, |f| spread(&windows, f));
+    ScaleDrift { window_m, windows, drift_pct_per_100m, spread_pct, fit }
 }
 
-/// Drift per 100 m and spread, % (module docs), of the windows' `ln s`.
-fn trend(windows: &[ScaleWindow]) -> (f64, f64) {
+/// The least-squares line through the windows' `(d, ln s)`; none with under two.
+fn fit(windows: &[ScaleWindow]) -> Option<ScaleFit> {
     let n = windows.len();
     if n < 2 {
-        return (f64::NAN, f64::NAN);
+        return None;
     }
     let xs: Vec<f64> = windows.iter().map(|w| w.distance_m).collect();
     let ys: Vec<f64> = windows.iter().map(|w| w.scale.ln()).collect();
@@ -105,13 +127,18 @@ fn trend(windows: &[ScaleWindow]) -> (f64, f64) {
     let (mx, my) = (mean(&xs), mean(&ys));
     let sxx: f64 = xs.iter().map(|x| (x - mx).powi(2)).sum();
     let sxy: f64 = xs.iter().zip(&ys).map(|(x, y)| (x - mx) * (y - my)).sum();
-    let beta = sxy / sxx;
-    let drift = 100.0 * ((100.0 * beta).exp() - 1.0);
+    Some(ScaleFit { mean_distance_m: mx, mean_ln_scale: my, slope_per_m: sxy / sxx })
+}
+
+/// `100·σ` of the windows' `ln s` about `fit` (`n − 2` degrees of freedom);
+/// NaN with under three windows.
+fn spread(windows: &[ScaleWindow], fit: ScaleFit) -> f64 {
+    let n = windows.len();
     if n < 3 {
-        return (drift, f64::NAN);
+        return f64::NAN;
     }
-    let rss: f64 = xs.iter().zip(&ys).map(|(x, y)| (y - my - beta * (x - mx)).powi(2)).sum();
-    (drift, 100.0 * (rss / (n - 2) as f64).sqrt())
+    let rss: f64 = windows.iter().map(|w| (w.scale.ln() - fit.scale_at(w.distance_m).ln()).powi(2)).sum();
+    100.0 * (rss / (n - 2) as f64).sqrt()
 }
 
 #[cfg(test)]

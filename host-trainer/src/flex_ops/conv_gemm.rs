@@ -119,36 +119,27 @@ impl ConvShape {
     }
 }
 
-/// `dst` `[m, n]` = `lhs` `[m, k]` · `rhs` `[k, n]`, each given by its
-/// pointer and (column, row) strides, one thread.
+/// `dst` `[m, n]` = `lhs` `[m, k]` · `rhs` `[k, n]` (plus `dst` when
+/// `accumulate`), each factor given by its pointer and (column, row)
+/// strides, `dst` row-major.
 ///
 /// # Safety
 /// Every index `i·rs + j·cs` the three views form must lie inside their
 /// allocations, and `dst` must not overlap `lhs` or `rhs`.
-unsafe fn product(m: usize, n: usize, k: usize, dst: *mut f32, lhs: (*const f32, isize, isize), rhs: (*const f32, isize, isize)) {
-    // SAFETY: the caller's contract; `read_dst` false, so `dst` is only written.
+#[allow(clippy::too_many_arguments)]
+unsafe fn product(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: *mut f32,
+    accumulate: bool,
+    lhs: (*const f32, isize, isize),
+    rhs: (*const f32, isize, isize),
+    parallelism: Parallelism,
+) {
+    // SAFETY: the caller's contract.
     unsafe {
-        gemm(
-            m,
-            n,
-            k,
-            dst,
-            1,
-            n as isize,
-            false,
-            lhs.0,
-            lhs.1,
-            lhs.2,
-            rhs.0,
-            rhs.1,
-            rhs.2,
-            0.0,
-            1.0,
-            false,
-            false,
-            false,
-            Parallelism::None,
-        );
+        gemm(m, n, k, dst, 1, n as isize, accumulate, lhs.0, lhs.1, lhs.2, rhs.0, rhs.1, rhs.2, 1.0, 1.0, false, false, false, parallelism);
     }
 }
 
@@ -179,8 +170,10 @@ pub fn forward(x: &[f32], weight: &[f32], s: ConvShape) -> Vec<f32> {
                     plane_out,
                     taps,
                     yb.as_mut_ptr(),
+                    false,
                     (weight.as_ptr(), 1, taps as isize),
                     (rhs.as_ptr(), 1, plane_out as isize),
+                    Parallelism::None,
                 );
             }
         });
@@ -211,8 +204,10 @@ pub fn input_grad(g: &[f32], weight: &[f32], s: ConvShape) -> Vec<f32> {
                     plane_out,
                     s.c_out,
                     dst.as_mut_ptr(),
+                    false,
                     (weight.as_ptr(), taps as isize, 1),
                     (gb.as_ptr(), 1, plane_out as isize),
+                    Parallelism::None,
                 );
             }
             if !s.is_pointwise() {
@@ -250,43 +245,38 @@ fn col2im(dcol: &[f32], dx: &mut [f32], s: ConvShape) {
 
 /// `∂L/∂W` `[C_out, C_in, kh, kw]` of input `x` and output gradient `g`.
 pub fn weight_grad(x: &[f32], g: &[f32], s: ConvShape) -> Vec<f32> {
-    let taps = s.c_in * s.kh * s.kw;
-    let plane_out = s.h_out * s.w_out;
+    let (taps, plane_out, plane_in) = (s.taps(), s.plane_out(), s.c_in * s.h * s.w);
     let mut dw = vec![0.0f32; s.c_out * taps];
     if plane_out == 0 || taps == 0 || s.c_out == 0 {
         return dw;
     }
     let threads = rayon::current_num_threads();
     let parallelism = if threads > 1 { Parallelism::Rayon(threads) } else { Parallelism::None };
-    with_scratch(taps * plane_out, |col| {
+    let col_len = if s.is_pointwise() { 0 } else { taps * plane_out };
+    with_scratch(col_len, |col| {
         for b in 0..s.n {
-            patches_parallel(&x[b * s.c_in * s.h * s.w..(b + 1) * s.c_in * s.h * s.w], col, s);
+            let xb = &x[b * plane_in..(b + 1) * plane_in];
+            let rhs: &[f32] = if s.is_pointwise() {
+                xb
+            } else {
+                patches_parallel(xb, col, s);
+                col
+            };
             let gb = &g[b * s.c_out * plane_out..(b + 1) * s.c_out * plane_out];
-            // SAFETY: dst is `c_out × taps` (row stride `taps`), lhs `gb` is
-            // `c_out × plane_out` (row stride `plane_out`), rhs is `colᵀ`,
-            // `plane_out × taps` read from `col` (`taps × plane_out`, row
-            // stride `plane_out`); every index gemm forms lies inside its slice,
-            // and the three do not overlap.
+            // SAFETY: `dw` is `c_out × taps`; `gb` is `c_out × plane_out`
+            // (row stride `plane_out`); the right factor is `rhsᵀ`,
+            // `plane_out × taps`, read from `rhs` (`taps × plane_out`:
+            // column stride `plane_out`, row stride 1). Every index lies
+            // inside its slice, and `dw` overlaps neither.
             unsafe {
-                gemm(
+                product(
                     s.c_out,
                     taps,
                     plane_out,
                     dw.as_mut_ptr(),
-                    1,
-                    taps as isize,
                     b > 0,
-                    gb.as_ptr(),
-                    1,
-                    plane_out as isize,
-                    col.as_ptr(),
-                    plane_out as isize,
-                    1,
-                    1.0,
-                    1.0,
-                    false,
-                    false,
-                    false,
+                    (gb.as_ptr(), 1, plane_out as isize),
+                    (rhs.as_ptr(), plane_out as isize, 1),
                     parallelism,
                 );
             }
