@@ -4,6 +4,7 @@
 //! arguments.
 
 use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
 
 pub mod trained_fixture;
 
@@ -93,4 +94,31 @@ pub fn run_args(flash: &Path, data: &Path, seq: &str, out: &Path, threads: usize
         json: false,
         quiet: true,
     }
+}
+
+/// The repository's root.
+pub fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// Whether the programs `tools` run and rustup has the standard library of
+/// `target`, for the tests that cross-build and emulate. `false` (the test
+/// skips, saying why) only where `DPVO_REQUIRE_ARM` is unset; `.ci/run` sets
+/// it, so a missing tool fails there.
+pub fn cross_tools_present(tools: &[&str], target: &str) -> bool {
+    let runs = |t: &&str| Command::new(t).arg("--version").stdout(Stdio::null()).stderr(Stdio::null()).status().is_ok_and(|s| s.success());
+    let sysroot = Command::new("rustc").args(["--print", "sysroot"]).output().ok();
+    let has_target = sysroot
+        .map(|o| PathBuf::from(String::from_utf8_lossy(&o.stdout).trim()).join("lib/rustlib").join(target))
+        .is_some_and(|p| p.is_dir());
+    let mut missing: Vec<String> = tools.iter().filter(|t| !runs(t)).map(|t| t.to_string()).collect();
+    if !has_target {
+        missing.push(format!("the {target} target"));
+    }
+    if missing.is_empty() {
+        return true;
+    }
+    assert!(std::env::var_os("DPVO_REQUIRE_ARM").is_none(), "{} missing and DPVO_REQUIRE_ARM is set", missing.join(", "));
+    eprintln!("skipped: {} missing", missing.join(", "));
+    false
 }
