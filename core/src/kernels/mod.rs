@@ -8,6 +8,8 @@
 //! accumulation order; an optimized kernel must reproduce that order and the
 //! same fused multiply-add (`libm::fmaf`, a single rounding) bit for bit.
 
+#[cfg(all(target_arch = "aarch64", target_feature = "neon"))]
+pub mod aarch64;
 pub mod pool_max;
 pub mod reference;
 pub mod upsample_nearest;
@@ -44,16 +46,30 @@ pub use reference::sigmoid_f16_into as sigmoid_f16_into_optimized;
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
 pub use x86_64_exp::sigmoid_f16_into as sigmoid_f16_into_optimized;
 
+/// The fastest convolution this build has: NEON on aarch64. Bit-identical
+/// to the reference.
+#[cfg(all(target_arch = "aarch64", target_feature = "neon"))]
+pub use aarch64::conv2d as conv2d_optimized;
 /// The fastest convolution this build has (here: the reference).
-#[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]
+#[cfg(not(any(
+    all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"),
+    all(target_arch = "aarch64", target_feature = "neon")
+)))]
 pub use reference::conv2d as conv2d_optimized;
 /// The fastest convolution this build has: AVX2/FMA/F16C on x86-64 built
 /// with those features, the reference elsewhere. Bit-identical either way.
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
 pub use x86_64::conv2d as conv2d_optimized;
 
+/// Output channels of the fastest convolution this build has (see
+/// [`conv2d_optimized`]), for splitting a layer across cores.
+#[cfg(all(target_arch = "aarch64", target_feature = "neon"))]
+pub(crate) use aarch64::conv2d_channels as conv2d_channels_optimized;
 /// Output channels of the fastest convolution this build has (here: the reference).
-#[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]
+#[cfg(not(any(
+    all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"),
+    all(target_arch = "aarch64", target_feature = "neon")
+)))]
 pub(crate) use reference::conv2d_channels as conv2d_channels_optimized;
 /// Output channels of the fastest convolution this build has (see
 /// [`conv2d_optimized`]), for splitting a layer across cores.
