@@ -20,6 +20,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use dpvo_core::flash_writer::SplitMix64;
+use dpvo_core::kernels::KernelSet;
 use dpvo_core::nets::parallel::Parallelism;
 use dpvo_core::pipeline::{quantise_depth, ArenaLayout, Stage, VoPipeline};
 use dpvo_core::pose::odometry::FramePose;
@@ -65,6 +66,8 @@ pub struct Settings {
     pub seed: u64,
     /// How convolutions are split across cores ([`crate::core_pool`]).
     pub parallelism: Parallelism,
+    /// Which kernels the nets run.
+    pub kernels: KernelSet,
 }
 
 /// Wall times of one frame, seconds.
@@ -140,6 +143,7 @@ pub fn run(image: &FlashImage<'_>, frames: &Frames, s: &Settings) -> Result<RunO
     let (heap, loop_s, used) = {
         let mut vo = VoPipeline::new(image, &mut arena).map_err(|e| CliError::usage(format!("arena refused: {e}")))?;
         vo.set_parallelism(s.parallelism);
+        vo.set_kernels(s.kernels);
         if frames.frame_bytes != vo.frame_bytes() {
             return Err(CliError::internal(format!(
                 "feed gives {} bytes a frame, the core wants {}",

@@ -59,9 +59,31 @@ pub struct DeviceRunArgs {
     /// started at boot (bit-identical outputs; no allocation per layer).
     #[arg(long, default_value_t = 1)]
     pub threads: usize,
+    /// Which kernels the nets run: the fastest this build has, or the scalar
+    /// reference (the same output bytes, slower; for checking a build).
+    #[arg(long, value_enum, default_value_t = KernelChoice::Optimized)]
+    pub kernels: KernelChoice,
     /// Print the JSON report on stdout.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `--kernels`: the command-line name of a [`dpvo_core::kernels::KernelSet`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum KernelChoice {
+    /// The fastest kernels this build has (NEON on aarch64, AVX2 on x86-64).
+    Optimized,
+    /// The scalar reference everywhere.
+    Reference,
+}
+
+impl From<KernelChoice> for dpvo_core::kernels::KernelSet {
+    fn from(k: KernelChoice) -> Self {
+        match k {
+            KernelChoice::Optimized => dpvo_core::kernels::KernelSet::Optimized,
+            KernelChoice::Reference => dpvo_core::kernels::KernelSet::Reference,
+        }
+    }
 }
 
 /// Boots from `a.flash` and runs the sequence; see the crate docs.
@@ -115,6 +137,7 @@ pub fn run(a: &DeviceRunArgs) -> Result<(), CliError> {
         fps: a.fps,
         seed: a.seed,
         parallelism: core_pool::start(a.threads)?,
+        kernels: a.kernels.into(),
     };
     let out = device::run(&image, &frames, &settings)?;
     report::write_outputs(&a.out, &out, w, h)?;

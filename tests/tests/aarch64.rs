@@ -31,6 +31,7 @@ fn host_device(flash: &Path, data: &Path, out: &Path) {
         seed: 0,
         frames: None,
         threads: 1,
+        kernels: fw::KernelChoice::Optimized,
         json: false,
     };
     fw::run(&args).expect("x86-64 dpvo-fw run succeeds");

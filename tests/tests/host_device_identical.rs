@@ -5,7 +5,8 @@
 //! size other than the network's (so the resize runs) and on real gray KITTI
 //! frames of real size; with the host splitting its convolutions over
 //! several threads; and with the image's mirror-average flag or its
-//! photometric-refinement flag set.
+//! photometric-refinement flag set; and with the device on the scalar
+//! reference kernels.
 
 use std::path::Path;
 
@@ -24,7 +25,7 @@ fn host(flash: &Path, data: &Path, out: &Path, threads: usize) -> u64 {
     r.json["frames"].as_u64().expect("frames")
 }
 
-fn device(flash: &Path, data: &Path, out: &Path) {
+fn device(flash: &Path, data: &Path, out: &Path, kernels: fw::KernelChoice) {
     let args = fw::DeviceRunArgs {
         flash: flash.to_path_buf(),
         data: data.to_path_buf(),
@@ -37,6 +38,7 @@ fn device(flash: &Path, data: &Path, out: &Path) {
         seed: 0,
         frames: None,
         threads: 1,
+        kernels,
         json: false,
     };
     fw::run(&args).expect("dpvo-fw run succeeds");
@@ -50,10 +52,15 @@ fn shared_outputs(out: &Path) -> Vec<(String, Vec<u8>)> {
 }
 
 fn assert_identical(flash: &Path, data: &Path, frames: usize, host_threads: usize) {
+    assert_identical_with(flash, data, frames, host_threads, fw::KernelChoice::Optimized);
+}
+
+/// [`assert_identical`] with the device running `kernels`.
+fn assert_identical_with(flash: &Path, data: &Path, frames: usize, host_threads: usize, kernels: fw::KernelChoice) {
     let outs = tempfile::tempdir().unwrap();
     let (h, d) = (outs.path().join("host"), outs.path().join("device"));
     assert_eq!(host(flash, data, &h, host_threads), frames as u64);
-    device(flash, data, &d);
+    device(flash, data, &d, kernels);
     let (a, b) = (shared_outputs(&h), shared_outputs(&d));
     assert_eq!(a.len(), frames + 1, "poses.txt and one depth PNG per frame");
     assert_eq!(a.iter().map(|f| &f.0).collect::<Vec<_>>(), b.iter().map(|f| &f.0).collect::<Vec<_>>());
@@ -73,6 +80,8 @@ fn synthetic_rgb_sequence_resized_to_the_network() {
     let cfg = SynthConfig { scene: SceneKind::Urban, frames: 12, seed: 5, width: 96, height: 40, movers: 1, abrupt: false };
     write_sequence(&cfg, &data, "00", false).unwrap();
     assert_identical(&flash, &data, 12, 1);
+    // The device on the scalar reference kernels (`dpvo-fw --kernels reference`) too.
+    assert_identical_with(&flash, &data, 12, 1, fw::KernelChoice::Reference);
     // The host splitting every convolution over 3 threads changes no byte.
     assert_identical(&flash, &data, 12, 3);
     // So does the image's mirror-average flag, which both sides follow.

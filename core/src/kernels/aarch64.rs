@@ -75,8 +75,8 @@ pub(crate) fn conv2d_channels(
         let m = LANES.min(cos.end - co);
         pack(&w[co * taps..(co + m) * taps], taps, m, &mut w4[..taps * LANES]);
         let mut bias = [0f32; LANES];
-        for (j, v) in bias.iter_mut().zip(&b[co..co + m]) {
-            *j = v.to_f32();
+        for (dst, v) in bias.iter_mut().zip(&b[co..co + m]) {
+            *dst = widen1(*v);
         }
         let base = (co - cos.start) * out_plane;
         let block = Block { p, x0, x1, w4: &w4[..taps * LANES], bias, residual, co, m };
