@@ -77,6 +77,26 @@ pub fn tree(dir: &Path) -> Vec<(String, Vec<u8>)> {
     out
 }
 
+/// `dpvo-fw run --flash FLASH --data DATA --sequence 00 --out OUT --kernels
+/// KERNELS`, one thread, every frame, no faults.
+pub fn device_args(flash: &Path, data: &Path, out: &Path, kernels: dpvo_firmware_sim::KernelChoice) -> dpvo_firmware_sim::DeviceRunArgs {
+    dpvo_firmware_sim::DeviceRunArgs {
+        flash: flash.to_path_buf(),
+        data: data.to_path_buf(),
+        sequence: "00".into(),
+        out: out.to_path_buf(),
+        arena_bytes: None,
+        flip_bit: None,
+        drop_frames: 0.0,
+        fps: None,
+        seed: 0,
+        frames: None,
+        threads: 1,
+        kernels,
+        json: false,
+    }
+}
+
 /// `dpvo run --flash FLASH --data DATA --sequence SEQ --out OUT --threads T
 /// --quiet`, KITTI poses, default segment lengths.
 pub fn run_args(flash: &Path, data: &Path, seq: &str, out: &Path, threads: usize) -> RunArgs {

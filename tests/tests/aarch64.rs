@@ -12,29 +12,14 @@ use std::path::Path;
 use std::process::Command;
 
 use dpvo_firmware_sim as fw;
-use dpvo_tests::{cross_tools_present, repo, tree};
+use dpvo_tests::{cross_tools_present, device_args, repo, tree};
 use dpvo_trainer::data::synth::{write_sequence, SceneKind, SynthConfig};
 
 const TARGET: &str = "aarch64-unknown-linux-gnu";
 const FRAMES: usize = 8;
 
 fn host_device(flash: &Path, data: &Path, out: &Path) {
-    let args = fw::DeviceRunArgs {
-        flash: flash.to_path_buf(),
-        data: data.to_path_buf(),
-        sequence: "00".into(),
-        out: out.to_path_buf(),
-        arena_bytes: None,
-        flip_bit: None,
-        drop_frames: 0.0,
-        fps: None,
-        seed: 0,
-        frames: None,
-        threads: 1,
-        kernels: fw::KernelChoice::Optimized,
-        json: false,
-    };
-    fw::run(&args).expect("x86-64 dpvo-fw run succeeds");
+    fw::run(&device_args(flash, data, out, fw::KernelChoice::Optimized)).expect("x86-64 dpvo-fw run succeeds");
 }
 
 /// `poses.txt` and `depth/*.png` of a run.

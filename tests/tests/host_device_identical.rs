@@ -14,7 +14,7 @@ use dpvo_core::flash_image::{FLAG_POSE_MIRROR_AVERAGE, FLAG_POSE_PHOTOMETRIC_REF
 use dpvo_core::flash_writer::set_flags;
 
 use dpvo_firmware_sim as fw;
-use dpvo_tests::{arrange_kitti_gray, run_args, small_spec, tree, write_flash};
+use dpvo_tests::{arrange_kitti_gray, device_args, run_args, small_spec, tree, write_flash};
 use dpvo_trainer::data::synth::{write_sequence, SceneKind, SynthConfig};
 use dpvo_trainer::run::run_sequence;
 
@@ -26,22 +26,7 @@ fn host(flash: &Path, data: &Path, out: &Path, threads: usize) -> u64 {
 }
 
 fn device(flash: &Path, data: &Path, out: &Path, kernels: fw::KernelChoice) {
-    let args = fw::DeviceRunArgs {
-        flash: flash.to_path_buf(),
-        data: data.to_path_buf(),
-        sequence: "00".into(),
-        out: out.to_path_buf(),
-        arena_bytes: None,
-        flip_bit: None,
-        drop_frames: 0.0,
-        fps: None,
-        seed: 0,
-        frames: None,
-        threads: 1,
-        kernels,
-        json: false,
-    };
-    fw::run(&args).expect("dpvo-fw run succeeds");
+    fw::run(&device_args(flash, data, out, kernels)).expect("dpvo-fw run succeeds");
 }
 
 /// The files both sides must agree on: `poses.txt` and `depth/*.png`.

@@ -31,9 +31,8 @@ use core::ops::Range;
 
 use half::f16;
 
-use super::reference::{self, check_conv};
+use super::reference;
 use super::Conv2d;
-use crate::error::Result;
 
 /// Output channels computed together (the lanes of a vector).
 const LANES: usize = 4;
@@ -42,15 +41,8 @@ const W_CAP: usize = 8192;
 /// Output columns of one interior register block (two vectors of four).
 const COLS: usize = 8;
 
-/// 2-D convolution, same contract and bits as the reference.
-pub fn conv2d(p: &Conv2d, x0: &[f16], x1: &[f16], w: &[f16], b: &[f16], residual: Option<&[f16]>, y: &mut [f16]) -> Result<()> {
-    check_conv(p, x0, x1, w, b, residual, y)?;
-    conv2d_channels(p, x0, x1, w, b, residual, 0..p.cout as usize, y);
-    Ok(())
-}
-
 /// Output channels `cos` of the convolution into `y_part` (those channels'
-/// planes, contiguous). Lengths must have passed [`check_conv`]; `y_part`
+/// planes, contiguous). Lengths must have passed [`super::check_conv`]; `y_part`
 /// must hold `cos.len() · out_h · out_w` values. Disjoint channel ranges can
 /// run on different cores with identical results.
 #[allow(clippy::too_many_arguments)]

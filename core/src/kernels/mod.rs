@@ -46,20 +46,14 @@ pub use reference::sigmoid_f16_into as sigmoid_f16_into_optimized;
 #[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
 pub use x86_64_exp::sigmoid_f16_into as sigmoid_f16_into_optimized;
 
-/// The fastest convolution this build has: NEON on aarch64. Bit-identical
-/// to the reference.
-#[cfg(all(target_arch = "aarch64", target_feature = "neon"))]
-pub use aarch64::conv2d as conv2d_optimized;
-/// The fastest convolution this build has (here: the reference).
-#[cfg(not(any(
-    all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"),
-    all(target_arch = "aarch64", target_feature = "neon")
-)))]
-pub use reference::conv2d as conv2d_optimized;
 /// The fastest convolution this build has: AVX2/FMA/F16C on x86-64 built
-/// with those features, the reference elsewhere. Bit-identical either way.
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
-pub use x86_64::conv2d as conv2d_optimized;
+/// with those features, NEON on aarch64, the reference elsewhere; the
+/// contract and the bits of [`conv2d`] either way.
+pub fn conv2d_optimized(p: &Conv2d, x0: &[f16], x1: &[f16], w: &[f16], b: &[f16], residual: Option<&[f16]>, y: &mut [f16]) -> Result<()> {
+    check_conv(p, x0, x1, w, b, residual, y)?;
+    conv2d_channels_optimized(p, x0, x1, w, b, residual, 0..p.cout as usize, y);
+    Ok(())
+}
 
 /// Output channels of the fastest convolution this build has (see
 /// [`conv2d_optimized`]), for splitting a layer across cores.
@@ -87,6 +81,8 @@ pub enum KernelSet {
 }
 
 use half::f16;
+
+use crate::error::Result;
 
 /// Activation applied in f32 to the accumulator before rounding to f16.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -54,12 +54,11 @@ use core::ops::Range;
 
 use half::f16;
 
-use super::reference::{self, check_conv, conv_point_with};
+use super::reference::{self, conv_point_with};
 use super::x86_64_block::{add_block, add_lanes, Layout, Reduction, Shape, LANE_BLOCK, MAX_K};
 use super::x86_64_elu::elu8;
 use super::x86_64_exp::activate8;
 use super::{Activation, Conv2d};
-use crate::error::Result;
 
 /// f32 weights of one channel chunk (the chunk shrinks to fit; 144 KiB).
 const W_CAP: usize = 36864;
@@ -134,15 +133,8 @@ impl Geometry {
     }
 }
 
-/// 2-D convolution, same contract and bits as the reference.
-pub fn conv2d(p: &Conv2d, x0: &[f16], x1: &[f16], w: &[f16], b: &[f16], residual: Option<&[f16]>, y: &mut [f16]) -> Result<()> {
-    check_conv(p, x0, x1, w, b, residual, y)?;
-    conv2d_channels(p, x0, x1, w, b, residual, 0..p.cout as usize, y);
-    Ok(())
-}
-
 /// Output channels `cos` of the convolution into `y_part` (those channels'
-/// planes, contiguous). Lengths must have passed [`check_conv`]; `y_part`
+/// planes, contiguous). Lengths must have passed [`super::check_conv`]; `y_part`
 /// must hold `cos.len() · out_h · out_w` values. Disjoint channel ranges can
 /// run on different cores with identical results.
 #[allow(clippy::too_many_arguments)]
