@@ -35,7 +35,12 @@ pub const ARENA_CANARY: u8 = 0xA5;
 
 /// Reads the flash image once; `flip_bit` flips bit `k` (byte `k / 8`, bit
 /// `k % 8`, LSB first) after loading, to emulate a corrupted flash.
+/// Only a regular file is read (a FIFO or a device would block or never end).
 pub fn load_flash(path: &Path, flip_bit: Option<u64>) -> Result<Vec<u8>, CliError> {
+    let meta = std::fs::metadata(path).map_err(|e| CliError::input(path, format!("cannot read flash image: {e}")))?;
+    if !meta.is_file() {
+        return Err(CliError::input(path, "the flash image is not a regular file"));
+    }
     let mut bytes = std::fs::read(path).map_err(|e| CliError::input(path, format!("cannot read flash image: {e}")))?;
     if let Some(k) = flip_bit {
         let bits = bytes.len() as u64 * 8;
@@ -124,7 +129,11 @@ pub fn drop_mask(n: usize, p: f64, seed: u64) -> Vec<bool> {
 pub fn run(image: &FlashImage<'_>, frames: &Frames, s: &Settings) -> Result<RunOutput, CliError> {
     let layout = VoPipeline::arena_layout(image);
     let arena_bytes = s.arena_bytes.unwrap_or(layout.total());
-    let mut arena = vec![ARENA_CANARY; arena_bytes];
+    let mut arena = Vec::new();
+    arena
+        .try_reserve_exact(arena_bytes)
+        .map_err(|e| CliError::usage(format!("--arena-bytes {arena_bytes}: cannot allocate the arena: {e}")))?;
+    arena.resize(arena_bytes, ARENA_CANARY);
     let skip = arena.as_ptr().align_offset(2).min(arena.len());
     let spec = *image.spec();
     let hw = spec.width as usize * spec.height as usize;
@@ -137,7 +146,11 @@ pub fn run(image: &FlashImage<'_>, frames: &Frames, s: &Settings) -> Result<RunO
     let mut has_depth = vec![false; n];
     let mut depth_f = vec![0f32; hw];
     let mut timings: Vec<FrameTiming> = Vec::with_capacity(n);
-    let period = s.fps.map(|f| Duration::from_secs_f64(1.0 / f));
+    let period = match s.fps.map(|f| Duration::try_from_secs_f64(1.0 / f)) {
+        Some(Err(e)) => return Err(CliError::usage(format!("--fps {}: {e}", s.fps.unwrap_or_default()))),
+        Some(Ok(p)) => Some(p),
+        None => None,
+    };
     let mut misses = 0usize;
 
     let (heap, loop_s, used) = {

@@ -22,6 +22,14 @@ use std::path::PathBuf;
 
 use crate::cli_error::CliError;
 
+/// The slowest camera `--fps` paces (ten seconds a frame).
+pub const MIN_FPS: f64 = 0.1;
+/// The fastest camera `--fps` paces.
+pub const MAX_FPS: f64 = 10_000.0;
+/// The largest `--arena-bytes` (1 GiB): more than any preset needs, less than
+/// the host can be asked to commit without thrashing.
+pub const MAX_ARENA_BYTES: usize = 1 << 30;
+
 /// `dpvo-fw run`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct DeviceRunArgs {
@@ -91,8 +99,15 @@ pub fn run(a: &DeviceRunArgs) -> Result<(), CliError> {
     if !(0.0..=1.0).contains(&a.drop_frames) {
         return Err(CliError::usage(format!("--drop-frames {} must be in 0..=1", a.drop_frames)));
     }
-    if a.fps.is_some_and(|f| !(f.is_finite() && f > 0.0)) {
-        return Err(CliError::usage("--fps must be a positive number"));
+    if let Some(f) = a.fps {
+        if !(MIN_FPS..=MAX_FPS).contains(&f) {
+            return Err(CliError::usage(format!("--fps {f}: must be a camera rate from {MIN_FPS} to {MAX_FPS} frames per second")));
+        }
+    }
+    if let Some(n) = a.arena_bytes {
+        if n > MAX_ARENA_BYTES {
+            return Err(CliError::usage(format!("--arena-bytes {n}: more than the {MAX_ARENA_BYTES} bytes a device arena may have")));
+        }
     }
     if a.frames == Some(0) {
         return Err(CliError::usage("--frames must be at least 1"));
@@ -129,8 +144,6 @@ pub fn run(a: &DeviceRunArgs) -> Result<(), CliError> {
     let frames = feed::load(&seq, w, h)?;
     eprintln!("dpvo-fw: feed ready in {:.1} ms; running", frames.decode_ms);
 
-    std::fs::create_dir_all(a.out.join("depth")).map_err(|e| CliError::input(&a.out, format!("cannot create output directory: {e}")))?;
-
     let settings = device::Settings {
         arena_bytes: a.arena_bytes,
         drop_frames: a.drop_frames,
@@ -139,6 +152,7 @@ pub fn run(a: &DeviceRunArgs) -> Result<(), CliError> {
         parallelism: core_pool::start(a.threads)?,
         kernels: a.kernels.into(),
     };
+    std::fs::create_dir_all(a.out.join("depth")).map_err(|e| CliError::input(&a.out, format!("cannot create output directory: {e}")))?;
     let out = device::run(&image, &frames, &settings)?;
     report::write_outputs(&a.out, &out, w, h)?;
 

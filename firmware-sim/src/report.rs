@@ -23,17 +23,23 @@ use serde::Serialize;
 use crate::cli_error::CliError;
 use crate::device::{FrameTiming, RunOutput};
 
-/// Writes `bytes` to `path` atomically (temporary file beside it, then rename).
+/// Writes `bytes` to `path` atomically (temporary file beside it, flushed,
+/// then renamed); on failure the temporary file is removed and the error,
+/// exit 2, names `path`.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CliError> {
     let dir = path.parent().unwrap_or(Path::new("."));
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
     let tmp: PathBuf = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    let io = |e: std::io::Error| CliError::internal(format!("{}: cannot write: {e}", path.display()));
-    let mut f = std::fs::File::create(&tmp).map_err(io)?;
-    f.write_all(bytes).map_err(io)?;
-    f.sync_all().map_err(io)?;
-    drop(f);
-    std::fs::rename(&tmp, path).map_err(io)
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result.map_err(|e| CliError::input(path, format!("cannot write: {e}")))
 }
 
 /// The `poses.txt` bytes: one [`KittiLine`] and `'\n'` per frame.

@@ -2,7 +2,8 @@
 //! (a spread of ~50 positions over header, tensor table and payload) is
 //! refused at boot with exit 2 and the core's message, never a panic; a
 //! 1 KiB arena is refused with the core's arena error; missing or broken
-//! inputs are named.
+//! inputs are named; numbers it would allocate or sleep on, a FIFO as the
+//! image and a blocked output are refused with exit 2.
 
 mod common;
 
@@ -141,4 +142,70 @@ fn bad_inputs_are_named_with_exit_2() {
     // A gap in the numbering names the missing frame.
     std::fs::remove_file(&bad).unwrap();
     assert_names(&common::fw_run(&f.flash, &f.data, &f.out, &[]), "gap", &bad);
+}
+
+/// Numbers the device would allocate or sleep on are checked first: each is
+/// refused with exit 2 before the output directory exists.
+#[test]
+fn unchecked_numbers_are_refused_before_anything_is_written() {
+    let f = fixture(3);
+    let cases: [&[&str]; 10] = [
+        &["--arena-bytes", "18446744073709551615"],
+        &["--arena-bytes", "100000000000"],
+        &["--fps", "1e-300"],
+        &["--fps", "1e-10"],
+        &["--fps", "1e9"],
+        &["--fps", "NaN"],
+        &["--fps", "inf"],
+        &["--threads", "0"],
+        &["--threads", "99"],
+        &["--frames", "0"],
+    ];
+    for extra in cases {
+        let o = common::fw_run(&f.flash, &f.data, &f.out, extra);
+        common::assert_refused(&o, &extra.join(" "));
+        assert!(!f.out.exists(), "{}: the output directory was created", extra.join(" "));
+    }
+}
+
+/// A FIFO given as the flash image is refused at once (reading it would block).
+#[test]
+fn a_fifo_as_flash_is_refused_without_blocking() {
+    let f = fixture(3);
+    let fifo = f.data.join("flash.fifo");
+    assert!(std::process::Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_dpvo-fw"))
+        .args(["run", "--flash", fifo.to_str().unwrap(), "--data", f.data.to_str().unwrap(), "--sequence", "00", "--out"])
+        .arg(&f.out)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if t0.elapsed() > std::time::Duration::from_secs(30) {
+            child.kill().unwrap();
+            panic!("dpvo-fw blocked on a FIFO flash image");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    let o = child.wait_with_output().unwrap();
+    assert_names(&o, "FIFO flash", &fifo);
+}
+
+/// An output that cannot be renamed into place (a directory where
+/// `report.json` goes) is an exit-2 error naming it, and leaves no temporary file.
+#[test]
+fn a_blocked_output_is_named_and_leaves_no_temporary_file() {
+    let f = fixture(3);
+    let blocked = f.out.join("report.json");
+    std::fs::create_dir_all(blocked.join("in-the-way")).unwrap();
+    let o = common::fw_run(&f.flash, &f.data, &f.out, &[]);
+    assert_names(&o, "report.json blocked", &blocked);
+    let left: Vec<_> = std::fs::read_dir(&f.out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains(".tmp"))
+        .collect();
+    assert!(left.is_empty(), "temporary files left: {left:?}");
 }
