@@ -86,7 +86,7 @@ impl Sequence {
         }
         let calib_path = dir.join("calib.txt");
         let calib = read_calib(&calib_path)?;
-        let p = calib.projection(if grayscale { "P0" } else { "P2" }).ok_or(DataError::NoProjection { path: calib_path })?;
+        let p = calib.checked_projection(if grayscale { "P0" } else { "P2" }, &calib_path)?;
         let native_k = IndexIntrinsics::from_projection(&p, native.0, native.1);
         let frames = images.len();
         let pose_path = root.join("poses").join(format!("{sequence}.txt"));

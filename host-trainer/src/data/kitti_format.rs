@@ -83,6 +83,24 @@ pub enum DataError {
         /// The token.
         token: String,
     },
+    /// A number that parses but is NaN or infinite.
+    #[error("{}: line {line}: not a finite number: {token:?}", .path.display())]
+    NotFinite {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// The token.
+        token: String,
+    },
+    /// A camera projection no camera has (a focal length that is not positive).
+    #[error("{}: camera projection has {what}", .path.display())]
+    BadProjection {
+        /// The calibration file.
+        path: PathBuf,
+        /// What is wrong.
+        what: String,
+    },
     /// No camera projection in the calibration file.
     #[error("{}: no P2:/P0: line and no bare 12-number line", .path.display())]
     NoProjection {
@@ -144,7 +162,16 @@ fn read_text(path: &Path) -> Result<String, DataError> {
 fn parse_numbers(path: &Path, line_no: usize, text: &str) -> Result<Vec<f64>, DataError> {
     text.split_whitespace()
         .map(|tok| {
-            tok.parse::<f64>().map_err(|_| DataError::NotANumber { path: path.to_path_buf(), line: line_no, token: tok.to_string() })
+            let v = tok.parse::<f64>().map_err(|_| DataError::NotANumber {
+                path: path.to_path_buf(),
+                line: line_no,
+                token: tok.to_string(),
+            })?;
+            if v.is_finite() {
+                Ok(v)
+            } else {
+                Err(DataError::NotFinite { path: path.to_path_buf(), line: line_no, token: tok.to_string() })
+            }
         })
         .collect()
 }
@@ -170,6 +197,20 @@ impl Calib {
     pub fn projection(&self, want: &str) -> Option<[f64; 12]> {
         let other = if want == "P2" { "P0" } else { "P2" };
         self.labelled.get(want).or_else(|| self.labelled.get(other)).or_else(|| self.bare.first()).copied()
+    }
+    /// [`Calib::projection`] of `path`'s calibration, checked: present, and
+    /// with positive focal lengths (`P[0][0]`, `P[1][1]`).
+    pub fn checked_projection(&self, want: &str, path: &Path) -> Result<[f64; 12], DataError> {
+        let p = self.projection(want).ok_or_else(|| DataError::NoProjection { path: path.to_path_buf() })?;
+        for (what, f) in [("fx", p[0]), ("fy", p[5])] {
+            if f <= 0.0 {
+                return Err(DataError::BadProjection {
+                    path: path.to_path_buf(),
+                    what: format!("focal length {what} = {f} (must be positive)"),
+                });
+            }
+        }
+        Ok(p)
     }
 }
 
@@ -331,6 +372,35 @@ mod tests {
         assert!(e.contains("calib.txt") && e.contains("line 1") && e.contains("found 3"), "{e}");
         std::fs::write(&p, "P2: 1 2 x 4 5 6 7 8 9 10 11 12\n").unwrap();
         assert!(read_calib(&p).unwrap_err().to_string().contains("\"x\""));
+        // NaN and infinities parse as floats but are refused, naming file, line and token.
+        for bad in ["NaN", "inf", "-inf", "nan"] {
+            std::fs::write(&p, format!("P0: {row}\nP2: 7 0 8 0 0 {bad} 9 0 0 0 1 0\n")).unwrap();
+            let e = read_calib(&p).unwrap_err().to_string();
+            assert!(e.contains("calib.txt") && e.contains("line 2") && e.contains("not a finite number") && e.contains(bad), "{e}");
+        }
+        // A zero or negative focal length is no camera.
+        for (row, what) in [("0 0 8 0 0 7 9 0 0 0 1 0", "fx = 0"), ("7 0 8 0 0 -7 9 0 0 0 1 0", "fy = -7")] {
+            std::fs::write(&p, format!("P2: {row}\n")).unwrap();
+            let e = read_calib(&p).unwrap().checked_projection("P2", &p).unwrap_err().to_string();
+            assert!(e.contains("calib.txt") && e.contains(what), "{e}");
+        }
+        std::fs::write(&p, "K: 1 2 3\n").unwrap();
+        assert!(read_calib(&p).unwrap().checked_projection("P2", &p).unwrap_err().to_string().contains("no P2:/P0: line"));
+    }
+
+    #[test]
+    fn poses_and_times_refuse_non_finite_numbers() {
+        let dir = tempfile::tempdir().unwrap();
+        let poses = dir.path().join("00.txt");
+        std::fs::write(&poses, "1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 NaN 0 1 0 0 0 0 1 0\n").unwrap();
+        let e = read_poses(&poses).unwrap_err().to_string();
+        assert!(e.contains("00.txt") && e.contains("line 2") && e.contains("NaN"), "{e}");
+        let times = dir.path().join("times.txt");
+        std::fs::write(&times, "0.0\ninf\n").unwrap();
+        let e = read_times(&times).unwrap_err().to_string();
+        assert!(e.contains("times.txt") && e.contains("line 2") && e.contains("not a finite number"), "{e}");
+        std::fs::write(&times, "0.0\n0.1\n").unwrap();
+        assert_eq!(read_times(&times).unwrap(), vec![0.0, 0.1]);
     }
 
     #[test]

@@ -308,6 +308,64 @@ impl TrainConfig {
         }
     }
 
+    /// Every key checked as its flag is, and the spec by
+    /// [`TrainConfig::net_spec`]: the validated spec, or what is wrong,
+    /// naming the key.
+    pub fn validate(&self) -> Result<NetSpec, String> {
+        let spec = self.net_spec()?;
+        let positive = |key: &str, v: f64| if v.is_finite() && v > 0.0 { Ok(()) } else { Err(format!("{key} {v}: must be positive")) };
+        let unit = |key: &str, v: f64| if (0.0..=1.0).contains(&v) { Ok(()) } else { Err(format!("{key} {v}: must be between 0 and 1")) };
+        positive("lr", self.lr)?;
+        positive("lr_gamma", self.lr_gamma)?;
+        if self.lr_milestones.windows(2).any(|w| w[0] >= w[1]) {
+            return Err(format!("lr_milestones {:?}: must be increasing", self.lr_milestones));
+        }
+        if self.batch == 0 {
+            return Err("batch 0: must be at least 1".into());
+        }
+        if self.snippet_stride == 0 {
+            return Err("snippet_stride 0: must be at least 1".into());
+        }
+        if !(0.0..1.0).contains(&self.beta1) || !(0.0..1.0).contains(&self.beta2) {
+            return Err(format!("beta1 {} / beta2 {}: must be in [0, 1)", self.beta1, self.beta2));
+        }
+        positive("adam_eps", f64::from(self.adam_eps))?;
+        unit("flip_prob", self.flip_prob)?;
+        unit("brightness", self.brightness)?;
+        unit("rotation_share", self.rotation_share)?;
+        if !(0.0..=30.0).contains(&self.rotation_deg) {
+            return Err(format!("rotation_deg {}: must be between 0 and 30 degrees", self.rotation_deg));
+        }
+        let l = &self.loss;
+        for (key, w) in [
+            ("loss.photometric", l.photometric),
+            ("loss.smoothness", l.smoothness),
+            ("loss.geometry", l.geometry),
+            ("loss.cycle_rotation", l.cycle_rotation),
+            ("loss.cycle_translation", l.cycle_translation),
+            ("loss.residual_sparsity", l.residual_sparsity),
+            ("loss.residual_smoothness", l.residual_smoothness),
+            ("loss.rotation_equivariance", l.rotation_equivariance),
+            ("loss.d_n", l.d_n),
+            ("loss.gain_target", l.gain_target),
+        ] {
+            if !(w.is_finite() && w >= 0.0) {
+                return Err(format!("{key} {w}: must be a finite number, 0 or more"));
+            }
+        }
+        unit("loss.ssim_alpha", f64::from(l.ssim_alpha))?;
+        if !(1..=2).contains(&l.smoothness_order) {
+            return Err(format!("loss.smoothness_order {}: must be 1 or 2", l.smoothness_order));
+        }
+        if l.coarse_depth_levels > 4 {
+            return Err(format!("loss.coarse_depth_levels {}: at most 4", l.coarse_depth_levels));
+        }
+        if let Some(k) = l.photometric_blur.iter().find(|&&k| k % 2 == 0 || k >= spec.height.min(spec.width) as usize) {
+            return Err(format!("loss.photometric_blur: {k} must be odd and smaller than the image ({}x{})", spec.width, spec.height));
+        }
+        Ok(spec)
+    }
+
     /// The learning rate of step `step`: `lr × lr_gamma^k`, `k` the number of
     /// milestones at or before `step`.
     pub fn lr_at(&self, step: u64) -> f64 {
@@ -362,7 +420,9 @@ pub(crate) fn apply_config_file(config: TrainConfig, path: &Path) -> CliResult<T
     }
     let mut base = serde_json::to_value(&config).map_err(|e| CliError::Internal(e.into()))?;
     overlay(&mut base, over, "").map_err(|k| CliError::input(path, format!("unknown config key {k:?}")))?;
-    serde_json::from_value(base).map_err(|e| CliError::input(path, e))
+    let config: TrainConfig = serde_json::from_value(base).map_err(|e| CliError::input(path, e))?;
+    config.validate().map_err(|e| CliError::input(path, e))?;
+    Ok(config)
 }
 
 #[cfg(test)]
@@ -397,6 +457,38 @@ mod tests {
             let e = serde_json::from_value::<NetSpec>(v).unwrap_err().to_string();
             assert!(e.contains(if key == "no_such_key" { key } else { bad }), "{key}: {e}");
         }
+    }
+
+    /// A config file's keys are held to the same rules as the flags: each bad
+    /// value is refused naming the file and the key; the defaults pass.
+    #[test]
+    fn config_file_values_are_validated() {
+        let dir = tempfile::tempdir().unwrap();
+        let base = TrainConfig::new(&NetSpec::preset(Preset::Tiny), PathBuf::from("d"), vec!["00".into()]);
+        assert!(base.validate().is_ok());
+        let cases = [
+            (r#"{"lr": -1}"#, "lr"),
+            (r#"{"lr": 0}"#, "lr"),
+            (r#"{"lr_gamma": 0}"#, "lr_gamma"),
+            (r#"{"batch": 0}"#, "batch"),
+            (r#"{"flip_prob": 2}"#, "flip_prob"),
+            (r#"{"rotation_deg": 200}"#, "rotation_deg"),
+            (r#"{"loss": {"ssim_alpha": 5}}"#, "loss.ssim_alpha"),
+            (r#"{"loss": {"smoothness": -0.1}}"#, "loss.smoothness"),
+            (r#"{"loss": {"geometry": -2}}"#, "loss.geometry"),
+            (r#"{"lr_milestones": [5, 3]}"#, "lr_milestones"),
+        ];
+        for (json, key) in cases {
+            let p = dir.path().join("bad.json");
+            std::fs::write(&p, json).unwrap();
+            let e = apply_config_file(base.clone(), &p).unwrap_err();
+            assert_eq!(e.exit_code(), 2, "{json}");
+            let msg = e.to_string();
+            assert!(msg.contains("bad.json") && msg.contains(key), "{json}: {msg}");
+        }
+        let p = dir.path().join("good.json");
+        std::fs::write(&p, r#"{"lr": 3e-4, "loss": {"ssim_alpha": 0.85}}"#).unwrap();
+        assert_eq!(apply_config_file(base, &p).unwrap().lr, 3e-4);
     }
 
     /// A spec that deserialises but breaks the core's rules fails `net_spec`.

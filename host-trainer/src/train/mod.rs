@@ -147,34 +147,7 @@ impl Trainer {
             }
             config
         };
-        let spec = config.net_spec().map_err(CliError::usage)?;
-        if config.batch == 0 {
-            return Err(CliError::usage("--batch must be at least 1"));
-        }
-        if !(0.0..=30.0).contains(&config.rotation_deg) {
-            return Err(CliError::usage(format!("rotation_deg {}: must be between 0 and 30 degrees", config.rotation_deg)));
-        }
-        if !(config.lr_gamma.is_finite() && config.lr_gamma > 0.0) {
-            return Err(CliError::usage(format!("lr_gamma {}: must be positive", config.lr_gamma)));
-        }
-        if config.lr_milestones.windows(2).any(|w| w[0] >= w[1]) {
-            return Err(CliError::usage(format!("lr_milestones {:?}: must be increasing", config.lr_milestones)));
-        }
-        if !(0.0..=1.0).contains(&config.rotation_share) {
-            return Err(CliError::usage(format!("rotation_share {}: must be between 0 and 1", config.rotation_share)));
-        }
-        if !(1..=2).contains(&config.loss.smoothness_order) {
-            return Err(CliError::usage(format!("loss.smoothness_order {}: must be 1 or 2", config.loss.smoothness_order)));
-        }
-        if config.loss.coarse_depth_levels > 4 {
-            return Err(CliError::usage(format!("loss.coarse_depth_levels {}: at most 4", config.loss.coarse_depth_levels)));
-        }
-        if let Some(k) = config.loss.photometric_blur.iter().find(|&&k| k % 2 == 0 || k >= spec.height.min(spec.width) as usize) {
-            return Err(CliError::usage(format!(
-                "loss.photometric_blur: {k} must be odd and smaller than the image ({}x{})",
-                spec.width, spec.height
-            )));
-        }
+        let spec = config.validate().map_err(CliError::usage)?;
         let size = (spec.width as u32, spec.height as u32);
         let load = |names: &[String]| -> CliResult<Vec<(String, LoadedSequence)>> {
             names.iter().map(|n| Ok((n.clone(), LoadedSequence::load(&config.data, n, size).map_err(data_err)?))).collect()
