@@ -348,6 +348,17 @@ fn missing_run_or_checkpoint_exits_2_naming_the_path() {
     let (code, _, stderr) = dpvo(&["export", "--run", bare.to_str().unwrap(), "--out", out.to_str().unwrap()]);
     assert_eq!(code, 2, "{stderr}");
     assert!(stderr.contains(bare.join("checkpoint.bin").to_str().unwrap()), "{stderr}");
+    // A real checkpoint with one bit flipped in its weights, then one cut short:
+    // the checksum refuses both.
+    let good = std::fs::read(f.run.join("checkpoint.bin")).unwrap();
+    let mut flipped = good.clone();
+    flipped[good.len() / 2] ^= 0x10;
+    for (what, bytes) in [("flipped", &flipped[..]), ("truncated", &good[..good.len() - 100])] {
+        std::fs::write(bare.join("checkpoint.bin"), bytes).unwrap();
+        let (code, _, stderr) = dpvo(&["export", "--run", bare.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        assert_eq!(code, 2, "{what}: {stderr}");
+        assert!(stderr.contains(bare.join("checkpoint.bin").to_str().unwrap()) && stderr.contains("CRC-32"), "{what}: {stderr}");
+    }
     // Bad --intrinsics.
     let (code, _, stderr) = dpvo(&["export", "--run", f.run.to_str().unwrap(), "--out", out.to_str().unwrap(), "--intrinsics", "1,2"]);
     assert_eq!(code, 2, "{stderr}");

@@ -209,7 +209,7 @@ fn twenty_steps_lower_the_loss() {
 }
 
 /// Resuming from the last checkpoint gives exactly the losses of the
-/// uninterrupted run. Burn's CPU backend reduces in parallel with rayon, whose
+/// uninterrupted run, and a checkpoint with a flipped bit is refused. Burn's CPU backend reduces in parallel with rayon, whose
 /// work splitting depends on timing, so bit-exact reproduction holds on one
 /// thread: the test runs both in a 1-thread pool (as `RAYON_NUM_THREADS=1`
 /// does for `dpvo train`).
@@ -237,6 +237,15 @@ fn resume_reproduces_the_uninterrupted_losses() {
             .unwrap();
         // A fresh run refuses to overwrite it.
         assert!(Trainer::open(config(dir.path()), &b, false, device()).is_err());
+        // A checkpoint with a flipped bit is refused by --resume, naming it.
+        let ckpt = b.join("checkpoint.bin");
+        let good = std::fs::read(&ckpt).unwrap();
+        let mut bad = good.clone();
+        bad[good.len() / 3] ^= 0x04;
+        std::fs::write(&ckpt, &bad).unwrap();
+        let e = Trainer::open(config(dir.path()), &b, true, device()).unwrap_err().to_string();
+        assert!(e.contains("checkpoint.bin") && e.contains("CRC-32"), "{e}");
+        std::fs::write(&ckpt, &good).unwrap();
         let mut resumed = Trainer::open(config(dir.path()), &b, true, device()).unwrap();
         assert_eq!(resumed.step, 4);
         resumed.run(StopRule::Steps(6), false, false).unwrap();

@@ -1,7 +1,10 @@
 //! `RUN/checkpoint.bin` (and `RUN/best/checkpoint.bin`): magic `DPVOCKPT`,
-//! a u32 version, then three sections, each a u64 length and its bytes: the
-//! state ([`CkptState`] as JSON), both networks (Burn's burnpack record) and
-//! Adam's state (burnpack). All integers little-endian.
+//! a u32 version (2), then three sections, each a u64 length and its bytes:
+//! the state ([`CkptState`] as JSON), both networks (Burn's burnpack record)
+//! and Adam's state (burnpack); then the CRC-32 (ISO-HDLC) of every byte
+//! before it. All integers little-endian. A flipped bit or a truncation
+//! anywhere is refused by every reader ([`parse`], [`state`]). Version 1,
+//! written before the checksum, is still read, without one.
 //!
 //! A run with `keep_checkpoints` also keeps every checkpoint it writes as
 //! `RUN/checkpoints/step-NNNNNN.bin` (the step, six digits or more), for
@@ -13,7 +16,11 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 const MAGIC: &[u8; 8] = b"DPVOCKPT";
-const VERSION: u32 = 1;
+/// The version written: sections, then the CRC-32.
+const VERSION: u32 = 2;
+/// The version before the checksum, still read.
+const VERSION_UNCHECKED: u32 = 1;
+const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
 /// What a checkpoint stores beside the weights and Adam's state: data order
 /// and augmentation are functions of `(seed, step)`.
@@ -36,11 +43,14 @@ pub fn encode(state: &CkptState, model: &[u8], opt: &[u8]) -> serde_json::Result
         out.extend_from_slice(&(part.len() as u64).to_le_bytes());
         out.extend_from_slice(part);
     }
+    let crc = CRC.checksum(&out);
+    out.extend_from_slice(&crc.to_le_bytes());
     Ok(out)
 }
 
 /// Splits a checkpoint into its state, networks and optimizer sections; the
-/// error names what is wrong (magic, version, a truncated section, the state).
+/// error names what is wrong (magic, version, a truncated section, the
+/// checksum, the state).
 pub fn parse(b: &[u8]) -> Result<(CkptState, Vec<u8>, Vec<u8>), String> {
     let [state, model, opt] = sections(b)?;
     Ok((decode_state(state)?, model.to_vec(), opt.to_vec()))
@@ -62,9 +72,22 @@ fn sections(b: &[u8]) -> Result<[&[u8]; 3], String> {
         return Err("not a dpvo checkpoint (bad magic)".into());
     }
     let version = u32::from_le_bytes(b[8..12].try_into().expect("4 bytes"));
-    if version != VERSION {
-        return Err(format!("checkpoint version {version}, expected {VERSION}"));
-    }
+    let b = match version {
+        VERSION => {
+            if b.len() < 16 {
+                return Err("truncated before the checksum".into());
+            }
+            let (body, tail) = b.split_at(b.len() - 4);
+            let stored = u32::from_le_bytes(tail.try_into().expect("4 bytes"));
+            let crc = CRC.checksum(body);
+            if crc != stored {
+                return Err(format!("corrupted or truncated (CRC-32 {crc:08x}, stored {stored:08x})"));
+            }
+            body
+        }
+        VERSION_UNCHECKED => b,
+        _ => return Err(format!("checkpoint version {version}, expected {VERSION}")),
+    };
     let mut at = 12;
     let mut parts: [&[u8]; 3] = [&[]; 3];
     for (part, what) in parts.iter_mut().zip(["state", "model", "optimizer"]) {
@@ -78,6 +101,9 @@ fn sections(b: &[u8]) -> Result<[&[u8]; 3], String> {
         }
         *part = &b[at..at + n];
         at += n;
+    }
+    if at != b.len() {
+        return Err(format!("{} bytes after the optimizer section", b.len() - at));
     }
     Ok(parts)
 }
@@ -140,11 +166,30 @@ mod tests {
         let (state, model, opt) = parse(&bytes).unwrap();
         assert_eq!((state.step, state.seed, &model[..], &opt[..]), (7, 3, &b"model"[..], &b"adam"[..]));
         assert_eq!(super::state(&bytes).unwrap().step, 7);
-        assert!(super::state(&bytes[..bytes.len() - 1]).unwrap_err().contains("optimizer"), "state() checks the whole layout");
-        assert!(parse(&bytes[..bytes.len() - 1]).unwrap_err().contains("optimizer"));
+        assert!(super::state(&bytes[..bytes.len() - 1]).unwrap_err().contains("truncated"), "state() checks the whole file");
+        assert!(parse(&bytes[..bytes.len() - 1]).unwrap_err().contains("truncated"));
         assert!(parse(b"DPVOCKPX\x01\0\0\0").unwrap_err().contains("magic"));
-        let mut v2 = bytes.clone();
-        v2[8] = 2;
-        assert!(parse(&v2).unwrap_err().contains("version 2"));
+        let mut v3 = bytes.clone();
+        v3[8] = 3;
+        assert!(parse(&v3).unwrap_err().contains("version 3"));
+    }
+
+    /// Every single-bit flip, anywhere in the file, and every truncation is
+    /// refused by both readers; a version-1 file (no checksum) still reads.
+    #[test]
+    fn every_flipped_bit_and_truncation_is_refused() {
+        let bytes = encode(&CkptState { step: 9, seed: 1 }, &[7u8; 40], &[3u8; 24]).unwrap();
+        for bit in 0..bytes.len() * 8 {
+            let mut b = bytes.clone();
+            b[bit / 8] ^= 1 << (bit % 8);
+            assert!(parse(&b).is_err() && super::state(&b).is_err(), "bit {bit} accepted");
+        }
+        for len in 0..bytes.len() {
+            assert!(parse(&bytes[..len]).is_err() && super::state(&bytes[..len]).is_err(), "truncation to {len} accepted");
+        }
+        assert!(parse(&bytes).is_ok());
+        let mut v1 = bytes[..bytes.len() - 4].to_vec();
+        v1[8] = 1;
+        assert_eq!(super::state(&v1).unwrap().step, 9);
     }
 }
