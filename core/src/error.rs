@@ -34,6 +34,10 @@ pub enum Error {
     BadDtype(u16),
     /// A tensor's rank or dims differ from what the network spec requires.
     ShapeMismatch(u16),
+    /// A tensor holds a NaN or an infinity (`dpvo export` never writes one).
+    NonFiniteWeight(u16),
+    /// A tensor's payload overlaps the one before it (each tensor has its own bytes).
+    TensorOverlap(u16),
     /// The image holds a different number of tensors than the spec requires.
     TensorCount {
         /// Tensors the spec requires.
@@ -81,6 +85,8 @@ impl fmt::Display for Error {
             Error::TensorMisaligned(id) => write!(f, "tensor {id} is not 64-byte aligned"),
             Error::BadDtype(id) => write!(f, "tensor {id} is not f16"),
             Error::ShapeMismatch(id) => write!(f, "tensor {id} has a shape the spec does not expect"),
+            Error::NonFiniteWeight(id) => write!(f, "tensor {id} holds a NaN or an infinity"),
+            Error::TensorOverlap(id) => write!(f, "tensor {id} overlaps the tensor before it"),
             Error::TensorCount { expected, found } => {
                 write!(f, "image holds {found} tensors, the spec needs {expected}")
             }

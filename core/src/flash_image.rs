@@ -74,6 +74,22 @@ pub struct Intrinsics {
     pub cy: f32,
 }
 
+impl Intrinsics {
+    /// Whether a camera of `width × height` pixels can have these: finite,
+    /// focal lengths in [0.01, 100] · max(width, height) (fields of view from
+    /// about 0.6° to 176°), the principal point inside the image.
+    pub fn check(&self, width: u16, height: u16) -> Result<()> {
+        let (w, h) = (f32::from(width), f32::from(height));
+        let focal = 0.01 * w.max(h)..=100.0 * w.max(h);
+        let ok = focal.contains(&self.fx) && focal.contains(&self.fy) && (0.0..=w).contains(&self.cx) && (0.0..=h).contains(&self.cy);
+        if ok {
+            Ok(())
+        } else {
+            Err(Error::BadHeader("intrinsics"))
+        }
+    }
+}
+
 pub(crate) fn u16_at(b: &[u8], i: usize) -> u16 {
     u16::from_le_bytes([b[i], b[i + 1]])
 }
@@ -119,8 +135,10 @@ pub struct FlashImage<'a> {
 }
 
 impl<'a> FlashImage<'a> {
-    /// Checks magic, version, lengths, CRC, spec, every tensor's bounds,
-    /// alignment, dtype and shape against the spec, and the arena sizes.
+    /// Checks magic, version, lengths, CRC, spec, intrinsics, reserved bytes,
+    /// every tensor's bounds, alignment, dtype, shape against the spec, that
+    /// payloads follow one another without overlap and hold only finite
+    /// values, and the arena sizes: what `dpvo export` writes, nothing else.
     pub fn new_checked(bytes: &'a [u8]) -> Result<FlashImage<'a>> {
         if bytes.len() < HEADER_LEN {
             return Err(Error::Truncated { needed: HEADER_LEN, got: bytes.len() });
@@ -155,9 +173,9 @@ impl<'a> FlashImage<'a> {
         spec_bytes.copy_from_slice(&bytes[48..48 + SPEC_BYTES]);
         let spec = NetSpec::decode(&spec_bytes)?;
         let intrinsics = Intrinsics { fx: f32_at(bytes, 32), fy: f32_at(bytes, 36), cx: f32_at(bytes, 40), cy: f32_at(bytes, 44) };
-        let k = [intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy];
-        if k.iter().any(|v| !v.is_finite()) || intrinsics.fx <= 0.0 || intrinsics.fy <= 0.0 {
-            return Err(Error::BadHeader("intrinsics"));
+        intrinsics.check(spec.width, spec.height)?;
+        if bytes[128..HEADER_LEN].iter().any(|&b| b != 0) {
+            return Err(Error::BadHeader("reserved"));
         }
         if bytes.as_ptr() as usize % 2 != 0 {
             return Err(Error::ImageMisaligned);
@@ -174,8 +192,9 @@ impl<'a> FlashImage<'a> {
             return Err(Error::Truncated { needed: table_end, got: total });
         }
         let descs = depth.tensors.iter().chain(pose.tensors.iter());
+        let mut end = table_end;
         for (i, want) in descs.enumerate() {
-            check_entry(bytes, i, want, table_end)?;
+            end = check_entry(bytes, i, want, end)?;
         }
         let arena = [u32_at(bytes, 24), u32_at(bytes, 28)];
         if arena[0] as usize != Plan::new(&depth).arena_bytes() {
@@ -248,11 +267,17 @@ impl<'a> FlashImage<'a> {
     }
 }
 
-fn check_entry(bytes: &[u8], i: usize, want: &TensorDesc, table_end: usize) -> Result<()> {
+/// Checks table entry `i` against `want`; its payload must start at or after
+/// `start` (the end of the table or of the tensor before). Returns the end of
+/// its payload.
+fn check_entry(bytes: &[u8], i: usize, want: &TensorDesc, start: usize) -> Result<usize> {
     let e = entry_at(i);
     let id = i as u16;
     if u16_at(bytes, e) as usize != i {
         return Err(Error::BadHeader("tensor id"));
+    }
+    if bytes[e + 28..e + 32].iter().any(|&b| b != 0) {
+        return Err(Error::BadHeader("tensor entry reserved"));
     }
     if bytes[e + 2] != DTYPE_F16 {
         return Err(Error::BadDtype(id));
@@ -272,8 +297,15 @@ fn check_entry(bytes: &[u8], i: usize, want: &TensorDesc, table_end: usize) -> R
     if off % PAYLOAD_ALIGN != 0 {
         return Err(Error::TensorMisaligned(id));
     }
-    if off < table_end || off.checked_add(len).is_none_or(|end| end > bytes.len()) {
+    let Some(end) = off.checked_add(len).filter(|&end| end <= bytes.len() && off >= HEADER_LEN) else {
         return Err(Error::TensorOutOfBounds(id));
+    };
+    if off < start {
+        return Err(if i == 0 { Error::TensorOutOfBounds(id) } else { Error::TensorOverlap(id) });
     }
-    Ok(())
+    // f16 NaN and infinities: all exponent bits set.
+    if bytes[off..end].chunks_exact(2).any(|h| u16::from_le_bytes([h[0], h[1]]) & 0x7c00 == 0x7c00) {
+        return Err(Error::NonFiniteWeight(id));
+    }
+    Ok(end)
 }

@@ -42,6 +42,7 @@ where
     F: FnMut(Net, usize, &TensorDesc, &mut [f16]),
 {
     let (depth, pose) = (Program::build(spec, Net::Depth)?, Program::build(spec, Net::Pose)?);
+    intrinsics.check(spec.width, spec.height)?;
     let total = image_len(spec)?;
     if out.len() < total {
         return Err(Error::OutputTooSmall { needed: total, got: out.len() });
@@ -105,14 +106,12 @@ pub fn set_flags(image: &mut [u8], flags: u16) -> Result<()> {
 /// Replaces the intrinsics of the image in `image` (checked first) and
 /// updates its CRC: the same weights for another camera at the same network
 /// resolution. Fails, leaving `image` as it was, on an invalid image or on
-/// intrinsics the reader would refuse ([`Error::BadHeader`]`("intrinsics")`:
-/// a value not finite, a focal length not positive).
+/// intrinsics the reader would refuse ([`Error::BadHeader`]`("intrinsics")`,
+/// [`Intrinsics::check`]).
 pub fn set_intrinsics(image: &mut [u8], intrinsics: Intrinsics) -> Result<()> {
-    FlashImage::new_checked(image)?;
+    let spec = *FlashImage::new_checked(image)?.spec();
+    intrinsics.check(spec.width, spec.height)?;
     let k = [intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy];
-    if k.iter().any(|v| !v.is_finite()) || intrinsics.fx <= 0.0 || intrinsics.fy <= 0.0 {
-        return Err(Error::BadHeader("intrinsics"));
-    }
     for (i, v) in k.iter().enumerate() {
         put_u32(image, 32 + 4 * i, v.to_bits());
     }

@@ -191,12 +191,16 @@ impl NetSpec {
         if self.de_reduction == 0 {
             return Err(Error::BadSpec("de_reduction must be at least 1"));
         }
-        let finite = [self.depth_scale, self.depth_offset, self.input_mean, self.input_std];
-        if finite.iter().any(|v| !v.is_finite()) || self.depth_scale <= 0.0 || self.input_std <= 0.0 {
-            return Err(Error::BadSpec("depth_scale and input_std must be finite and positive"));
+        // Ranges far wider than any trained network's (1, 0.01, 0.45, 0.225
+        // by default) and narrow enough that no product overflows f32.
+        if !(1e-4..=1e4).contains(&self.depth_scale) || !(1e-3..=1e3).contains(&self.input_std) {
+            return Err(Error::BadSpec("depth_scale must be in [1e-4, 1e4] and input_std in [1e-3, 1e3]"));
         }
-        if self.depth_offset < 0.0 {
-            return Err(Error::BadSpec("depth_offset must not be negative"));
+        if !(0.0..=1e4).contains(&self.depth_offset) {
+            return Err(Error::BadSpec("depth_offset must be in [0, 1e4]"));
+        }
+        if !(-1e3..=1e3).contains(&self.input_mean) {
+            return Err(Error::BadSpec("input_mean must be in [-1e3, 1e3]"));
         }
         Ok(())
     }
@@ -252,6 +256,9 @@ impl NetSpec {
         };
         if b[3] & !3 != 0 {
             return Err(Error::BadSpec("flags"));
+        }
+        if b[50..52].iter().chain(&b[68..]).any(|&x| x != 0) {
+            return Err(Error::BadSpec("reserved bytes must be zero"));
         }
         let spec = NetSpec {
             preset: Preset::from_code(b[0])?,

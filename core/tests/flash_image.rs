@@ -173,6 +173,52 @@ fn structural_errors_behind_a_valid_crc_are_typed() {
     assert!(matches!(FlashImage::new_checked(&b).unwrap_err(), Error::BadSpec(_)));
 }
 
+/// What `dpvo export` never writes is refused at boot even behind a valid
+/// CRC: non-finite weights, header scalars and intrinsics out of range,
+/// non-zero reserved bytes, two tensors on one payload.
+#[test]
+fn what_export_never_writes_is_refused_at_boot() {
+    let spec = small_spec();
+    let good = common::random_image(&spec, 6);
+    assert!(FlashImage::new_checked(&good).is_ok());
+    let entry = |i: usize| HEADER_LEN + i * dpvo_core::flash_image::ENTRY_LEN;
+    let offset = |b: &[u8], i: usize| u32::from_le_bytes(b[entry(i) + 20..entry(i) + 24].try_into().unwrap()) as usize;
+    let with = |change: &dyn Fn(&mut Vec<u8>)| {
+        let mut b = good.clone();
+        change(&mut b);
+        reseal(&mut b);
+        FlashImage::new_checked(&b).map(|_| ()).unwrap_err()
+    };
+    for bits in [0x7e00u16, 0x7c00, 0xfc00, 0x7c01] {
+        let e = with(&|b| {
+            let at = offset(b, 3);
+            b[at..at + 2].copy_from_slice(&bits.to_le_bytes());
+        });
+        assert_eq!(e, Error::NonFiniteWeight(3), "f16 bits {bits:#06x}");
+    }
+    let f32_field = |at: usize, v: f32| move |b: &mut Vec<u8>| b[at..at + 4].copy_from_slice(&v.to_le_bytes());
+    for (at, v, what) in
+        [(48 + 64, 1e-38f32, "input_std"), (48 + 52, 3e38, "depth_scale"), (48 + 56, -1.0, "depth_offset"), (48 + 60, 1e9, "input_mean")]
+    {
+        assert!(matches!(with(&f32_field(at, v)), Error::BadSpec(_)), "{what} {v}");
+    }
+    for (at, v, what) in [(32, 1e30f32, "fx"), (36, 1e-30, "fy"), (40, -5.0, "cx"), (44, 1e6, "cy"), (40, f32::NAN, "cx NaN")] {
+        assert_eq!(with(&f32_field(at, v)), Error::BadHeader("intrinsics"), "{what} {v}");
+    }
+    assert_eq!(with(&|b| b[130] = 1), Error::BadHeader("reserved"));
+    assert!(matches!(with(&|b| b[48 + 70] = 1), Error::BadSpec(_)), "spec reserved byte");
+    assert_eq!(with(&|b| b[entry(2) + 29] = 1), Error::BadHeader("tensor entry reserved"));
+    let shared = with(&|b| {
+        let off0 = offset(b, 0) as u32;
+        b[entry(1) + 20..entry(1) + 24].copy_from_slice(&off0.to_le_bytes());
+    });
+    assert_eq!(shared, Error::TensorOverlap(1), "two tensors on one payload");
+    // The writer refuses intrinsics the reader would.
+    let mut out = vec![0u8; image_len(&spec).unwrap()];
+    let bad = Intrinsics { cx: -1.0, ..common::intrinsics(&spec) };
+    assert_eq!(write_image(&spec, bad, random_weights(0), &mut out), Err(Error::BadHeader("intrinsics")));
+}
+
 #[test]
 fn writer_reports_a_short_output_buffer() {
     let spec = small_spec();
