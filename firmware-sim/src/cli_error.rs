@@ -32,10 +32,13 @@ impl CliError {
         CliError::Internal(anyhow::anyhow!("{what}"))
     }
 
-    /// The process exit code of docs/design.md §7.
+    /// The process exit code of docs/design.md §7: 2 also for an internal
+    /// error whose cause is a bad input (an unwritable output path met deep
+    /// in a writer, say).
     pub fn exit_code(&self) -> i32 {
         match self {
             CliError::Input(_) => 2,
+            CliError::Internal(e) if e.chain().any(|c| matches!(c.downcast_ref::<CliError>(), Some(CliError::Input(_)))) => 2,
             CliError::Internal(_) => 1,
         }
     }

@@ -5,7 +5,13 @@ use std::fs;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
+use crate::cli_error::CliError;
+
+/// An output path that cannot be written: an exit-2 error naming it (the
+/// user chose the path), wrapped for the `anyhow` callers.
+fn unwritable(path: &Path, what: &str, e: impl std::fmt::Display) -> anyhow::Error {
+    anyhow::Error::new(CliError::input(path, format!("{what}: {e}")))
+}
 
 /// The temporary path used while `path` is being written (same directory, so
 /// the rename is atomic on POSIX file systems).
@@ -14,10 +20,12 @@ fn temp_path(path: &Path) -> PathBuf {
     path.with_file_name(format!(".{name}.{}.tmp", std::process::id()))
 }
 
-/// Writes `bytes` to `path` atomically, creating parent directories.
+/// Writes `bytes` to `path` atomically, creating parent directories. A path
+/// that cannot be written (a directory in the way, no permission) is an
+/// exit-2 error naming it; no temporary file is left.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        fs::create_dir_all(dir).with_context(|| format!("creating directory {}", dir.display()))?;
+        fs::create_dir_all(dir).map_err(|e| unwritable(dir, "cannot create directory", e))?;
     }
     let tmp = temp_path(path);
     let result = (|| {
@@ -29,7 +37,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
     if result.is_err() {
         let _ = fs::remove_file(&tmp);
     }
-    result.with_context(|| format!("writing {}", path.display()))
+    result.map_err(|e| unwritable(path, "cannot write", e))
 }
 
 /// Runs `write` against a temporary file and renames it to `path` only if
@@ -39,10 +47,10 @@ where
     F: FnOnce(&Path) -> anyhow::Result<()>,
 {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        fs::create_dir_all(dir).with_context(|| format!("creating directory {}", dir.display()))?;
+        fs::create_dir_all(dir).map_err(|e| unwritable(dir, "cannot create directory", e))?;
     }
     let tmp = temp_path(path);
-    match write(&tmp).and_then(|()| fs::rename(&tmp, path).with_context(|| format!("renaming into {}", path.display()))) {
+    match write(&tmp).and_then(|()| fs::rename(&tmp, path).map_err(|e| unwritable(path, "cannot write", e))) {
         Ok(()) => Ok(()),
         Err(e) => {
             let _ = fs::remove_file(&tmp);
@@ -64,6 +72,23 @@ mod tests {
         assert_eq!(fs::read(&p).unwrap(), b"second");
         let names: Vec<_> = fs::read_dir(p.parent().unwrap()).unwrap().collect();
         assert_eq!(names.len(), 1, "temporary file left behind");
+    }
+
+    /// A directory where the file should go: exit 2 naming it, nothing left behind.
+    #[test]
+    fn a_blocked_path_is_an_input_error_naming_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("out.dpvo");
+        fs::create_dir(&p).unwrap();
+        let e = CliError::from(write_atomic(&p, b"x").unwrap_err());
+        assert_eq!(e.exit_code(), 2);
+        assert!(e.to_string().contains("out.dpvo"), "{e}");
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1, "temporary file left behind");
+        let under_a_file = dir.path().join("file");
+        fs::write(&under_a_file, b"").unwrap();
+        let e = CliError::from(write_atomic(&under_a_file.join("plot.png"), b"x").unwrap_err());
+        assert_eq!(e.exit_code(), 2);
+        assert!(e.to_string().contains("file"), "{e}");
     }
 
     #[test]

@@ -116,6 +116,15 @@ fn bad_requests_exit_2_and_write_nothing() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("junk.dpvo"), "{}", stderr(&o));
     assert!(!out.exists());
+
+    // --out naming a directory: exit 2 naming it, no temporary file beside it.
+    let blocked = dir.path().join("blocked");
+    std::fs::create_dir(&blocked).unwrap();
+    let before = std::fs::read_dir(dir.path()).unwrap().count();
+    let o = dpvo(&["configure", "--flash", f, "--out", blocked.to_str().unwrap(), "--mirror-average", "on"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains(blocked.to_str().unwrap()), "{}", stderr(&o));
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), before, "a temporary file was left");
 }
 
 #[test]

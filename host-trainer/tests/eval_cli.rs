@@ -71,6 +71,17 @@ fn eval_odometry_json_reproduces_the_tool() {
     }
 }
 
+/// `--plot` naming a file, not a directory: exit 2 naming it.
+#[test]
+fn eval_odometry_plot_into_a_file_exits_2() {
+    let gt = shared_data("kitti-odometry/gt_poses/09.txt");
+    let est = shared_data("kitti-odometry/example_0/09.txt");
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("plots");
+    std::fs::write(&file, b"a file").unwrap();
+    fails_with(&dpvo(&[&"eval", &"odometry", &gt, &est, &"--plot", &file]), &["plots"]);
+}
+
 #[test]
 fn eval_odometry_table_says_what_it_did() {
     let gt = shared_data("kitti-odometry/gt_poses/10.txt");

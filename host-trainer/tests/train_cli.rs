@@ -1,6 +1,7 @@
 //! `dpvo train --config FILE`: the file's keys override the defaults (nested
 //! objects key by key), the flags override the file, and a file with an
-//! unknown key or bad JSON exits 2 naming the file.
+//! unknown key or bad JSON, a bad value or a bad `--minutes` exits 2 naming
+//! it before the run directory exists.
 
 mod train_common;
 
@@ -62,5 +63,31 @@ fn a_config_file_with_an_unknown_key_or_bad_json_exits_2_naming_it() {
         assert_eq!(code, 2, "{text}: {err}");
         assert!(err.contains("recipe.json") && err.contains(what), "{text}: {err}");
         assert!(!run.join("checkpoint.bin").exists(), "nothing trained");
+    }
+}
+
+/// Config values held to the flags' rules, and a bad `--minutes`, are
+/// refused with exit 2 before the run directory exists.
+#[test]
+fn bad_values_are_refused_before_the_run_directory_exists() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("data");
+    train_common::synth(&root, "00", SceneKind::Urban, 4, 2);
+    let cfg = dir.path().join("recipe.json");
+    let run = dir.path().join("run");
+    for (text, extra, what) in [
+        (format!(r#"{{{SMALL_SPEC}, "lr": -1}}"#), &[][..], "lr"),
+        (format!(r#"{{{SMALL_SPEC}, "loss": {{"ssim_alpha": 5}}}}"#), &[][..], "loss.ssim_alpha"),
+        (format!(r#"{{{SMALL_SPEC}}}"#), &["--minutes=-3"][..], "--minutes"),
+        (format!(r#"{{{SMALL_SPEC}}}"#), &["--minutes", "NaN"][..], "--minutes"),
+    ] {
+        std::fs::write(&cfg, &text).unwrap();
+        let mut args = vec!["train", "--data", root.to_str().unwrap(), "--sequences", "00", "--out", run.to_str().unwrap()];
+        args.extend_from_slice(&["--config", cfg.to_str().unwrap(), "--batch", "1"]);
+        args.extend_from_slice(extra);
+        let (code, err) = dpvo(&args);
+        assert_eq!(code, 2, "{what}: {err}");
+        assert!(err.contains(what), "{what}: {err}");
+        assert!(!run.exists(), "{what}: the run directory was created");
     }
 }

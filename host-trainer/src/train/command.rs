@@ -144,6 +144,15 @@ pub fn run(args: &TrainArgs) -> CliResult {
     if let Some(a) = &args.ablation {
         config.apply_ablation(a).map_err(CliError::usage)?;
     }
+    // Checked before anything is written.
+    let stop = match (args.steps, args.minutes) {
+        (_, Some(m)) if !(m.is_finite() && m > 0.0 && m <= 1e6) => {
+            return Err(CliError::usage(format!("--minutes {m}: must be positive (at most 1e6)")))
+        }
+        (_, Some(m)) => StopRule::Seconds(m * 60.0),
+        (Some(n), None) => StopRule::Steps(n),
+        (None, None) => StopRule::Steps(1000),
+    };
     config.device = args.device.clone();
     let device = make_device(&args.device)?;
     let resume = match &args.continue_from {
@@ -157,12 +166,6 @@ pub fn run(args: &TrainArgs) -> CliResult {
         None => args.resume,
     };
     let mut trainer = Trainer::open(config, &args.out, resume, device)?;
-    let stop = match (args.steps, args.minutes) {
-        (_, Some(m)) if !(m.is_finite() && m > 0.0) => return Err(CliError::usage(format!("--minutes {m}: must be positive"))),
-        (_, Some(m)) => StopRule::Seconds(m * 60.0),
-        (Some(n), None) => StopRule::Steps(n),
-        (None, None) => StopRule::Steps(1000),
-    };
     eprintln!(
         "dpvo train: {} snippets from {:?}, batch {}, lr {} (this step), {}x{} ({}), starting at step {}",
         trainer.data.len(),
