@@ -142,7 +142,10 @@ pub fn run(image: &FlashImage<'_>, frames: &Frames, s: &Settings) -> Result<RunO
 
     // Everything the loop writes, allocated now.
     let mut poses: Vec<FramePose> = Vec::with_capacity(n);
-    let mut depth_q = vec![0u16; n * hw];
+    // Filled with a non-zero value, so its pages are committed now: a zeroed
+    // allocation would be mapped lazily and grow the resident memory frame
+    // by frame inside the loop. Only frames with depth are written out.
+    let mut depth_q = vec![u16::MAX; n * hw];
     let mut has_depth = vec![false; n];
     let mut depth_f = vec![0f32; hw];
     let mut timings: Vec<FrameTiming> = Vec::with_capacity(n);
