@@ -95,6 +95,22 @@ fn s(p: &Path) -> String {
     p.to_str().unwrap().to_owned()
 }
 
+/// `run --flash FLASH --data DATA --sequence 00 --out OUT` and `extra`: the
+/// arguments of `dpvo run` and of `dpvo-fw run` alike.
+fn run_args(flash: &Path, data: &str, out: &Path, extra: &[&str]) -> Vec<String> {
+    let mut v: Vec<String> = vec!["run".into(), "--flash".into(), s(flash), "--data".into(), data.into()];
+    v.extend(["--sequence".into(), "00".into(), "--out".into(), s(out)]);
+    v.extend(extra.iter().map(|a| a.to_string()));
+    v
+}
+
+/// `train --data DATA --sequences 00 --out OUT` and `extra`.
+fn train_args(data: &str, out: &Path, extra: &[&str]) -> Vec<String> {
+    let mut v: Vec<String> = vec!["train".into(), "--data".into(), data.into(), "--sequences".into(), "00".into(), "--out".into(), s(out)];
+    v.extend(extra.iter().map(|a| a.to_string()));
+    v
+}
+
 /// The flash-image corruptions: truncations, bit flips (CRC left stale) and
 /// fields changed behind a recomputed CRC.
 fn bad_images(good: &[u8]) -> Vec<(String, Vec<u8>)> {
@@ -140,39 +156,9 @@ fn cases(inp: &mut Inputs) -> Vec<Case> {
     for (what, bytes) in bad_images(&good) {
         let img = inp.image(&bytes);
         let o = inp.out();
-        cases.push(dpvo(
-            format!("run: {what}"),
-            vec![
-                "run".into(),
-                "--flash".into(),
-                s(&img),
-                "--data".into(),
-                data.clone(),
-                "--sequence".into(),
-                "00".into(),
-                "--out".into(),
-                s(&o),
-            ],
-            s(&img),
-            o,
-        ));
+        cases.push(dpvo(format!("run: {what}"), run_args(&img, &data, &o, &[]), s(&img), o));
         let o = inp.out();
-        cases.push(fw(
-            format!("dpvo-fw: {what}"),
-            vec![
-                "run".into(),
-                "--flash".into(),
-                s(&img),
-                "--data".into(),
-                data.clone(),
-                "--sequence".into(),
-                "00".into(),
-                "--out".into(),
-                s(&o),
-            ],
-            s(&img),
-            o,
-        ));
+        cases.push(fw(format!("dpvo-fw: {what}"), run_args(&img, &data, &o, &[]), s(&img), o));
         let o = inp.out().with_extension("dpvo");
         cases.push(dpvo(
             format!("configure: {what}"),
@@ -197,39 +183,9 @@ fn cases(inp: &mut Inputs) -> Vec<Case> {
         let root = inp.data_with(calib, text);
         let names = s(&root.join(calib));
         let o = inp.out();
-        cases.push(dpvo(
-            format!("run: {what}"),
-            vec![
-                "run".into(),
-                "--flash".into(),
-                s(&good_img),
-                "--data".into(),
-                s(&root),
-                "--sequence".into(),
-                "00".into(),
-                "--out".into(),
-                s(&o),
-            ],
-            names.clone(),
-            o,
-        ));
+        cases.push(dpvo(format!("run: {what}"), run_args(&good_img, &s(&root), &o, &[]), names.clone(), o));
         let o = inp.out();
-        cases.push(dpvo(
-            format!("train: {what}"),
-            vec![
-                "train".into(),
-                "--data".into(),
-                s(&root),
-                "--sequences".into(),
-                "00".into(),
-                "--out".into(),
-                s(&o),
-                "--steps".into(),
-                "1".into(),
-            ],
-            names,
-            o,
-        ));
+        cases.push(dpvo(format!("train: {what}"), train_args(&s(&root), &o, &["--steps", "1"]), names, o));
     }
     let poses = "poses/00.txt";
     let row = "1 0 0 0 0 1 0 0 0 0 1 0\n";
@@ -242,22 +198,7 @@ fn cases(inp: &mut Inputs) -> Vec<Case> {
         let root = inp.data_with(poses, &text);
         let names = s(&root.join(poses));
         let o = inp.out();
-        cases.push(dpvo(
-            format!("run: {what}"),
-            vec![
-                "run".into(),
-                "--flash".into(),
-                s(&good_img),
-                "--data".into(),
-                s(&root),
-                "--sequence".into(),
-                "00".into(),
-                "--out".into(),
-                s(&o),
-            ],
-            names,
-            o,
-        ));
+        cases.push(dpvo(format!("run: {what}"), run_args(&good_img, &s(&root), &o, &[]), names, o));
     }
     let times = "sequences/00/times.txt";
     for (what, text) in
@@ -266,46 +207,14 @@ fn cases(inp: &mut Inputs) -> Vec<Case> {
         let root = inp.data_with(times, text);
         let names = s(&root.join(times));
         let o = inp.out();
-        cases.push(dpvo(
-            format!("run --format tum: {what}"),
-            vec![
-                "run".into(),
-                "--flash".into(),
-                s(&good_img),
-                "--data".into(),
-                s(&root),
-                "--sequence".into(),
-                "00".into(),
-                "--out".into(),
-                s(&o),
-                "--format".into(),
-                "tum".into(),
-            ],
-            names,
-            o,
-        ));
+        cases.push(dpvo(format!("run --format tum: {what}"), run_args(&good_img, &s(&root), &o, &["--format", "tum"]), names, o));
     }
     let frame = "sequences/00/image_2/000002.png";
     for (what, text) in [("frame not a PNG", "not a png"), ("frame empty", "")] {
         let root = inp.data_with(frame, text);
         let names = s(&root.join(frame));
         let o = inp.out();
-        cases.push(fw(
-            format!("dpvo-fw: {what}"),
-            vec![
-                "run".into(),
-                "--flash".into(),
-                s(&good_img),
-                "--data".into(),
-                s(&root),
-                "--sequence".into(),
-                "00".into(),
-                "--out".into(),
-                s(&o),
-            ],
-            names,
-            o,
-        ));
+        cases.push(fw(format!("dpvo-fw: {what}"), run_args(&good_img, &s(&root), &o, &[]), names, o));
     }
 
     // Train configs, each value refused as its flag would be.
@@ -323,24 +232,7 @@ fn cases(inp: &mut Inputs) -> Vec<Case> {
         let cfg = inp.dir.join(format!("config-{:03}.json", inp.n));
         std::fs::write(&cfg, json).unwrap();
         let o = inp.out();
-        cases.push(dpvo(
-            format!("train --config: {what}"),
-            vec![
-                "train".into(),
-                "--data".into(),
-                data.clone(),
-                "--sequences".into(),
-                "00".into(),
-                "--out".into(),
-                s(&o),
-                "--steps".into(),
-                "1".into(),
-                "--config".into(),
-                s(&cfg),
-            ],
-            s(&cfg),
-            o,
-        ));
+        cases.push(dpvo(format!("train --config: {what}"), train_args(&data, &o, &["--steps", "1", "--config", &s(&cfg)]), s(&cfg), o));
     }
 
     // Checkpoints through export and check.
@@ -407,53 +299,12 @@ fn cases(inp: &mut Inputs) -> Vec<Case> {
         ("--threads 0", vec!["--threads", "0"]),
     ] {
         let o = inp.out();
-        let mut args: Vec<String> = vec![
-            "run".into(),
-            "--flash".into(),
-            s(&good_img),
-            "--data".into(),
-            data.clone(),
-            "--sequence".into(),
-            "00".into(),
-            "--out".into(),
-            s(&o),
-        ];
-        args.extend(extra.iter().map(|a| a.to_string()));
-        cases.push(fw(format!("dpvo-fw: {what}"), args, extra[0].into(), o));
+        cases.push(fw(format!("dpvo-fw: {what}"), run_args(&good_img, &data, &o, &extra), extra[0].into(), o));
     }
     let o = inp.out();
-    cases.push(dpvo(
-        "train: --minutes -1".into(),
-        vec![
-            "train".into(),
-            "--data".into(),
-            data.clone(),
-            "--sequences".into(),
-            "00".into(),
-            "--out".into(),
-            s(&o),
-            "--minutes=-1".into(),
-        ],
-        "--minutes".into(),
-        o,
-    ));
+    cases.push(dpvo("train: --minutes -1".into(), train_args(&data, &o, &["--minutes=-1"]), "--minutes".into(), o));
     let o = inp.out();
-    cases.push(dpvo(
-        "run: missing data".into(),
-        vec![
-            "run".into(),
-            "--flash".into(),
-            s(&good_img),
-            "--data".into(),
-            s(&inp.dir.join("nowhere")),
-            "--sequence".into(),
-            "00".into(),
-            "--out".into(),
-            s(&o),
-        ],
-        "nowhere".into(),
-        o,
-    ));
+    cases.push(dpvo("run: missing data".into(), run_args(&good_img, &s(&inp.dir.join("nowhere")), &o, &[]), "nowhere".into(), o));
     cases
 }
 
