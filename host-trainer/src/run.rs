@@ -266,6 +266,15 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
     }
     poses.extend(vo.finish());
     bar.finish_and_clear();
+    if n > 0 && unreadable.len() == n {
+        // Nothing was computed: leave no output behind (the directories made
+        // above are empty; `remove_dir` removes only empty ones).
+        for d in [&depth_dir, &preview_dir, out] {
+            let _ = std::fs::remove_dir(d);
+        }
+        let images = seq.image_path(0).parent().unwrap_or(seq.dir()).to_path_buf();
+        return Err(CliError::input(images, format!("none of the {n} frames could be decoded")));
+    }
     let wall_s = t0.elapsed().as_secs_f64();
     if poses.len() != n {
         return Err(anyhow::anyhow!("the pipeline gave {} poses for {n} frames", poses.len()).into());

@@ -1,7 +1,8 @@
 //! `dpvo run` end to end on small random-weight flash images: the demo path
 //! (no `--data`) writes every output with figures against the synthetic ground
 //! truth; `--format tum` writes TUM lines; bad flash images and arguments exit
-//! 2 naming the file, and leave no half-written output.
+//! 2 naming the file, and leave no half-written output; so does a sequence
+//! where no frame decodes.
 
 mod cli_common;
 
@@ -89,4 +90,44 @@ fn bad_flash_images_and_arguments_exit_2_naming_the_file() {
     assert!(stderr(&o).contains("sequences"), "{}", stderr(&o));
     let o = dpvo(&["run", "--flash", flash.to_str().unwrap(), "--frames", "0", "--out", out.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}
+
+/// A sequence whose frames all have readable headers but no decodable image
+/// data: exit 2 naming the image directory, and no output directory left.
+#[test]
+fn a_sequence_where_no_frame_decodes_exits_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let cfg = dpvo_trainer::data::SynthConfig {
+        scene: dpvo_trainer::data::SceneKind::Urban,
+        frames: 4,
+        seed: 3,
+        width: 64,
+        height: 32,
+        movers: 0,
+        abrupt: false,
+    };
+    dpvo_trainer::data::write_sequence(&cfg, &data, "00", false).unwrap();
+    let images = data.join("sequences/00/image_2");
+    for e in std::fs::read_dir(&images).unwrap() {
+        let p = e.unwrap().path();
+        let bytes = std::fs::read(&p).unwrap();
+        std::fs::write(&p, &bytes[..64]).unwrap();
+    }
+    let flash = small_flash(dir.path(), 4);
+    let out = dir.path().join("out");
+    let o = dpvo(&[
+        "run",
+        "--flash",
+        flash.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--sequence",
+        "00",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains(images.to_str().unwrap()) && stderr(&o).contains("could be decoded"), "{}", stderr(&o));
+    assert!(!out.exists(), "an output directory was left");
 }
