@@ -149,11 +149,7 @@ pub fn run(image: &FlashImage<'_>, frames: &Frames, s: &Settings) -> Result<RunO
     let mut has_depth = vec![false; n];
     let mut depth_f = vec![0f32; hw];
     let mut timings: Vec<FrameTiming> = Vec::with_capacity(n);
-    let period = match s.fps.map(|f| Duration::try_from_secs_f64(1.0 / f)) {
-        Some(Err(e)) => return Err(CliError::usage(format!("--fps {}: {e}", s.fps.unwrap_or_default()))),
-        Some(Ok(p)) => Some(p),
-        None => None,
-    };
+    let period = s.fps.map(|f| Duration::try_from_secs_f64(1.0 / f)).transpose().map_err(|e| CliError::usage(format!("--fps: {e}")))?;
     let mut misses = 0usize;
 
     let (heap, loop_s, used) = {

@@ -12,6 +12,7 @@
 //! `OUT/depth/%06d.png` and `OUT/report.json`, and print the report.
 
 pub mod alloc_guard;
+pub mod atomic_write;
 pub mod cli_error;
 pub mod core_pool;
 pub mod device;
@@ -170,7 +171,7 @@ pub fn run(a: &DeviceRunArgs) -> Result<(), CliError> {
     };
     let rep = report::Report::new(&out, &cx);
     let json = serde_json::to_string_pretty(&rep).map_err(|e| CliError::internal(format!("JSON: {e}")))?;
-    report::write_atomic(&a.out.join("report.json"), format!("{json}\n").as_bytes())?;
+    atomic_write::write_atomic(&a.out.join("report.json"), format!("{json}\n").as_bytes())?;
     eprintln!(
         "dpvo-fw: {} frames ({} dropped, {} estimated), latency p50 {:.2} ms p99 {:.2} ms, {} allocations in the loop, arena {}/{} bytes; wrote {}",
         rep.frames,

@@ -12,35 +12,17 @@
 //!   `write_to(.., ImageFormat::Png)` (the `image` crate's default PNG
 //!   encoder settings). Dropped frames have no depth file.
 
-use std::io::{Cursor, Write};
-use std::path::{Path, PathBuf};
+use std::io::Cursor;
+use std::path::Path;
 
 use dpvo_core::pipeline::KittiLine;
 use dpvo_core::pose::odometry::FramePose;
 use image::{ImageBuffer, ImageFormat, Luma};
 use serde::Serialize;
 
+use crate::atomic_write::write_atomic;
 use crate::cli_error::CliError;
 use crate::device::{FrameTiming, RunOutput};
-
-/// Writes `bytes` to `path` atomically (temporary file beside it, flushed,
-/// then renamed); on failure the temporary file is removed and the error,
-/// exit 2, names `path`.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CliError> {
-    let dir = path.parent().unwrap_or(Path::new("."));
-    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("out");
-    let tmp: PathBuf = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(|e| CliError::input(path, format!("cannot write: {e}")))
-}
 
 /// The `poses.txt` bytes: one [`KittiLine`] and `'\n'` per frame.
 pub fn poses_text(poses: &[FramePose]) -> String {

@@ -1,7 +1,6 @@
 //! dpvo host side: synthetic sequences and the KITTI-layout reader (`data`),
 //! the community-compatible evaluation (`eval`), and the pieces of the `dpvo` CLI.
 
-pub mod atomic_write;
 pub mod average;
 pub mod bench;
 pub mod check;
@@ -20,5 +19,7 @@ pub mod run;
 pub mod train;
 pub mod warp;
 
+/// Atomic file writes, shared with `dpvo-fw`.
+pub use dpvo_firmware_sim::atomic_write;
 /// The command-line error type and its exit codes, shared with `dpvo-fw`.
 pub use dpvo_firmware_sim::cli_error;

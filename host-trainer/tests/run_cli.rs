@@ -5,6 +5,7 @@
 //! where no frame decodes.
 
 mod cli_common;
+mod train_common;
 
 use cli_common::{dpvo, small_flash, stderr};
 
@@ -98,16 +99,7 @@ fn bad_flash_images_and_arguments_exit_2_naming_the_file() {
 fn a_sequence_where_no_frame_decodes_exits_2() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
-    let cfg = dpvo_trainer::data::SynthConfig {
-        scene: dpvo_trainer::data::SceneKind::Urban,
-        frames: 4,
-        seed: 3,
-        width: 64,
-        height: 32,
-        movers: 0,
-        abrupt: false,
-    };
-    dpvo_trainer::data::write_sequence(&cfg, &data, "00", false).unwrap();
+    train_common::synth(&data, "00", dpvo_trainer::data::SceneKind::Urban, 4, 3);
     let images = data.join("sequences/00/image_2");
     for e in std::fs::read_dir(&images).unwrap() {
         let p = e.unwrap().path();

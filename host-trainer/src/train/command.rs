@@ -124,9 +124,6 @@ pub fn run(args: &TrainArgs) -> CliResult {
         config.batch = b;
     }
     if let Some(lr) = args.lr {
-        if !(lr.is_finite() && lr > 0.0) {
-            return Err(CliError::usage(format!("--lr {lr}: must be positive")));
-        }
         config.lr = lr;
     }
     if let Some(s) = args.seed {
@@ -144,7 +141,9 @@ pub fn run(args: &TrainArgs) -> CliResult {
     if let Some(a) = &args.ablation {
         config.apply_ablation(a).map_err(CliError::usage)?;
     }
-    // Checked before anything is written.
+    // Checked before anything is written: the config's keys and flags by one
+    // set of rules, and the stop rule.
+    config.validate().map_err(CliError::usage)?;
     let stop = match (args.steps, args.minutes) {
         (_, Some(m)) if !(m.is_finite() && m > 0.0 && m <= 1e6) => {
             return Err(CliError::usage(format!("--minutes {m}: must be positive (at most 1e6)")))
