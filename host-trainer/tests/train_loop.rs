@@ -9,7 +9,7 @@ use std::path::Path;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 use dpvo_trainer::data::SceneKind;
-use dpvo_trainer::train::{compute_losses, StopRule, TrainConfig, Trainer};
+use dpvo_trainer::train::{compute_losses, Nets, StopRule, TrainConfig, Trainer};
 
 fn dataset(root: &Path) {
     train_common::synth(root, "00", SceneKind::Tunnel, 10, 3);
@@ -60,6 +60,29 @@ fn gradients_reach_both_networks() {
     let s = t.nets.pose.trans_log_scale.val().grad(&grads).expect("scale gradient").abs().sum().into_scalar::<f32>();
     assert!(s > 0.0);
     assert!(t.nets.num_params() > 0);
+}
+
+/// Runs initialised at once on several threads each get their seed's
+/// weights, as a run initialised alone does: Burn's random generator is one
+/// per process, and the test harness (or a library user) inits on threads.
+#[test]
+fn concurrent_inits_give_each_run_its_seeds_weights() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = config(dir.path());
+    let spec = train_common::small_spec();
+    let weights = || {
+        let n = Nets::init(&cfg, &spec, &device());
+        let v = |t: Tensor<4>| t.into_data().try_into_vec_as::<f32>().unwrap();
+        [v(n.depth.stem.conv.weight.val()), v(n.depth.disp.weight.val()), v(n.pose.enc[0].conv.weight.val()), v(n.pose.head.weight.val())]
+    };
+    let alone = weights();
+    let together: Vec<_> = std::thread::scope(|s| {
+        let runs: Vec<_> = (0..4).map(|_| s.spawn(weights)).collect();
+        runs.into_iter().map(|r| r.join().unwrap()).collect()
+    });
+    for (i, w) in together.iter().enumerate() {
+        assert!(w == &alone, "run {i} of 4 initialised at once got other weights than its seed's");
+    }
 }
 
 /// The batch keeps the sources as they were before the turn: they are the

@@ -29,6 +29,8 @@
 //!   when the image terms see the unturned sources, turned: the student), and
 //!   the turned answer is held to the turn composed with the unturned one.
 
+use std::sync::Mutex;
+
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 use dpvo_core::NetSpec;
@@ -54,8 +56,11 @@ pub struct Nets {
 impl Nets {
     /// A fresh run's networks for `config` at `spec`: the device seeded with
     /// the run's seed, the heads started as `config.init` says, and the
-    /// coarse depth heads the loss asks for.
+    /// coarse depth heads the loss asks for. The same `config` and `spec`
+    /// give the same weights whatever other threads draw meanwhile (see
+    /// [`SEEDED_DRAWS`]).
     pub fn init(config: &TrainConfig, spec: &NetSpec, device: &Device) -> Nets {
+        let _draws = SEEDED_DRAWS.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
         device.seed(config.seed);
         let init = config.init;
         let (depth, pose) = (DepthNet::with_init(spec, &init, device), PoseNet::with_init(spec, &init, device));
@@ -63,6 +68,12 @@ impl Nets {
         Nets { depth: depth.with_coarse_heads(config.loss.coarse_depth_levels, &init, device), pose }
     }
 }
+
+/// Held from seeding the device to the last weight drawn: Burn's random
+/// generator is one per process, so two runs initialised at once on two
+/// threads (the test harness, or a library user) would interleave their
+/// draws and neither would get its seed's weights.
+static SEEDED_DRAWS: Mutex<()> = Mutex::new(());
 
 /// Names of the logged loss columns, in order (`RUN/losses.csv`).
 /// New terms go last, so that a run continued from an older one keeps its
