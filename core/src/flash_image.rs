@@ -105,9 +105,9 @@ fn f32_at(b: &[u8], i: usize) -> f32 {
 /// CRC-32 (IEEE) engine: slice-by-16 tables (16 KiB) on application
 /// processors, the 1 KiB table on microcontrollers.
 #[cfg(any(target_arch = "x86_64", target_arch = "aarch64"))]
-const CRC: crc::Crc<u32, crc::Table<16>> = crc::Crc::<u32, crc::Table<16>>::new(&crc::CRC_32_ISO_HDLC);
+pub(crate) const CRC: crc::Crc<u32, crc::Table<16>> = crc::Crc::<u32, crc::Table<16>>::new(&crc::CRC_32_ISO_HDLC);
 #[cfg(not(any(target_arch = "x86_64", target_arch = "aarch64")))]
-const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
+pub(crate) const CRC: crc::Crc<u32> = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
 
 /// CRC-32 (IEEE) of an image, skipping the CRC field.
 pub fn image_crc(bytes: &[u8]) -> u32 {

@@ -7,17 +7,16 @@
 //! - `poses.txt`: for every frame in order, [`dpvo_core::pipeline::KittiLine`]
 //!   followed by `'\n'` (C's `%.9e` numbers, camera-to-world, KITTI).
 //! - `depth/%06d.png`: [`dpvo_core::pipeline::depth_to_u16`] of every pixel,
-//!   at network resolution, encoded by [`encode_depth_png`]: an
-//!   `image::ImageBuffer<Luma<u16>, Vec<u16>>` written with
-//!   `write_to(.., ImageFormat::Png)` (the `image` crate's default PNG
-//!   encoder settings). Dropped frames have no depth file.
+//!   at network resolution, encoded by the core's
+//!   [`dpvo_core::output_format::write_depth_png`] (16-bit gray, stored
+//!   deflate blocks: the bytes the C interface and the microcontroller write
+//!   too). Dropped frames have no depth file.
 
-use std::io::Cursor;
 use std::path::Path;
 
+use dpvo_core::output_format::{depth_png_len, write_depth_png};
 use dpvo_core::pipeline::KittiLine;
 use dpvo_core::pose::odometry::FramePose;
-use image::{ImageBuffer, ImageFormat, Luma};
 use serde::Serialize;
 
 use crate::atomic_write::write_atomic;
@@ -36,11 +35,11 @@ pub fn poses_text(poses: &[FramePose]) -> String {
 
 /// A 16-bit grayscale PNG of a quantised depth map (`width · height` values).
 pub fn encode_depth_png(depth: &[u16], width: u32, height: u32) -> Result<Vec<u8>, CliError> {
-    let img: ImageBuffer<Luma<u16>, Vec<u16>> =
-        ImageBuffer::from_raw(width, height, depth.to_vec()).ok_or_else(|| CliError::internal("depth map of the wrong size"))?;
-    let mut out = Cursor::new(Vec::new());
-    img.write_to(&mut out, ImageFormat::Png).map_err(|e| CliError::internal(format!("PNG encoding: {e}")))?;
-    Ok(out.into_inner())
+    let (w, h) = (width as usize, height as usize);
+    let len = depth_png_len(w, h).ok_or_else(|| CliError::internal(format!("a {w}x{h} depth PNG is too large")))?;
+    let mut png = vec![0u8; len];
+    write_depth_png(depth, w, h, &mut png).map_err(|e| CliError::internal(format!("depth PNG: {e}")))?;
+    Ok(png)
 }
 
 /// Writes `OUT/poses.txt` and `OUT/depth/%06d.png`.
@@ -235,6 +234,26 @@ impl Report {
             threads: cx.threads,
             pose_mirror_average: cx.pose_mirror_average,
             pose_photometric_refine: cx.pose_photometric_refine,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::encode_depth_png;
+
+    /// The core's depth PNG is a PNG: the `image` crate reads back every
+    /// value, across a stored-block boundary (a 200×200 map is 80 200 raw
+    /// bytes, two blocks) and on a one-pixel map.
+    #[test]
+    fn depth_pngs_decode_to_their_values() {
+        for (w, h) in [(200u32, 200u32), (1, 1), (240, 80)] {
+            let values: Vec<u16> = (0..w * h).map(|i| (i.wrapping_mul(2_654_435_761) >> 7) as u16).collect();
+            let png = encode_depth_png(&values, w, h).unwrap();
+            let img = image::load_from_memory_with_format(&png, image::ImageFormat::Png).unwrap();
+            assert_eq!((img.width(), img.height()), (w, h));
+            let luma = img.into_luma16();
+            assert_eq!(luma.as_raw(), &values, "{w}x{h}");
         }
     }
 }

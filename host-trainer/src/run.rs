@@ -37,7 +37,7 @@ use crate::atomic_write::write_atomic;
 use crate::cli_error::{CliError, CliResult};
 use crate::data::kitti::Sequence;
 use crate::data::synth::{write_sequence, SceneKind, SynthConfig};
-use crate::eval::depth::{encode_u16_png, evaluate_depth_dirs, DepthOptions};
+use crate::eval::depth::{evaluate_depth_dirs, DepthOptions};
 use crate::eval::odometry::{evaluate_odometry, trajectory_distances, OdometryOptions};
 use crate::eval::poses_io::PoseFormat;
 use crate::eval::{plot, poses_io, Trajectory};
@@ -259,7 +259,7 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
         if r.depth_written {
             quantise_depth(&depth_f, &mut depth_q).map_err(|e| anyhow::anyhow!("frame {k}: {e}"))?;
             let name = format!("{k:06}.png");
-            write_atomic(&depth_dir.join(&name), &encode_u16_png(&depth_q, size.0, size.1)?)?;
+            write_atomic(&depth_dir.join(&name), &dpvo_firmware_sim::report::encode_depth_png(&depth_q, size.0, size.1)?)?;
             plot::write_depth_preview(&preview_dir.join(&name), &depth_f, size.0 as usize, size.1 as usize)?;
         }
         bar.inc(1);

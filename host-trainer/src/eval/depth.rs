@@ -17,8 +17,7 @@
 use std::collections::BTreeSet;
 use std::path::Path;
 
-use image::codecs::png::PngEncoder;
-use image::{DynamicImage, ImageBuffer, Luma};
+use image::DynamicImage;
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -225,22 +224,12 @@ pub fn read_depth_png(path: &Path) -> Result<DepthImage, EvalError> {
 /// Encodes depths (metres) as a KITTI depth PNG: the core's
 /// [`depth_to_u16`](dpvo_core::pipeline::depth_to_u16) — `round(d × 256)`
 /// clamped to `1..=65535` where `d > 0` is finite, else 0 (no value) — then
-/// [`encode_u16_png`].
+/// the core's depth PNG writer, as `dpvo run` writes its depth maps
+/// ([`dpvo_firmware_sim::report::encode_depth_png`]).
 pub fn encode_depth_png(depth: &[f32], w: usize, h: usize) -> anyhow::Result<Vec<u8>> {
     anyhow::ensure!(depth.len() == w * h, "{} depth values for a {w}×{h} image", depth.len());
     let raw: Vec<u16> = depth.iter().map(|&d| dpvo_core::pipeline::depth_to_u16(d)).collect();
-    encode_u16_png(&raw, w as u32, h as u32)
-}
-
-/// Encodes KITTI depth codes (metres × 256, 0 = no value; `w × h`, row-major)
-/// as a 16-bit grayscale PNG with the `image` crate's default PNG encoder —
-/// the same bytes `dpvo-fw` writes for the same codes.
-pub fn encode_u16_png(raw: &[u16], w: u32, h: u32) -> anyhow::Result<Vec<u8>> {
-    let buf: ImageBuffer<Luma<u16>, Vec<u16>> =
-        ImageBuffer::from_raw(w, h, raw.to_vec()).ok_or_else(|| anyhow::anyhow!("{} depth codes for a {w}×{h} image", raw.len()))?;
-    let mut bytes = Vec::new();
-    buf.write_with_encoder(PngEncoder::new(&mut bytes))?;
-    Ok(bytes)
+    Ok(dpvo_firmware_sim::report::encode_depth_png(&raw, w as u32, h as u32)?)
 }
 
 /// Writes a KITTI depth PNG atomically (see [`encode_depth_png`]).
