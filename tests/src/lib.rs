@@ -121,24 +121,36 @@ pub fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-/// Whether the programs `tools` run and rustup has the standard library of
-/// `target`, for the tests that cross-build and emulate. `false` (the test
-/// skips, saying why) only where `DPVO_REQUIRE_ARM` is unset; `.ci/run` sets
-/// it, so a missing tool fails there.
-pub fn cross_tools_present(tools: &[&str], target: &str) -> bool {
+/// Whether the programs `tools` run and, for the tests that cross-build and
+/// emulate, whether rustup has the standard library of `target`. `false`
+/// (the test skips, saying why) only where `DPVO_REQUIRE_TOOLS` is unset;
+/// `.ci/run` sets it, so a missing tool fails there.
+pub fn tools_present(tools: &[&str], target: Option<&str>) -> bool {
     let runs = |t: &&str| Command::new(t).arg("--version").stdout(Stdio::null()).stderr(Stdio::null()).status().is_ok_and(|s| s.success());
-    let sysroot = Command::new("rustc").args(["--print", "sysroot"]).output().ok();
-    let has_target = sysroot
-        .map(|o| PathBuf::from(String::from_utf8_lossy(&o.stdout).trim()).join("lib/rustlib").join(target))
-        .is_some_and(|p| p.is_dir());
     let mut missing: Vec<String> = tools.iter().filter(|t| !runs(t)).map(|t| t.to_string()).collect();
-    if !has_target {
-        missing.push(format!("the {target} target"));
+    if let Some(target) = target {
+        let sysroot = Command::new("rustc").args(["--print", "sysroot"]).output().ok();
+        let has_target = sysroot
+            .map(|o| PathBuf::from(String::from_utf8_lossy(&o.stdout).trim()).join("lib/rustlib").join(target))
+            .is_some_and(|p| p.is_dir());
+        if !has_target {
+            missing.push(format!("the {target} target"));
+        }
     }
+    none_missing(missing)
+}
+
+/// Whether the files `paths` exist (a library's headers, say), with
+/// [`tools_present`]'s rule for what a missing one means.
+pub fn files_present(paths: &[&str]) -> bool {
+    none_missing(paths.iter().filter(|p| !Path::new(p).is_file()).map(|p| p.to_string()).collect())
+}
+
+fn none_missing(missing: Vec<String>) -> bool {
     if missing.is_empty() {
         return true;
     }
-    assert!(std::env::var_os("DPVO_REQUIRE_ARM").is_none(), "{} missing and DPVO_REQUIRE_ARM is set", missing.join(", "));
+    assert!(std::env::var_os("DPVO_REQUIRE_TOOLS").is_none(), "{} missing and DPVO_REQUIRE_TOOLS is set", missing.join(", "));
     eprintln!("skipped: {} missing", missing.join(", "));
     false
 }

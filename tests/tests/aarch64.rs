@@ -5,14 +5,14 @@
 //! whichever kernels each build selects.
 //!
 //! Needs `qemu-aarch64`, `aarch64-linux-gnu-gcc` (the linker) and the
-//! `aarch64-unknown-linux-gnu` target; see [`cross_tools_present`] for what
+//! `aarch64-unknown-linux-gnu` target; see [`tools_present`] for what
 //! happens where they are missing.
 
 use std::path::Path;
 use std::process::Command;
 
 use dpvo_firmware_sim as fw;
-use dpvo_tests::{cross_tools_present, device_args, repo, tree};
+use dpvo_tests::{device_args, repo, tools_present, tree};
 use dpvo_trainer::data::synth::{write_sequence, SceneKind, SynthConfig};
 
 const TARGET: &str = "aarch64-unknown-linux-gnu";
@@ -29,7 +29,7 @@ fn shared_outputs(out: &Path) -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn dpvo_fw_on_aarch64_matches_x86_64_byte_for_byte() {
-    if !cross_tools_present(&["qemu-aarch64", "aarch64-linux-gnu-gcc"], TARGET) {
+    if !tools_present(&["qemu-aarch64", "aarch64-linux-gnu-gcc"], Some(TARGET)) {
         return;
     }
     let target_dir = repo().join("target/aarch64-fw");

@@ -6,14 +6,14 @@
 //! exiting non-zero.
 //!
 //! Needs `qemu-system-arm` and the `thumbv7em-none-eabihf` target. Where
-//! either is missing the test says so and passes, unless `DPVO_REQUIRE_ARM`
+//! either is missing the test says so and passes, unless `DPVO_REQUIRE_TOOLS`
 //! is set (as `.ci/run` sets it), where it fails.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use dpvo_tests::{cross_tools_present, repo, run_args};
+use dpvo_tests::{repo, run_args, tools_present};
 use dpvo_trainer::data::synth::{write_sequence, SceneKind, SynthConfig};
 use dpvo_trainer::run::run_sequence;
 
@@ -83,7 +83,7 @@ fn depth_png_crc(path: &Path) -> u32 {
 
 #[test]
 fn cortex_m7_firmware_on_qemu_matches_dpvo_run() {
-    if !cross_tools_present(&[QEMU], "thumbv7em-none-eabihf") {
+    if !tools_present(&[QEMU], Some("thumbv7em-none-eabihf")) {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
