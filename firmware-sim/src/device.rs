@@ -178,7 +178,7 @@ pub fn run(image: &FlashImage<'_>, frames: &Frames, s: &Settings) -> Result<RunO
             let start = Instant::now();
             let mut marks = [start; 3];
             let mut i = 0;
-            let frame = (!dropped[k]).then(|| frames.frame(k));
+            let frame = if dropped[k] { None } else { frames.frame(k) };
             let r = vo.push_frame_observed(frame, &mut depth_f, |_: Stage| {
                 if i < 3 {
                     marks[i] = Instant::now();

@@ -95,36 +95,64 @@ pub fn decode_frame(path: &Path, width: u32, height: u32) -> Result<Vec<u8>, Cli
 /// Every frame of a sequence, decoded, at network resolution, back to back.
 #[derive(Debug)]
 pub struct Frames {
-    /// `count · frame_bytes` bytes: frame k at `k · frame_bytes`.
+    /// `count · frame_bytes` bytes: frame k at `k · frame_bytes` (zeros for
+    /// an unreadable frame).
     pub data: Vec<u8>,
+    /// Indices of the frames that could not be decoded: the loop pushes them
+    /// as missing frames, as `dpvo run` does.
+    pub unreadable: Vec<usize>,
     /// Bytes of one frame (`3 · width · height`).
     pub frame_bytes: usize,
     /// Frames.
     pub count: usize,
-    /// Source size of the first frame (width, height).
+    /// Source size of the first decodable frame (width, height).
     pub source_size: (u32, u32),
     /// Wall time of decoding and resizing all frames, milliseconds.
     pub decode_ms: f64,
 }
 
 impl Frames {
-    /// Frame `k`.
-    pub fn frame(&self, k: usize) -> &[u8] {
-        &self.data[k * self.frame_bytes..(k + 1) * self.frame_bytes]
+    /// Frame `k`, or `None` when it could not be decoded.
+    pub fn frame(&self, k: usize) -> Option<&[u8]> {
+        if self.unreadable.binary_search(&k).is_ok() {
+            return None;
+        }
+        Some(&self.data[k * self.frame_bytes..(k + 1) * self.frame_bytes])
     }
 }
 
-/// Decodes every frame of `seq` to `width × height` RGB.
+/// Decodes every frame of `seq` to `width × height` RGB. A frame that does
+/// not decode is reported on stderr and becomes a missing frame (the policy
+/// `dpvo run` follows too); a sequence where none decodes is refused, naming
+/// its image directory.
 pub fn load(seq: &FrameFiles, width: u32, height: u32) -> Result<Frames, CliError> {
     let t = Instant::now();
     let frame_bytes = 3 * width as usize * height as usize;
     let mut data = Vec::with_capacity(seq.files.len() * frame_bytes);
-    let mut source_size = (0, 0);
+    let mut unreadable = Vec::new();
+    let mut source_size = None;
     for (k, path) in seq.files.iter().enumerate() {
-        if k == 0 {
-            source_size = image::image_dimensions(path).unwrap_or((0, 0));
+        match decode_frame(path, width, height) {
+            Ok(frame) => {
+                source_size = source_size.or_else(|| image::image_dimensions(path).ok());
+                data.extend_from_slice(&frame);
+            }
+            Err(e) => {
+                eprintln!("dpvo-fw: frame {k} skipped: {e}");
+                unreadable.push(k);
+                data.resize(data.len() + frame_bytes, 0);
+            }
         }
-        data.extend_from_slice(&decode_frame(path, width, height)?);
     }
-    Ok(Frames { data, frame_bytes, count: seq.files.len(), source_size, decode_ms: t.elapsed().as_secs_f64() * 1e3 })
+    if unreadable.len() == seq.files.len() {
+        return Err(CliError::input(&seq.image_dir, format!("none of the {} frames could be decoded", seq.files.len())));
+    }
+    Ok(Frames {
+        data,
+        unreadable,
+        frame_bytes,
+        count: seq.files.len(),
+        source_size: source_size.unwrap_or((0, 0)),
+        decode_ms: t.elapsed().as_secs_f64() * 1e3,
+    })
 }

@@ -168,6 +168,7 @@ pub fn run(a: &DeviceRunArgs) -> Result<(), CliError> {
         threads: a.threads,
         pose_mirror_average: image.pose_mirror_average(),
         pose_photometric_refine: image.pose_photometric_refine(),
+        unreadable: &frames.unreadable,
     };
     let rep = report::Report::new(&out, &cx);
     let json = serde_json::to_string_pretty(&rep).map_err(|e| CliError::internal(format!("JSON: {e}")))?;

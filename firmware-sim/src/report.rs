@@ -120,8 +120,10 @@ pub struct Report {
     pub deadline_misses: usize,
     /// `--fps`, if pacing.
     pub fps: Option<f64>,
-    /// Frames dropped by `--drop-frames`.
+    /// Frames dropped by `--drop-frames` (an unreadable frame counts as unreadable).
     pub frames_dropped: usize,
+    /// Indices of the frames that could not be decoded (pushed as missing frames).
+    pub frames_unreadable: Vec<usize>,
     /// Frames whose pose was estimated (the rest hold the last good pose).
     pub frames_estimated: usize,
     /// Heap deallocations inside the loop.
@@ -183,6 +185,8 @@ pub struct Context<'a> {
     pub pose_mirror_average: bool,
     /// The image's photometric-refinement flag.
     pub pose_photometric_refine: bool,
+    /// Indices of the frames that could not be decoded.
+    pub unreadable: &'a [usize],
 }
 
 impl Report {
@@ -215,7 +219,8 @@ impl Report {
             integration_ms_max: integ.max,
             deadline_misses: run.deadline_misses,
             fps: cx.fps,
-            frames_dropped: run.has_depth.iter().filter(|&&h| !h).count(),
+            frames_dropped: run.has_depth.iter().filter(|&&h| !h).count() - cx.unreadable.len(),
+            frames_unreadable: cx.unreadable.to_vec(),
             frames_estimated: run.poses.iter().filter(|p| p.estimated).count(),
             deallocations_in_loop: run.heap_in_loop.deallocations,
             arena_depth_bytes: run.layout.depth,

@@ -134,10 +134,14 @@ fn bad_inputs_are_named_with_exit_2() {
     common::assert_refused(&common::fw_run(&f.flash, &f.data, &f.out, &["--fps", "0"]), "fps 0");
     common::assert_refused(&common::fw(&["run", "--flash"]), "usage");
 
-    // An unreadable frame is named.
+    // An unreadable frame is named and run as a missing frame, as `dpvo run` runs it.
     let bad = f.data.join("sequences/00/image_2/000002.png");
     std::fs::write(&bad, b"not a png at all").unwrap();
-    assert_names(&common::fw_run(&f.flash, &f.data, &f.out, &[]), "broken frame", &bad);
+    let o = common::fw_run(&f.flash, &f.data, &f.out, &[]);
+    let err = common::stderr(&o);
+    assert_eq!(o.status.code(), Some(0), "broken frame: {err}");
+    assert!(err.contains("frame 2 skipped") && err.contains(&bad.display().to_string()), "broken frame: {err}");
+    assert!(!f.out.join("depth/000002.png").exists(), "a depth map for the broken frame");
 
     // A gap in the numbering names the missing frame.
     std::fs::remove_file(&bad).unwrap();

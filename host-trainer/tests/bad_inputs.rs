@@ -76,6 +76,15 @@ impl Inputs {
         std::fs::write(root.join(file), text).unwrap();
         root
     }
+
+    /// A copy of the data with every frame of sequence 00 replaced by `text`.
+    fn data_with_frames(&mut self, text: &str) -> PathBuf {
+        let root = self.data_with("sequences/00/image_2/000000.png", text);
+        for e in std::fs::read_dir(root.join("sequences/00/image_2")).unwrap() {
+            std::fs::write(e.unwrap().path(), text).unwrap();
+        }
+        root
+    }
 }
 
 fn copy_tree(src: &Path, dst: &Path) {
@@ -209,12 +218,15 @@ fn cases(inp: &mut Inputs) -> Vec<Case> {
         let o = inp.out();
         cases.push(dpvo(format!("run --format tum: {what}"), run_args(&good_img, &s(&root), &o, &["--format", "tum"]), names, o));
     }
-    let frame = "sequences/00/image_2/000002.png";
-    for (what, text) in [("frame not a PNG", "not a png"), ("frame empty", "")] {
-        let root = inp.data_with(frame, text);
-        let names = s(&root.join(frame));
+    // A sequence where no frame decodes, refused by both command lines naming
+    // its image directory (one undecodable frame is a missing frame to both).
+    for (what, text) in [("no frame a PNG", "not a png"), ("every frame empty", "")] {
+        let root = inp.data_with_frames(text);
+        let names = s(&root.join("sequences/00/image_2"));
         let o = inp.out();
-        cases.push(fw(format!("dpvo-fw: {what}"), run_args(&good_img, &s(&root), &o, &[]), names, o));
+        cases.push(fw(format!("dpvo-fw: {what}"), run_args(&good_img, &s(&root), &o, &[]), names.clone(), o));
+        let o = inp.out();
+        cases.push(dpvo(format!("run: {what}"), run_args(&good_img, &s(&root), &o, &[]), names, o));
     }
 
     // Train configs, each value refused as its flag would be.
@@ -351,6 +363,7 @@ fn every_bad_input_exits_2_naming_it_and_writes_nothing() {
         }
     }
     let left = temporaries(&dir);
+    eprintln!("{} bad inputs checked", cases.len());
     assert!(
         failures.is_empty() && left.is_empty(),
         "{} of {} cases failed:\n{}\ntemporary files: {left:?}",

@@ -4,7 +4,9 @@
  * `dpvo run --flash FLASH --data DIR --sequence NN --out OUT`.
  *
  * Frames are decoded with libpng's simplified API (8-bit gray or RGB PNGs)
- * and pushed at camera size; the library resizes them as `dpvo run` does.
+ * and pushed at camera size; the library resizes them as `dpvo run` does. A
+ * frame that does not decode is pushed as a missing frame, as `dpvo run`
+ * does; a sequence where none decodes is refused.
  * Every output file is written to a temporary name, synced, then renamed.
  * Exit status: 0 done, 2 bad input (named on stderr), 1 anything else. */
 #define _POSIX_C_SOURCE 200809L
@@ -83,9 +85,10 @@ int main(int argc, char **argv) {
     unsigned char *image = read_file(flash, &image_len);
     if (!image) return fail(2, flash, "cannot read");
     uint32_t cw = 0, ch = 0;
-    frame_path(path, sizeof path, dir, 0);
-    unsigned char *first = decode_rgb(path, &cw, &ch);
-    if (!first) return fail(2, path, "not a decodable 8-bit PNG");
+    unsigned char *first = NULL;
+    for (int k = 0; !first && frame_path(path, sizeof path, dir, k) && stat(path, &st) == 0; k++)
+        first = decode_rgb(path, &cw, &ch);
+    if (!first) return fail(2, dir, "no frame decodes as an 8-bit PNG");
     free(first);
 
     size_t arena_len = 0;
@@ -112,15 +115,19 @@ int main(int argc, char **argv) {
         } else {
             uint32_t w, h;
             unsigned char *px = decode_rgb(path, &w, &h);
-            if (!px) return fail(2, path, "not a decodable 8-bit PNG");
-            s = dpvo_push_frame(p, px, (size_t)w * h * 3, w, h, DPVO_PIXEL_RGB8);
-            free(px);
-            if (s != DPVO_STATUS_OK) return fail(2, path, dpvo_status_message(s));
-            s = dpvo_depth_png(p, png, png_cap, &png_len);
-            char depth_dir[4096];
-            snprintf(depth_dir, sizeof depth_dir, "%s/depth", out);
-            if (s != DPVO_STATUS_OK || !frame_path(path, sizeof path, depth_dir, k) || write_atomic(path, png, png_len) != 0)
-                return fail(1, path, "cannot write");
+            if (!px) {
+                fprintf(stderr, "dpvo_run: frame %d skipped: %s: not a decodable 8-bit PNG\n", k, path);
+                if ((s = dpvo_push_missing(p)) != DPVO_STATUS_OK) return fail(1, path, dpvo_status_message(s));
+            } else {
+                s = dpvo_push_frame(p, px, (size_t)w * h * 3, w, h, DPVO_PIXEL_RGB8);
+                free(px);
+                if (s != DPVO_STATUS_OK) return fail(2, path, dpvo_status_message(s));
+                s = dpvo_depth_png(p, png, png_cap, &png_len);
+                char depth_dir[4096];
+                snprintf(depth_dir, sizeof depth_dir, "%s/depth", out);
+                if (s != DPVO_STATUS_OK || !frame_path(path, sizeof path, depth_dir, k) || write_atomic(path, png, png_len) != 0)
+                    return fail(1, path, "cannot write");
+            }
         }
         dpvo_pose pose;
         bool has = false;

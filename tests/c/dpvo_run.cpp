@@ -1,5 +1,6 @@
 // dpvo_run_cpp FLASH DIR NN OUT: dpvo_run.c through the C++ wrapper
-// (dpvo.hpp): the same outputs, the same bytes as `dpvo run`.
+// (dpvo.hpp): the same outputs, the same bytes as `dpvo run` (an undecodable
+// frame is a missing frame; the first frame must decode here).
 #include <png.h>
 #include <sys/stat.h>
 
@@ -53,10 +54,14 @@ int main(int argc, char **argv) try {
         if (last) {
             vo.finish();
         } else {
-            if (!decode_rgb(frame_path(dir, k), px, w, h)) throw std::invalid_argument(frame_path(dir, k) + ": not a decodable PNG");
-            vo.push(px.data(), px.size(), w, h);
-            auto png = vo.depth_png();
-            write_file(frame_path(out + "/depth", k), png.data(), png.size());
+            if (!decode_rgb(frame_path(dir, k), px, w, h)) {
+                std::cerr << "dpvo_run_cpp: frame " << k << " skipped: " << frame_path(dir, k) << ": not a decodable PNG\n";
+                vo.push_missing();
+            } else {
+                vo.push(px.data(), px.size(), w, h);
+                auto png = vo.depth_png();
+                write_file(frame_path(out + "/depth", k), png.data(), png.size());
+            }
         }
         while (auto pose = vo.next_pose()) poses += dpvo::Pipeline::kitti_line(*pose) + "\n";
         if (last) break;

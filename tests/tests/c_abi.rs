@@ -4,8 +4,9 @@
 //! `core/capi/include/dpvo.hpp`) and the Python `ctypes` example
 //! (`tests/python/dpvo_ctypes.py`) write the same `poses.txt` and depth PNGs,
 //! byte for byte, as `dpvo run` on the same frames: a synthetic RGB sequence
-//! at a size other than the network's, and real gray KITTI frames with the
-//! shipped image. The bad-input program (`tests/c/bad_inputs.c`) passes under
+//! at a size other than the network's (and the same with one frame that does
+//! not decode, for C and C++), and real gray KITTI frames with the shipped
+//! image. The bad-input program (`tests/c/bad_inputs.c`) passes under
 //! valgrind, which sees every store the library makes.
 //!
 //! Needs `cc`, `c++`, libpng's headers, `valgrind` and `python3` (`.ci/run`
@@ -61,9 +62,10 @@ fn shared_outputs(out: &Path) -> Vec<(String, Vec<u8>)> {
     tree(out).into_iter().filter(|(p, _)| p == "poses.txt" || (p.starts_with("depth/") && p.ends_with(".png"))).collect()
 }
 
-fn assert_same(host: &Path, other: &Path, who: &str, frames: usize) {
+/// `other`'s `poses.txt` and depth PNGs are `host`'s, which are `files` files.
+fn assert_same(host: &Path, other: &Path, who: &str, files: usize) {
     let (a, b) = (shared_outputs(host), shared_outputs(other));
-    assert_eq!(a.len(), frames + 1, "dpvo run wrote poses.txt and a depth PNG per frame");
+    assert_eq!(a.len(), files, "dpvo run wrote poses.txt and a depth PNG per decodable frame");
     assert_eq!(a.iter().map(|f| &f.0).collect::<Vec<_>>(), b.iter().map(|f| &f.0).collect::<Vec<_>>(), "{who}: files");
     for ((name, x), (_, y)) in a.iter().zip(&b) {
         assert!(x == y, "{name} differs between dpvo run and {who}");
@@ -101,16 +103,17 @@ fn netpbm_frames(data: &Path, dir: &Path) -> Vec<PathBuf> {
         .collect()
 }
 
-/// Every example on one sequence against `dpvo run`.
-fn examples_match_dpvo_run(flash: &Path, data: &Path, frames: usize, lib: &Path, bins: &Path, work: &Path) {
+/// Every example on one sequence against `dpvo run`, which writes `files`
+/// files (`poses.txt` and the depth PNGs); the Python example where `python`.
+fn examples_match_dpvo_run(flash: &Path, data: &Path, files: usize, python: bool, lib: &Path, bins: &Path, work: &Path) {
     let host = work.join("host");
     run_sequence(&run_args(flash, data, "00", &host, 1)).expect("dpvo run succeeds");
     for (bin, who) in [("dpvo_run_c", "the C example"), ("dpvo_run_cpp", "the C++ example")] {
         let out = work.join(bin);
         run(Command::new(bins.join(bin)).arg(flash).arg(data).arg("00").arg(&out).env("ASAN_OPTIONS", ASAN_OPTIONS), who);
-        assert_same(&host, &out, who, frames);
+        assert_same(&host, &out, who, files);
     }
-    if tools_present(&["python3"], None) {
+    if python && tools_present(&["python3"], None) {
         let out = work.join("python");
         let frames_pnm = netpbm_frames(data, &work.join("pnm"));
         run(
@@ -122,7 +125,7 @@ fn examples_match_dpvo_run(flash: &Path, data: &Path, frames: usize, lib: &Path,
                 .args(&frames_pnm),
             "the Python example",
         );
-        assert_same(&host, &out, "the Python example", frames);
+        assert_same(&host, &out, "the Python example", files);
     }
 }
 
@@ -143,13 +146,20 @@ fn c_cpp_and_python_examples_write_dpvo_runs_bytes() {
     let data = dir.path().join("synth");
     let cfg = SynthConfig { scene: SceneKind::Tunnel, frames: 7, seed: 12, width: 96, height: 40, movers: 1, abrupt: false };
     write_sequence(&cfg, &data, "00", false).unwrap();
-    examples_match_dpvo_run(&flash, &data, 7, &lib, bins, &dir.path().join("synth-out"));
+    examples_match_dpvo_run(&flash, &data, 8, true, &lib, bins, &dir.path().join("synth-out"));
+
+    // The same with frame 3 cut short: a missing frame to `dpvo run` and to
+    // the C and C++ examples alike (no depth file, the last good pose).
+    let frame = data.join("sequences/00/image_2/000003.png");
+    let bytes = std::fs::read(&frame).unwrap();
+    std::fs::write(&frame, &bytes[..64]).unwrap();
+    examples_match_dpvo_run(&flash, &data, 7, false, &lib, bins, &dir.path().join("cut-out"));
 
     // Real gray KITTI frames at 1241×376 with the shipped image (its
     // mirror average and photometric refinement as shipped).
     let kitti = dir.path().join("kitti");
     arrange_kitti_gray(&kitti, "00", 4);
-    examples_match_dpvo_run(&repo().join("models/tiny.dpvo"), &kitti, 4, &lib, bins, &dir.path().join("kitti-out"));
+    examples_match_dpvo_run(&repo().join("models/tiny.dpvo"), &kitti, 5, true, &lib, bins, &dir.path().join("kitti-out"));
 }
 
 #[test]

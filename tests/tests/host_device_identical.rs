@@ -99,3 +99,33 @@ fn real_gray_kitti_frames_of_real_size() {
     arrange_kitti_gray(&data, "00", 6);
     assert_identical(&flash, &data, 6, 1);
 }
+
+/// A frame that does not decode is a missing frame to both sides: the same
+/// `poses.txt` (it holds the last good pose), no depth file for it on either
+/// side, and both reports list it as unreadable.
+#[test]
+fn an_undecodable_frame_is_a_missing_frame_on_both_sides() {
+    let dir = tempfile::tempdir().unwrap();
+    let flash = write_flash(dir.path(), &small_spec(), 13);
+    let data = dir.path().join("data");
+    let cfg = SynthConfig { scene: SceneKind::Tunnel, frames: 8, seed: 3, width: 96, height: 40, movers: 0, abrupt: false };
+    write_sequence(&cfg, &data, "00", false).unwrap();
+    let bad = data.join("sequences/00/image_2/000004.png");
+    let bytes = std::fs::read(&bad).unwrap();
+    std::fs::write(&bad, &bytes[..64]).unwrap();
+    let (h, d) = (dir.path().join("host"), dir.path().join("device"));
+    let report = run_sequence(&run_args(&flash, &data, "00", &h, 1)).expect("dpvo run succeeds").json;
+    device(&flash, &data, &d, fw::KernelChoice::Optimized);
+    let (a, b) = (shared_outputs(&h), shared_outputs(&d));
+    assert!(a == b, "dpvo run and dpvo-fw differ on a sequence with an undecodable frame");
+    assert_eq!(a.len(), 8, "poses.txt and a depth PNG for each of the 7 decodable frames");
+    assert!(!a.iter().any(|f| f.0 == "depth/000004.png"));
+    let poses = String::from_utf8(a.iter().find(|f| f.0 == "poses.txt").unwrap().1.clone()).unwrap();
+    let lines: Vec<&str> = poses.lines().collect();
+    assert_eq!(lines.len(), 8);
+    assert_eq!(lines[4], lines[3], "the undecodable frame holds the last good pose");
+    let device_report: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["frames_unreadable"], serde_json::json!([4]));
+    assert_eq!(device_report["frames_unreadable"], serde_json::json!([4]));
+    assert_eq!(device_report["frames_dropped"], serde_json::json!(0));
+}
