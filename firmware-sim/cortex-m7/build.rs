@@ -52,6 +52,9 @@ fn main() {
     }
     let frames =
         dpvo_firmware_sim::feed::load(&files, spec.width as u32, spec.height as u32).unwrap_or_else(|e| fail(&data, &e.to_string()));
+    if let Some(&k) = frames.unreadable.first() {
+        fail(&files.files[k], "does not decode (every linked frame must)");
+    }
 
     let mut flash = flash;
     if let Ok(s) = std::env::var("DPVO_M7_FLIP_BIT") {
@@ -72,9 +75,13 @@ fn main() {
          /// Bytes of one frame (RGB at network resolution).\n\
          pub const FRAME_BYTES: usize = {};\n\
          /// Depth pixels of one frame.\n\
-         pub const DEPTH_LEN: usize = {};\n",
+         pub const DEPTH_LEN: usize = {};\n\
+         /// Bytes of one frame's depth PNG.\n\
+         pub const PNG_BYTES: usize = {};\n",
         frames.frame_bytes,
         spec.width as usize * spec.height as usize,
+        dpvo_core::output_format::depth_png_len(spec.width as usize, spec.height as usize)
+            .unwrap_or_else(|| fail(&flash_path, "network too large for a depth PNG")),
     );
     std::fs::write(out.join("linked.rs"), consts).unwrap();
 }

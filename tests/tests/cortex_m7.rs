@@ -1,6 +1,6 @@
 //! The Cortex-M7 firmware (`firmware-sim/cortex-m7`), booted on QEMU's
 //! `mps2-an500`, computes what `dpvo run` computes on the host: the same
-//! `poses.txt` lines and the same depth samples (their CRC-32), for the shipped
+//! `poses.txt` lines and the same depth PNG files (their CRC-32), for the shipped
 //! `tiny` image on frames rendered at a size other than the network's (so
 //! the resize runs); and its boot check refuses an image with a flipped bit,
 //! exiting non-zero.
@@ -69,16 +69,10 @@ fn boot(elf: &Path) -> (i32, String) {
     (status.code().unwrap_or(-1), std::fs::read_to_string(&out).expect("output is text").replace('\r', ""))
 }
 
-/// CRC-32 (ISO-HDLC) of a 16-bit depth PNG's samples, little-endian,
-/// row-major: the digest the firmware prints.
+/// CRC-32 (ISO-HDLC) of a depth PNG file's bytes: the digest the firmware
+/// prints of the PNG it writes.
 fn depth_png_crc(path: &Path) -> u32 {
-    let img = image::open(path).expect("depth PNG decodes").into_luma16();
-    let crc = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC);
-    let mut digest = crc.digest();
-    for v in img.as_raw() {
-        digest.update(&v.to_le_bytes());
-    }
-    digest.finalize()
+    crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC).checksum(&std::fs::read(path).expect("depth PNG"))
 }
 
 #[test]

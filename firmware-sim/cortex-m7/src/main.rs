@@ -6,8 +6,8 @@
 //! Everything it computes goes out through semihosting, one line each:
 //! - `boot crc32=XXXXXXXX width=W height=H arena=B frames=F`;
 //! - `depth NNNNNN crc32=XXXXXXXX`: the CRC-32 (ISO-HDLC) of frame NNNNNN's
-//!   quantised depth, `W·H` u16 little-endian, row-major — the samples of
-//!   `dpvo run`'s `depth/NNNNNN.png`;
+//!   depth PNG, written here by the core's `write_depth_png` into a static
+//!   buffer — the bytes of `dpvo run`'s `depth/NNNNNN.png`;
 //! - `pose NNNNNN <KITTI line>`: the line `dpvo run` writes to `poses.txt`;
 //! - `done F`.
 //!
@@ -23,7 +23,7 @@ use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
 use crc::{Crc, CRC_32_ISO_HDLC};
 use dpvo_core::flash_image::image_crc;
-use dpvo_core::output_format::{quantise_depth, KittiLine};
+use dpvo_core::output_format::{quantise_depth, write_depth_png, KittiLine};
 use dpvo_core::pipeline::VoPipeline;
 use dpvo_core::pose::odometry::FramePose;
 use dpvo_core::FlashImage;
@@ -31,7 +31,7 @@ use dpvo_core::FlashImage;
 mod linked {
     include!(concat!(env!("OUT_DIR"), "/linked.rs"));
 }
-use linked::{ARENA_BYTES, DEPTH_LEN, FRAME_BYTES, FRAME_COUNT};
+use linked::{ARENA_BYTES, DEPTH_LEN, FRAME_BYTES, FRAME_COUNT, PNG_BYTES};
 
 /// Bytes with the alignment of `A` (the image's f16 tensors are read in place).
 #[repr(C)]
@@ -47,7 +47,7 @@ struct Align64;
 static FLASH_IMAGE: &Aligned<Align64, [u8]> = &Aligned { _align: [], bytes: *include_bytes!(concat!(env!("OUT_DIR"), "/flash.dpvo")) };
 static FRAMES: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/frames.rgb"));
 
-const DEPTH_CRC: Crc<u32> = Crc::<u32>::new(&CRC_32_ISO_HDLC);
+const PNG_CRC: Crc<u32> = Crc::<u32>::new(&CRC_32_ISO_HDLC);
 
 #[entry]
 fn main() -> ! {
@@ -55,8 +55,9 @@ fn main() -> ! {
     static mut ARENA: Aligned<Align64, [u8; ARENA_BYTES]> = Aligned { _align: [], bytes: [0; ARENA_BYTES] };
     static mut DEPTH: [f32; DEPTH_LEN] = [0.0; DEPTH_LEN];
     static mut DEPTH_U16: [u16; DEPTH_LEN] = [0; DEPTH_LEN];
+    static mut PNG: [u8; PNG_BYTES] = [0; PNG_BYTES];
 
-    match run(&mut ARENA.bytes, DEPTH, DEPTH_U16) {
+    match run(&mut ARENA.bytes, DEPTH, DEPTH_U16, PNG) {
         Ok(()) => debug::exit(debug::EXIT_SUCCESS),
         Err(e) => {
             hprintln!("error {}", e);
@@ -85,7 +86,7 @@ impl fmt::Display for Failure {
     }
 }
 
-fn run(arena: &'static mut [u8], depth: &mut [f32], depth_u16: &mut [u16]) -> Result<(), Failure> {
+fn run(arena: &'static mut [u8], depth: &mut [f32], depth_u16: &mut [u16], png: &mut [u8]) -> Result<(), Failure> {
     let bytes = &FLASH_IMAGE.bytes;
     let image = FlashImage::new_checked(bytes).map_err(|e| Failure::Core("flash image refused", e))?;
     let spec = *image.spec();
@@ -106,11 +107,9 @@ fn run(arena: &'static mut [u8], depth: &mut [f32], depth_u16: &mut [u16]) -> Re
         let r = vo.push_frame(Some(frame), depth).map_err(|e| Failure::Core("frame", e))?;
         if r.depth_written {
             quantise_depth(depth, depth_u16).map_err(|e| Failure::Core("depth", e))?;
-            let mut digest = DEPTH_CRC.digest();
-            for v in depth_u16.iter() {
-                digest.update(&v.to_le_bytes());
-            }
-            hprintln!("depth {:06} crc32={:08x}", k, digest.finalize());
+            let (w, h) = (spec.width as usize, spec.height as usize);
+            let n = write_depth_png(depth_u16, w, h, png).map_err(|e| Failure::Core("depth PNG", e))?;
+            hprintln!("depth {:06} crc32={:08x}", k, PNG_CRC.checksum(&png[..n]));
         }
         r.poses.for_each(print_pose);
     }
