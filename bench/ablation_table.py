@@ -1,0 +1,85 @@
+"""The ablation table from bench/ablation.sh's runs: python3 bench/ablation_table.py WORK
+
+One row per arm: the mean over its seeds of each figure and, in brackets,
+the seed-to-seed spread (max - min). Figures, from WORK/eval/run-LABEL-MODE-NN/report.json:
+short tunnel / street = the mean over the four 300-frame held-out sequences
+of each scene (tunnel 30, 51-53; street 40, 61-63); long = the 2000-frame
+sequences (tunnel 70, street 80); "refined" is the image as exported (the
+photometric refinement on), "alone" PoseNet alone. Below the table, every
+difference from the shipped arm larger than both arms' seed spreads (arms
+with two seeds or more).
+"""
+import json
+import os
+import re
+import sys
+from statistics import mean
+
+ARMS = ["shipped", "paper", "no-geometry", "no-occlusion", "no-de", "no-residual"]
+SHORT = {"tunnel": ["30", "51", "52", "53"], "street": ["40", "61", "62", "63"]}
+LONG = {"tunnel": "70", "street": "80"}
+# (column, how to get it from one seed's reports, digits)
+FIGURES = [
+    ("AbsRel tunnel", lambda r: mean(r["image", s]["depth"]["abs_rel"] for s in SHORT["tunnel"]), 3),
+    ("AbsRel street", lambda r: mean(r["image", s]["depth"]["abs_rel"] for s in SHORT["street"]), 3),
+    ("t_err % tunnel, refined", lambda r: mean(r["image", s]["odometry"]["t_err_pct"] for s in SHORT["tunnel"]), 1),
+    ("t_err % street, refined", lambda r: mean(r["image", s]["odometry"]["t_err_pct"] for s in SHORT["street"]), 1),
+    ("t_err % tunnel, alone", lambda r: mean(r["posenet-alone", s]["odometry"]["t_err_pct"] for s in SHORT["tunnel"]), 1),
+    ("t_err % street, alone", lambda r: mean(r["posenet-alone", s]["odometry"]["t_err_pct"] for s in SHORT["street"]), 1),
+    ("long t_err % tunnel / street", lambda r: (r["image", LONG["tunnel"]]["odometry"]["t_err_pct"], r["image", LONG["street"]]["odometry"]["t_err_pct"]), 1),
+    ("scale drift %/100 m tunnel / street", lambda r: (r["image", LONG["tunnel"]]["odometry"]["scale_drift_pct_per_100m"], r["image", LONG["street"]]["odometry"]["scale_drift_pct_per_100m"]), 2),
+]
+
+
+def reports(work):
+    """{(arm, seed): {(mode, sequence): report}} for every complete run."""
+    found = {}
+    pattern = re.compile(r"run-(?P<arm>[a-z-]+)-seed(?P<seed>\d+)-(?P<mode>image|posenet-alone)-(?P<nn>\d+)$")
+    for name in os.listdir(os.path.join(work, "eval")):
+        m = pattern.match(name)
+        path = os.path.join(work, "eval", name, "report.json")
+        if m and os.path.isfile(path):
+            with open(path) as f:
+                found.setdefault((m["arm"], int(m["seed"])), {})[m["mode"], m["nn"]] = json.load(f)
+    need = {(mode, s) for mode in ("image", "posenet-alone") for s in SHORT["tunnel"] + SHORT["street"]} | {("image", s) for s in LONG.values()}
+    return {k: v for k, v in found.items() if need <= v.keys()}
+
+
+def summary(values, digits):
+    """'mean (spread)' of one figure over seeds; pairs are written 'a / b'."""
+    if isinstance(values[0], tuple):
+        return " / ".join(summary([v[i] for v in values], digits) for i in range(len(values[0])))
+    m = mean(values)
+    spread = max(values) - min(values) if len(values) > 1 else None
+    return f"{m:.{digits}f}" + ("" if spread is None else f" ({spread:.{digits}f})")
+
+
+def main(work):
+    runs = reports(work)
+    per_arm = {arm: [runs[k] for k in sorted(runs) if k[0] == arm] for arm in ARMS}
+    print("| arm | seeds | " + " | ".join(name for name, _, _ in FIGURES) + " |")
+    print("|---|---:|" + "---:|" * len(FIGURES))
+    for arm, seeds in per_arm.items():
+        if seeds:
+            cells = [summary([get(r) for r in seeds], digits) for _, get, digits in FIGURES]
+            print(f"| {arm} | {len(seeds)} | " + " | ".join(cells) + " |")
+    base = per_arm["shipped"]
+    if len(base) < 2:
+        return
+    print()
+    for arm, seeds in per_arm.items():
+        if arm == "shipped" or len(seeds) < 2:
+            continue
+        for name, get, digits in FIGURES:
+            a, b = [get(r) for r in seeds], [get(r) for r in base]
+            parts = list(zip(*a)) if isinstance(a[0], tuple) else [a]
+            base_parts = list(zip(*b)) if isinstance(b[0], tuple) else [b]
+            for i, (x, y) in enumerate(zip(parts, base_parts)):
+                diff = mean(x) - mean(y)
+                if abs(diff) > max(max(x) - min(x), max(y) - min(y)):
+                    part = "" if len(parts) == 1 else [" (tunnel)", " (street)"][i]
+                    print(f"- {arm} vs shipped, {name}{part}: {diff:+.{digits}f}, beyond the seed spread")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1])
