@@ -1,7 +1,9 @@
 """The ablation table from bench/ablation.sh's runs: python3 bench/ablation_table.py WORK
 
-One row per arm: the mean over its seeds of each figure and, in brackets,
-the seed-to-seed spread (max - min). Figures, from WORK/eval/run-LABEL-MODE-NN/report.json:
+One row per arm: the steps its runs reached in their wall budget (from
+WORK/runs/LABEL/summary.json: a run that shared the machine shows it here),
+then the mean over its seeds of each figure and, in brackets, the
+seed-to-seed spread (max - min). Figures, from WORK/eval/run-LABEL-MODE-NN/report.json:
 short tunnel / street = the mean over the four 300-frame held-out sequences
 of each scene (tunnel 30, 51-53; street 40, 61-63); long = the 2000-frame
 sequences (tunnel 70, street 80); "refined" is the image as exported (the
@@ -57,12 +59,16 @@ def summary(values, digits):
 def main(work):
     runs = reports(work)
     per_arm = {arm: [runs[k] for k in sorted(runs) if k[0] == arm] for arm in ARMS}
-    print("| arm | seeds | " + " | ".join(name for name, _, _ in FIGURES) + " |")
-    print("|---|---:|" + "---:|" * len(FIGURES))
+    print("| arm | seeds | steps | " + " | ".join(name for name, _, _ in FIGURES) + " |")
+    print("|---|---:|---:|" + "---:|" * len(FIGURES))
     for arm, seeds in per_arm.items():
         if seeds:
+            steps = []
+            for arm_, seed in sorted(k for k in runs if k[0] == arm):
+                with open(os.path.join(work, "runs", f"{arm_}-seed{seed}", "summary.json")) as f:
+                    steps.append(str(json.load(f)["steps"]))
             cells = [summary([get(r) for r in seeds], digits) for _, get, digits in FIGURES]
-            print(f"| {arm} | {len(seeds)} | " + " | ".join(cells) + " |")
+            print(f"| {arm} | {len(seeds)} | {', '.join(steps)} | " + " | ".join(cells) + " |")
     base = per_arm["shipped"]
     if len(base) < 2:
         return
