@@ -156,41 +156,12 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
     if args.frames == Some(0) {
         return Err(CliError::usage("--frames must be at least 1"));
     }
-    let flash_path = args.flash.clone().unwrap_or_else(shipped_model);
-    if !flash_path.is_file() {
-        return Err(CliError::input(
-            &flash_path,
-            if args.flash.is_some() {
-                "no such flash image"
-            } else {
-                "the shipped model is missing; pass --flash model.dpvo (from `dpvo export`)"
-            },
-        ));
-    }
-    let flash = FlashBytes::read(&flash_path)?;
+    let (flash_path, flash) = read_flash(args)?;
     let image = flash.image(&flash_path)?;
     let spec = *image.spec();
     let size = (u32::from(spec.width), u32::from(spec.height));
-
-    let demo_dir;
-    let data = match &args.data {
-        Some(d) => d.clone(),
-        None => {
-            demo_dir = tempfile::tempdir().context("creating a temporary directory for the demo")?;
-            let cfg = SynthConfig {
-                scene: SceneKind::Tunnel,
-                frames: args.demo_frames.max(3),
-                seed: args.demo_seed,
-                width: size.0,
-                height: size.1,
-                movers: 0,
-                abrupt: false,
-            };
-            eprintln!("dpvo run: no --data: rendering a {}-frame synthetic tunnel (seed {}) as the demo", cfg.frames, cfg.seed);
-            write_sequence(&cfg, demo_dir.path(), &args.sequence, !args.quiet)?;
-            demo_dir.path().to_path_buf()
-        }
-    };
+    // Held to the end: a demo sequence lives in this temporary directory.
+    let (_demo_dir, data) = sequence_root(args, size)?;
     let seq = Sequence::open(&data, &args.sequence, size)?;
     let n = args.frames.map_or(seq.len(), |k| k.min(seq.len()));
     eprintln!(
@@ -219,15 +190,126 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
         );
     }
     let out = &args.out;
+    let FramesRun { poses, unreadable, core_s, aligned, wall_s, arena_bytes } = run_frames(&image, &seq, n, args)?;
+
+    let est = trajectory_of(&poses);
+    let pose_text = match args.format {
+        PoseFormat::Kitti => kitti_text(&poses),
+        PoseFormat::Tum => {
+            let times: Vec<f64> = match seq.timestamps() {
+                Some(t) if t.len() >= n => t[..n].to_vec(),
+                _ => (0..n).map(|k| k as f64 / 10.0).collect(),
+            };
+            poses_io::to_tum_string(&est, &times)?
+        }
+    };
+    write_atomic(&out.join("poses.txt"), pose_text.as_bytes())?;
+
+    let odometry = odometry_figures(&seq, &est, n, args.lengths.clone(), out)?;
+    let depth = depth_figures(&seq, &out.join("depth"));
+
+    if aligned.ran > 0 {
+        eprintln!(
+            "dpvo run: photometric refinement: {} of {} motions refined ({:.1} LM steps each on average)",
+            aligned.refined,
+            aligned.ran,
+            aligned.steps as f64 / aligned.ran as f64
+        );
+    }
+    let ms: Vec<f64> = core_s.iter().map(|s| s * 1e3).collect();
+    let json = json!({
+        "frames": n,
+        "frames_estimated": poses.iter().filter(|p| p.estimated).count(),
+        "frames_unreadable": unreadable,
+        "flash": flash_path.display().to_string(),
+        "flash_bytes": flash.len(),
+        "preset": spec.preset.name(),
+        "width": size.0,
+        "height": size.1,
+        "arena_bytes": arena_bytes,
+        "threads": args.threads,
+        "pose_mirror_average": image.pose_mirror_average(),
+        "pose_photometric_refine": image.pose_photometric_refine(),
+        "photometric_refine": aligned.json(),
+        "intrinsics_mismatch": camera.as_ref().map(|m| json!({ "image": m.image, "sequence": m.sequence })),
+        "core_ms_per_frame_mean": ms.iter().sum::<f64>() / ms.len().max(1) as f64,
+        "wall_s": wall_s,
+        "units": "network units (poses.txt, depth/); scale_to_gt converts to metres",
+        "odometry": odometry,
+        "depth": depth,
+    });
+    let text = serde_json::to_string_pretty(&json).context("report JSON")?;
+    write_atomic(&out.join("report.json"), format!("{text}\n").as_bytes())?;
+    eprintln!("dpvo run: wrote {} ({n} frames in {wall_s:.1} s)", out.display());
+    Ok(RunReport { json })
+}
+
+/// The flash image `dpvo run` runs: `--flash`, or the shipped model.
+fn read_flash(args: &RunArgs) -> CliResult<(PathBuf, FlashBytes)> {
+    let flash_path = args.flash.clone().unwrap_or_else(shipped_model);
+    if !flash_path.is_file() {
+        return Err(CliError::input(
+            &flash_path,
+            if args.flash.is_some() {
+                "no such flash image"
+            } else {
+                "the shipped model is missing; pass --flash model.dpvo (from `dpvo export`)"
+            },
+        ));
+    }
+    let flash = FlashBytes::read(&flash_path)?;
+    Ok((flash_path, flash))
+}
+
+/// The dataset root: `--data`, or, without it, the demo sequence rendered at
+/// the network's `size` into a temporary directory (returned too: the
+/// sequence lives as long as it does).
+fn sequence_root(args: &RunArgs, size: (u32, u32)) -> CliResult<(Option<tempfile::TempDir>, PathBuf)> {
+    if let Some(d) = &args.data {
+        return Ok((None, d.clone()));
+    }
+    let demo_dir = tempfile::tempdir().context("creating a temporary directory for the demo")?;
+    let cfg = SynthConfig {
+        scene: SceneKind::Tunnel,
+        frames: args.demo_frames.max(3),
+        seed: args.demo_seed,
+        width: size.0,
+        height: size.1,
+        movers: 0,
+        abrupt: false,
+    };
+    eprintln!("dpvo run: no --data: rendering a {}-frame synthetic tunnel (seed {}) as the demo", cfg.frames, cfg.seed);
+    write_sequence(&cfg, demo_dir.path(), &args.sequence, !args.quiet)?;
+    let root = demo_dir.path().to_path_buf();
+    Ok((Some(demo_dir), root))
+}
+
+/// What the frame loop of [`run_frames`] gives back.
+struct FramesRun {
+    poses: Vec<FramePose>,
+    unreadable: Vec<usize>,
+    /// Core time of each frame, seconds.
+    core_s: Vec<f64>,
+    aligned: Alignments,
+    wall_s: f64,
+    arena_bytes: usize,
+}
+
+/// The first `n` frames of `seq` through the core: writes `OUT/depth/` and
+/// `OUT/depth_preview/`; an undecodable frame is a missing frame, and a
+/// sequence where none decodes is refused with no output left behind.
+fn run_frames(image: &FlashImage<'_>, seq: &Sequence, n: usize, args: &RunArgs) -> CliResult<FramesRun> {
+    let size = (u32::from(image.spec().width), u32::from(image.spec().height));
+    let out = &args.out;
     let depth_dir = out.join("depth");
     let preview_dir = out.join("depth_preview");
     for d in [&depth_dir, &preview_dir] {
         std::fs::create_dir_all(d).map_err(|e| CliError::input(d, format!("cannot create output directory: {e}")))?;
     }
 
-    let layout = VoPipeline::arena_layout(&image);
+    let layout = VoPipeline::arena_layout(image);
     let mut arena = vec![0u8; layout.total() + 1];
-    let mut vo = VoPipeline::new(&image, &mut arena).map_err(|e| anyhow::anyhow!("binding the arena: {e}"))?;
+    let mut vo = VoPipeline::new(image, &mut arena).map_err(|e| anyhow::anyhow!("binding the arena: {e}"))?;
     if args.threads != 1 {
         let par = Parallelism::new(args.threads, pool_threads)
             .map_err(|_| CliError::usage(format!("--threads {}: must be 1 to {MAX_PARTS}", args.threads)))?;
@@ -279,29 +361,21 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
     if poses.len() != n {
         return Err(anyhow::anyhow!("the pipeline gave {} poses for {n} frames", poses.len()).into());
     }
+    Ok(FramesRun { poses, unreadable, core_s, aligned, wall_s, arena_bytes: layout.total() })
+}
 
-    let est = trajectory_of(&poses);
-    let pose_text = match args.format {
-        PoseFormat::Kitti => kitti_text(&poses),
-        PoseFormat::Tum => {
-            let times: Vec<f64> = match seq.timestamps() {
-                Some(t) if t.len() >= n => t[..n].to_vec(),
-                _ => (0..n).map(|k| k as f64 / 10.0).collect(),
-            };
-            poses_io::to_tum_string(&est, &times)?
-        }
-    };
-    write_atomic(&out.join("poses.txt"), pose_text.as_bytes())?;
-
+/// The odometry figures against `seq`'s ground truth (JSON `null` without
+/// it), and `trajectory.png`, `segment_errors.png`, `scale_drift.png`.
+fn odometry_figures(seq: &Sequence, est: &Trajectory, n: usize, lengths: Option<Vec<f64>>, out: &Path) -> CliResult<serde_json::Value> {
     let mut odometry = serde_json::Value::Null;
     let traj_png = out.join("trajectory.png");
     match seq.gt_poses() {
         Some(gt) => {
             let gt = Trajectory::from_poses(gt[..n].iter().map(|p| p.to_homogeneous()).collect());
             let path_len = trajectory_distances(gt.poses()).last().copied().unwrap_or(0.0);
-            let lengths = args.lengths.clone().unwrap_or_else(|| default_lengths(path_len));
+            let lengths = lengths.unwrap_or_else(|| default_lengths(path_len));
             let opts = OdometryOptions { lengths_m: lengths.clone(), ..OdometryOptions::default() };
-            match evaluate_odometry(&gt, &est, &opts) {
+            match evaluate_odometry(&gt, est, &opts) {
                 Ok(r) => {
                     plot::plot_trajectory_report(&traj_png, &r)?;
                     plot::plot_segment_errors(&out.join("segment_errors.png"), &r.per_length)?;
@@ -329,17 +403,22 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
                 }
                 Err(e) => {
                     eprintln!("dpvo run: no odometry figures: {e}");
-                    plot_estimate(&traj_png, &est)?;
+                    plot_estimate(&traj_png, est)?;
                 }
             }
         }
-        None => plot_estimate(&traj_png, &est)?,
+        None => plot_estimate(&traj_png, est)?,
     }
+    Ok(odometry)
+}
 
+/// The depth figures of `depth_dir` against `seq`'s ground-truth depth (JSON
+/// `null` without it).
+fn depth_figures(seq: &Sequence, depth_dir: &Path) -> serde_json::Value {
     let mut depth = serde_json::Value::Null;
     let gt_depth = seq.dir().join("depth");
     if seq.has_depth() {
-        match evaluate_depth_dirs(&gt_depth, &depth_dir, &DepthOptions::default()) {
+        match evaluate_depth_dirs(&gt_depth, depth_dir, &DepthOptions::default()) {
             Ok(r) => {
                 depth = r.summary_json();
                 eprintln!("dpvo run: depth (median scaling, {} images): {}", depth["images"], depth);
@@ -347,41 +426,7 @@ pub fn run_sequence(args: &RunArgs) -> CliResult<RunReport> {
             Err(e) => eprintln!("dpvo run: no depth figures: {e}"),
         }
     }
-
-    if aligned.ran > 0 {
-        eprintln!(
-            "dpvo run: photometric refinement: {} of {} motions refined ({:.1} LM steps each on average)",
-            aligned.refined,
-            aligned.ran,
-            aligned.steps as f64 / aligned.ran as f64
-        );
-    }
-    let ms: Vec<f64> = core_s.iter().map(|s| s * 1e3).collect();
-    let json = json!({
-        "frames": n,
-        "frames_estimated": poses.iter().filter(|p| p.estimated).count(),
-        "frames_unreadable": unreadable,
-        "flash": flash_path.display().to_string(),
-        "flash_bytes": flash.len(),
-        "preset": spec.preset.name(),
-        "width": size.0,
-        "height": size.1,
-        "arena_bytes": layout.total(),
-        "threads": args.threads,
-        "pose_mirror_average": image.pose_mirror_average(),
-        "pose_photometric_refine": image.pose_photometric_refine(),
-        "photometric_refine": aligned.json(),
-        "intrinsics_mismatch": camera.as_ref().map(|m| json!({ "image": m.image, "sequence": m.sequence })),
-        "core_ms_per_frame_mean": ms.iter().sum::<f64>() / ms.len().max(1) as f64,
-        "wall_s": wall_s,
-        "units": "network units (poses.txt, depth/); scale_to_gt converts to metres",
-        "odometry": odometry,
-        "depth": depth,
-    });
-    let text = serde_json::to_string_pretty(&json).context("report JSON")?;
-    write_atomic(&out.join("report.json"), format!("{text}\n").as_bytes())?;
-    eprintln!("dpvo run: wrote {} ({n} frames in {wall_s:.1} s)", out.display());
-    Ok(RunReport { json })
+    depth
 }
 
 /// The image's and the sequence's intrinsics, as `fx fy cx cy` text, when they
