@@ -54,7 +54,7 @@ use std::path::{Path, PathBuf};
 use burn::tensor::{Device, Tensor};
 use dpvo_core::graph::Net;
 use dpvo_core::kernels::KernelSet;
-use dpvo_core::{DepthNet, Frame, Motion, PoseNet, PoseOutput};
+use dpvo_core::{DepthNet, FlashImage, Frame, Motion, NetSpec, PoseNet, PoseOutput};
 use half::f16;
 use nalgebra::{Rotation3, Vector3};
 use serde::Serialize;
@@ -66,8 +66,8 @@ use crate::layer_check::{LayerError, LayerProbe};
 use crate::model::folded_tensors;
 use crate::onnx_export::{frame_chw, run_onnx_bytes, TractNet};
 use crate::train::data::frame_tensor;
-use crate::train::load_run;
 use crate::train::validate::chain_snippets;
+use crate::train::{load_run, Nets};
 
 /// Depth relative error p99 bound (0.5 %).
 pub const DEPTH_P99_BOUND: f64 = 0.005;
@@ -292,6 +292,72 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
     }
     let flash = FlashBytes::read(&opts.flash)?;
     let img = flash.image(&opts.flash)?;
+    let device = Device::flex(); // no autodiff: batch norm in inference form
+    let (spec, nets) = load_matching_run(opts, &img, &device)?;
+    let (w, h) = (spec.width as usize, spec.height as usize);
+    let seq = Sequence::open(&opts.data, &opts.sequence, (w as u32, h as u32))?;
+    if seq.len() < 3 {
+        return Err(CliError::input(seq.dir(), format!("{} frames; the check needs at least 3", seq.len())));
+    }
+    let n = opts.frames.min(seq.len());
+    let frames: Vec<Vec<u8>> = (0..n).map(|i| seq.frame_rgb8(i)).collect::<Result<_, _>>()?;
+
+    // (b) tract, from the ONNX export in memory.
+    let (depth_onnx, pose_onnx) = run_onnx_bytes(&spec, &nets).map_err(|e| CliError::internal(format!("ONNX export: {e}")))?;
+    let tract_depth = TractNet::load(&depth_onnx, 3, h, w).map_err(|e| CliError::internal(format!("tract on the DepthNet ONNX: {e:#}")))?;
+    let tract_pose = TractNet::load(&pose_onnx, 9, h, w).map_err(|e| CliError::internal(format!("tract on the PoseNet ONNX: {e:#}")))?;
+
+    // (c), (d) the core.
+    let mut depth_arena = vec![0u8; DepthNet::arena_bytes(&img) + 16];
+    let mut dn = DepthNet::new(&img, &mut depth_arena).map_err(|e| CliError::input(&opts.flash, format!("DepthNet: {e}")))?;
+    let mut pose_arena = vec![0u8; PoseNet::arena_bytes(&img) + 16];
+    let mut pn = PoseNet::new(&img, &mut pose_arena).map_err(|e| CliError::input(&opts.flash, format!("PoseNet: {e}")))?;
+    let mut depth_probe = LayerProbe::new(&spec, Net::Depth, &folded_tensors(&nets.depth.export_layers())).map_err(probe_err)?;
+    let mut pose_probe = LayerProbe::new(&spec, Net::Pose, &folded_tensors(&nets.pose.export_layers())).map_err(probe_err)?;
+
+    let mut tract_worst = TractWorst { err: 0.0, what: String::from("-") };
+    let engines = Engines { nets: &nets, device: &device, w, h };
+    let depth = engines.compare_depth(&frames, &mut dn, &tract_depth, &mut depth_probe, &mut tract_worst)?;
+    let pose = engines.compare_pose(&frames, &mut pn, &tract_pose, &mut pose_probe, &mut tract_worst)?;
+    let (pc, pb) = (chain_positions(&pose.core_chain), chain_positions(&pose.burn_chain));
+    let path_length: f64 = pb.windows(2).map(|p| (p[1] - p[0]).norm()).sum();
+    let max_dev = pc.iter().zip(&pb).fold(0f64, |m, (a, b)| m.max((a - b).norm()));
+    let traj_drift_pct = if max_dev == 0.0 { 0.0 } else { 100.0 * max_dev / path_length };
+
+    let rel = &depth.rel;
+    let report = CheckReport {
+        depth_rel_err_p50: percentile(rel, 0.5),
+        depth_rel_err_p99: percentile(rel, 0.99),
+        depth_rel_err_max: rel.last().copied().unwrap_or(f64::NAN),
+        pose_rot_err_deg_max: pose.rot_max,
+        pose_trans_rel_err_max: translation_rel_err_max(&pose.core_t, &pose.burn_t),
+        traj_drift_pct,
+        tract_vs_burn_rel_err_max: tract_worst.err,
+        opt_vs_ref_bit_exact: depth.bit_exact && pose.bit_exact,
+        frames: n,
+    };
+    let details = CheckDetails {
+        depth_pixels: rel.len(),
+        snippets: n - 2,
+        depth_ulp_histogram: ULP_BUCKETS.iter().zip(depth.ulps).map(|(&(_, l), c)| (l.to_string(), c)).collect(),
+        layers: depth_probe.errors().into_iter().chain(pose_probe.errors()).collect(),
+        smallest_translation: pose.burn_t.iter().map(|t| norm(t)).fold(f64::INFINITY, f64::min),
+        median_translation: median_norm(&pose.burn_t),
+        field_rel_err_max: pose.field_max,
+        tract_worst: tract_worst.what,
+        path_length,
+        depth_range: depth.range,
+    };
+    Ok(CheckOutcome { report, details })
+}
+
+fn probe_err(e: anyhow::Error) -> CliError {
+    CliError::internal(format!("per-layer check: {e:#}"))
+}
+
+/// The run of `opts.run` (its config and networks), refused unless its
+/// network spec is the image's.
+fn load_matching_run(opts: &CheckOptions, img: &FlashImage<'_>, device: &Device) -> CliResult<(NetSpec, Nets)> {
     if !opts.run.is_dir() {
         return Err(CliError::input(&opts.run, "no such run directory"));
     }
@@ -299,8 +365,7 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
     if !ckpt.is_file() {
         return Err(CliError::input(&ckpt, "no checkpoint in the run directory (has `dpvo train` saved one?)"));
     }
-    let device = Device::flex(); // no autodiff: batch norm in inference form
-    let (config, nets) = load_run(&opts.run, &device)?;
+    let (config, nets) = load_run(&opts.run, device)?;
     let spec = config.net_spec().map_err(|e| CliError::input(opts.run.join("config.json"), e))?;
     if img.spec() != &spec {
         let s = img.spec();
@@ -319,152 +384,168 @@ pub fn check(opts: &CheckOptions) -> CliResult<CheckOutcome> {
             ),
         ));
     }
-    let (w, h) = (spec.width as usize, spec.height as usize);
-    let hw = w * h;
-    let seq = Sequence::open(&opts.data, &opts.sequence, (w as u32, h as u32))?;
-    if seq.len() < 3 {
-        return Err(CliError::input(seq.dir(), format!("{} frames; the check needs at least 3", seq.len())));
-    }
-    let n = opts.frames.min(seq.len());
-    let frames: Vec<Vec<u8>> = (0..n).map(|i| seq.frame_rgb8(i)).collect::<Result<_, _>>()?;
+    Ok((spec, nets))
+}
 
-    // (b) tract, from the ONNX export in memory.
-    let (depth_onnx, pose_onnx) = run_onnx_bytes(&spec, &nets).map_err(|e| CliError::internal(format!("ONNX export: {e}")))?;
-    let tract_depth = TractNet::load(&depth_onnx, 3, h, w).map_err(|e| CliError::internal(format!("tract on the DepthNet ONNX: {e:#}")))?;
-    let tract_pose = TractNet::load(&pose_onnx, 9, h, w).map_err(|e| CliError::internal(format!("tract on the PoseNet ONNX: {e:#}")))?;
+/// The largest tract-against-Burn error seen, and where.
+struct TractWorst {
+    err: f64,
+    what: String,
+}
 
-    // (c), (d) the core.
-    let mut depth_arena = vec![0u8; DepthNet::arena_bytes(&img) + 16];
-    let mut dn = DepthNet::new(&img, &mut depth_arena).map_err(|e| CliError::input(&opts.flash, format!("DepthNet: {e}")))?;
-    let mut pose_arena = vec![0u8; PoseNet::arena_bytes(&img) + 16];
-    let mut pn = PoseNet::new(&img, &mut pose_arena).map_err(|e| CliError::input(&opts.flash, format!("PoseNet: {e}")))?;
-    let with_field = pn.has_field();
-    let probe_err = |e: anyhow::Error| CliError::internal(format!("per-layer check: {e:#}"));
-    let mut depth_probe = LayerProbe::new(&spec, Net::Depth, &folded_tensors(&nets.depth.export_layers())).map_err(probe_err)?;
-    let mut pose_probe = LayerProbe::new(&spec, Net::Pose, &folded_tensors(&nets.pose.export_layers())).map_err(probe_err)?;
-
-    let mut bit_exact = true;
-    let mut tract_worst = (0f64, String::from("-"));
-    let mut tract_note = |err: f64, what: String| {
-        if !(err <= tract_worst.0) {
-            tract_worst = (err, what);
-        }
-    };
-
-    // DepthNet.
-    let mut rel = Vec::with_capacity(n * hw);
-    let mut ulps = vec![0usize; ULP_BUCKETS.len()];
-    let mut depth_range = (f32::INFINITY, f32::NEG_INFINITY);
-    for (i, px) in frames.iter().enumerate() {
-        let burn = to_vec(nets.depth.forward_images(frame_tensor(px, w, h, &device)));
-        depth_range = burn.iter().fold(depth_range, |(lo, hi), &d| (lo.min(d), hi.max(d)));
-        let tract = tract_depth.run(&frame_chw(px, w, h)).map_err(|e| CliError::internal(format!("tract DepthNet: {e:#}")))?;
-        tract_note(rel_err_max_abs(&tract[0], &burn), format!("depth map of frame {i}"));
-        let mut core_ref = vec![0f32; hw];
-        let mut core_opt = vec![0f32; hw];
-        dn.set_kernels(KernelSet::Reference);
-        dn.run(Frame::Rgb(px), &mut core_ref).map_err(|e| CliError::internal(format!("core DepthNet: {e}")))?;
-        depth_probe.add_depth(&mut dn, px).map_err(probe_err)?;
-        dn.set_kernels(KernelSet::Optimized);
-        dn.run(Frame::Rgb(px), &mut core_opt).map_err(|e| CliError::internal(format!("core DepthNet: {e}")))?;
-        bit_exact &= bits_eq(&core_ref, &core_opt);
-        rel.extend(core_ref.iter().zip(&burn).map(|(&c, &b)| ((c as f64 - b as f64) / b as f64).abs()));
-        for (k, c) in ulp_histogram(&core_ref, &burn).into_iter().enumerate() {
-            ulps[k] += c;
+impl TractWorst {
+    fn note(&mut self, err: f64, what: String) {
+        // NaN counts as the worst.
+        if !(err <= self.err) {
+            *self = TractWorst { err, what };
         }
     }
-    let depth_pixels = rel.len();
-    // NaN (a non-finite core depth) sorts last and so shows as the max.
-    rel.sort_by(f64::total_cmp);
+}
 
-    // PoseNet.
-    let (mut rot_max, mut field_max) = (0f64, 0f64);
-    let (mut core_t, mut burn_t) = (Vec::new(), Vec::new());
-    let mut core_chain = Vec::new();
-    let mut burn_chain = Vec::new();
-    for c in 1..n - 1 {
-        let t = |k: usize| frame_tensor(&frames[k], w, h, &device);
-        let o = nets.pose.forward_images(t(c - 1), t(c), t(c + 1), with_field);
-        let slot = |s: usize| -> [[f32; 3]; 2] {
-            let (r, tr) = (to_vec(o.rot(s)), to_vec(o.trans(s)));
-            [[r[0], r[1], r[2]], [tr[0], tr[1], tr[2]]]
-        };
-        let burn_m = [slot(0), slot(1)];
-        let burn_motion: Vec<f32> = burn_m.iter().flat_map(|s| s.iter().flatten().copied()).collect();
+/// The f32 networks (Burn) the core and tract are held to, at `w × h`.
+struct Engines<'a> {
+    nets: &'a Nets,
+    device: &'a Device,
+    w: usize,
+    h: usize,
+}
 
-        let input: Vec<f32> = [c - 1, c, c + 1].iter().flat_map(|&k| frame_chw(&frames[k], w, h)).collect();
-        let tract = tract_pose.run(&input).map_err(|e| CliError::internal(format!("tract PoseNet: {e:#}")))?;
-        const PARTS: [&str; 4] = ["r0 prev", "t0 prev", "r0 next", "t0 next"];
-        for (q, part) in PARTS.iter().enumerate() {
-            let err = rel_err_max_abs(&tract[0][3 * q..3 * q + 3], &burn_motion[3 * q..3 * q + 3]);
-            tract_note(err, format!("{part} of snippet {c}"));
-        }
+/// DepthNet's comparison over every frame.
+struct DepthComparison {
+    /// |core − Burn| / Burn of every pixel, sorted (NaN last).
+    rel: Vec<f64>,
+    ulps: Vec<usize>,
+    /// Burn's depth range.
+    range: (f32, f32),
+    bit_exact: bool,
+}
 
-        let snippet = [Frame::Rgb(&frames[c - 1]), Frame::Rgb(&frames[c]), Frame::Rgb(&frames[c + 1])];
-        let mut field_ref = vec![0f32; 6 * hw];
-        let mut field_opt = vec![0f32; 6 * hw];
-        pn.set_kernels(KernelSet::Reference);
-        pose_probe.add_pose(&mut pn, [&frames[c - 1], &frames[c], &frames[c + 1]]).map_err(probe_err)?;
-        let core =
-            pn.run(snippet, with_field.then_some(&mut field_ref[..])).map_err(|e| CliError::internal(format!("core PoseNet: {e}")))?;
-        pn.set_kernels(KernelSet::Optimized);
-        let opt =
-            pn.run(snippet, with_field.then_some(&mut field_opt[..])).map_err(|e| CliError::internal(format!("core PoseNet: {e}")))?;
-        bit_exact &= motion_bits_eq(&core, &opt) && bits_eq(&field_ref, &field_opt);
+/// PoseNet's comparison over every snippet.
+struct PoseComparison {
+    rot_max: f64,
+    /// The residual field's largest error, with the field on.
+    field_max: Option<f64>,
+    core_t: Vec<[f32; 3]>,
+    burn_t: Vec<[f32; 3]>,
+    core_chain: Vec<PoseOutput>,
+    burn_chain: Vec<PoseOutput>,
+    bit_exact: bool,
+}
 
-        for (s, m) in [core.prev, core.next].iter().enumerate() {
-            let [r, tr] = burn_m[s];
-            rot_max = rot_max.max(rot_err_deg(m.rotation, r));
-            core_t.push(m.translation);
-            burn_t.push(tr);
-        }
-        if with_field {
-            let delta = o.delta.clone().ok_or_else(|| CliError::internal("Burn PoseNet gave no residual field"))?;
-            let mask = o.mask_logits.clone().ok_or_else(|| CliError::internal("Burn PoseNet gave no mask logits"))?;
-            let burn_field = to_vec(Tensor::cat(vec![delta, mask], 1));
-            let tf = tract.get(1).ok_or_else(|| CliError::internal("the PoseNet ONNX has no field output"))?;
-            for ch in 0..8 {
-                let err = rel_err_max_abs(&tf[ch * hw..(ch + 1) * hw], &burn_field[ch * hw..(ch + 1) * hw]);
-                tract_note(err, format!("field channel {ch} of snippet {c}"));
-            }
-            for s in 0..2 {
-                let bt = to_vec(o.translation_field(s));
-                field_max = field_max.max(rel_err_max_abs(&field_ref[3 * s * hw..3 * (s + 1) * hw], &bt));
+impl Engines<'_> {
+    /// DepthNet on every frame: the core (reference and optimized kernels)
+    /// and tract against Burn, and the per-layer probe.
+    fn compare_depth(
+        &self,
+        frames: &[Vec<u8>],
+        dn: &mut DepthNet<'_>,
+        tract_depth: &TractNet,
+        depth_probe: &mut LayerProbe,
+        tract_worst: &mut TractWorst,
+    ) -> CliResult<DepthComparison> {
+        let (w, h, nets, device) = (self.w, self.h, self.nets, self.device);
+        let hw = w * h;
+        let mut bit_exact = true;
+        let mut rel = Vec::with_capacity(frames.len() * hw);
+        let mut ulps = vec![0usize; ULP_BUCKETS.len()];
+        let mut depth_range = (f32::INFINITY, f32::NEG_INFINITY);
+        for (i, px) in frames.iter().enumerate() {
+            let burn = to_vec(nets.depth.forward_images(frame_tensor(px, w, h, &device)));
+            depth_range = burn.iter().fold(depth_range, |(lo, hi), &d| (lo.min(d), hi.max(d)));
+            let tract = tract_depth.run(&frame_chw(px, w, h)).map_err(|e| CliError::internal(format!("tract DepthNet: {e:#}")))?;
+            tract_worst.note(rel_err_max_abs(&tract[0], &burn), format!("depth map of frame {i}"));
+            let mut core_ref = vec![0f32; hw];
+            let mut core_opt = vec![0f32; hw];
+            dn.set_kernels(KernelSet::Reference);
+            dn.run(Frame::Rgb(px), &mut core_ref).map_err(|e| CliError::internal(format!("core DepthNet: {e}")))?;
+            depth_probe.add_depth(dn, px).map_err(probe_err)?;
+            dn.set_kernels(KernelSet::Optimized);
+            dn.run(Frame::Rgb(px), &mut core_opt).map_err(|e| CliError::internal(format!("core DepthNet: {e}")))?;
+            bit_exact &= bits_eq(&core_ref, &core_opt);
+            rel.extend(core_ref.iter().zip(&burn).map(|(&c, &b)| ((c as f64 - b as f64) / b as f64).abs()));
+            for (k, c) in ulp_histogram(&core_ref, &burn).into_iter().enumerate() {
+                ulps[k] += c;
             }
         }
-        core_chain.push(core);
-        let bm = |s: usize| Motion { rotation: burn_m[s][0], translation: burn_m[s][1] };
-        burn_chain.push(PoseOutput { prev: bm(0), next: bm(1) });
+        // NaN (a non-finite core depth) sorts last and so shows as the max.
+        rel.sort_by(f64::total_cmp);
+        Ok(DepthComparison { rel, ulps, range: depth_range, bit_exact })
     }
-    let (pc, pb) = (chain_positions(&core_chain), chain_positions(&burn_chain));
-    let path_length: f64 = pb.windows(2).map(|p| (p[1] - p[0]).norm()).sum();
-    let max_dev = pc.iter().zip(&pb).fold(0f64, |m, (a, b)| m.max((a - b).norm()));
-    let traj_drift_pct = if max_dev == 0.0 { 0.0 } else { 100.0 * max_dev / path_length };
 
-    let report = CheckReport {
-        depth_rel_err_p50: percentile(&rel, 0.5),
-        depth_rel_err_p99: percentile(&rel, 0.99),
-        depth_rel_err_max: rel.last().copied().unwrap_or(f64::NAN),
-        pose_rot_err_deg_max: rot_max,
-        pose_trans_rel_err_max: translation_rel_err_max(&core_t, &burn_t),
-        traj_drift_pct,
-        tract_vs_burn_rel_err_max: tract_worst.0,
-        opt_vs_ref_bit_exact: bit_exact,
-        frames: n,
-    };
-    let details = CheckDetails {
-        depth_pixels,
-        snippets: n - 2,
-        depth_ulp_histogram: ULP_BUCKETS.iter().zip(ulps).map(|(&(_, l), c)| (l.to_string(), c)).collect(),
-        layers: depth_probe.errors().into_iter().chain(pose_probe.errors()).collect(),
-        smallest_translation: burn_t.iter().map(|t| norm(t)).fold(f64::INFINITY, f64::min),
-        median_translation: median_norm(&burn_t),
-        field_rel_err_max: with_field.then_some(field_max),
-        tract_worst: tract_worst.1,
-        path_length,
-        depth_range,
-    };
-    Ok(CheckOutcome { report, details })
+    /// PoseNet on every snippet `(c − 1, c, c + 1)`: the core (both kernel
+    /// sets, with its field) and tract against Burn, and the per-layer probe.
+    fn compare_pose(
+        &self,
+        frames: &[Vec<u8>],
+        pn: &mut PoseNet<'_>,
+        tract_pose: &TractNet,
+        pose_probe: &mut LayerProbe,
+        tract_worst: &mut TractWorst,
+    ) -> CliResult<PoseComparison> {
+        let (w, h, nets, device) = (self.w, self.h, self.nets, self.device);
+        let (hw, n) = (w * h, frames.len());
+        let with_field = pn.has_field();
+        let mut bit_exact = true;
+        let (mut rot_max, mut field_max) = (0f64, 0f64);
+        let (mut core_t, mut burn_t) = (Vec::new(), Vec::new());
+        let mut core_chain = Vec::new();
+        let mut burn_chain = Vec::new();
+        for c in 1..n - 1 {
+            let t = |k: usize| frame_tensor(&frames[k], w, h, &device);
+            let o = nets.pose.forward_images(t(c - 1), t(c), t(c + 1), with_field);
+            let slot = |s: usize| -> [[f32; 3]; 2] {
+                let (r, tr) = (to_vec(o.rot(s)), to_vec(o.trans(s)));
+                [[r[0], r[1], r[2]], [tr[0], tr[1], tr[2]]]
+            };
+            let burn_m = [slot(0), slot(1)];
+            let burn_motion: Vec<f32> = burn_m.iter().flat_map(|s| s.iter().flatten().copied()).collect();
+
+            let input: Vec<f32> = [c - 1, c, c + 1].iter().flat_map(|&k| frame_chw(&frames[k], w, h)).collect();
+            let tract = tract_pose.run(&input).map_err(|e| CliError::internal(format!("tract PoseNet: {e:#}")))?;
+            const PARTS: [&str; 4] = ["r0 prev", "t0 prev", "r0 next", "t0 next"];
+            for (q, part) in PARTS.iter().enumerate() {
+                let err = rel_err_max_abs(&tract[0][3 * q..3 * q + 3], &burn_motion[3 * q..3 * q + 3]);
+                tract_worst.note(err, format!("{part} of snippet {c}"));
+            }
+
+            let snippet = [Frame::Rgb(&frames[c - 1]), Frame::Rgb(&frames[c]), Frame::Rgb(&frames[c + 1])];
+            let mut field_ref = vec![0f32; 6 * hw];
+            let mut field_opt = vec![0f32; 6 * hw];
+            pn.set_kernels(KernelSet::Reference);
+            pose_probe.add_pose(pn, [&frames[c - 1], &frames[c], &frames[c + 1]]).map_err(probe_err)?;
+            let core =
+                pn.run(snippet, with_field.then_some(&mut field_ref[..])).map_err(|e| CliError::internal(format!("core PoseNet: {e}")))?;
+            pn.set_kernels(KernelSet::Optimized);
+            let opt =
+                pn.run(snippet, with_field.then_some(&mut field_opt[..])).map_err(|e| CliError::internal(format!("core PoseNet: {e}")))?;
+            bit_exact &= motion_bits_eq(&core, &opt) && bits_eq(&field_ref, &field_opt);
+
+            for (s, m) in [core.prev, core.next].iter().enumerate() {
+                let [r, tr] = burn_m[s];
+                rot_max = rot_max.max(rot_err_deg(m.rotation, r));
+                core_t.push(m.translation);
+                burn_t.push(tr);
+            }
+            if with_field {
+                let delta = o.delta.clone().ok_or_else(|| CliError::internal("Burn PoseNet gave no residual field"))?;
+                let mask = o.mask_logits.clone().ok_or_else(|| CliError::internal("Burn PoseNet gave no mask logits"))?;
+                let burn_field = to_vec(Tensor::cat(vec![delta, mask], 1));
+                let tf = tract.get(1).ok_or_else(|| CliError::internal("the PoseNet ONNX has no field output"))?;
+                for ch in 0..8 {
+                    let err = rel_err_max_abs(&tf[ch * hw..(ch + 1) * hw], &burn_field[ch * hw..(ch + 1) * hw]);
+                    tract_worst.note(err, format!("field channel {ch} of snippet {c}"));
+                }
+                for s in 0..2 {
+                    let bt = to_vec(o.translation_field(s));
+                    field_max = field_max.max(rel_err_max_abs(&field_ref[3 * s * hw..3 * (s + 1) * hw], &bt));
+                }
+            }
+            core_chain.push(core);
+            let bm = |s: usize| Motion { rotation: burn_m[s][0], translation: burn_m[s][1] };
+            burn_chain.push(PoseOutput { prev: bm(0), next: bm(1) });
+        }
+        Ok(PoseComparison { rot_max, field_max: with_field.then_some(field_max), core_t, burn_t, core_chain, burn_chain, bit_exact })
+    }
 }
 
 impl CheckOutcome {
