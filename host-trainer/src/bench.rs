@@ -52,7 +52,7 @@
 pub mod peak;
 pub mod train_step;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use dpvo_core::flash_writer::{image_len, random_weights, write_image, SplitMix64};
@@ -262,8 +262,9 @@ fn bits(v: &[f32]) -> impl Iterator<Item = u32> + '_ {
     v.iter().map(|x| x.to_bits())
 }
 
-/// Runs `dpvo bench`.
-pub fn run(args: &BenchArgs) -> CliResult {
+/// The preset, the network spec (`--size` applied) and the timed frames of
+/// `args`, each checked.
+fn bench_spec(args: &BenchArgs) -> CliResult<(Preset, NetSpec, usize)> {
     let preset = match args.preset.as_str() {
         "tiny" => Preset::Tiny,
         "edge" => Preset::Edge,
@@ -283,6 +284,35 @@ pub fn run(args: &BenchArgs) -> CliResult {
         let (Ok(w), Ok(h)) = (w, h) else { return Err(CliError::usage("--size: at most 4096x4096")) };
         spec = spec.with_size(w, h);
     }
+    Ok((preset, spec, n))
+}
+
+/// Writes `DIR/depth.onnx` and `DIR/pose.onnx`; their paths as JSON.
+fn write_onnx(dir: &Path, depth: &[u8], pose: &[u8]) -> CliResult<serde_json::Value> {
+    std::fs::create_dir_all(dir).map_err(|e| CliError::input(dir, format!("cannot create the ONNX directory: {e}")))?;
+    let (dp, pp) = (dir.join("depth.onnx"), dir.join("pose.onnx"));
+    for (p, b) in [(&dp, depth), (&pp, pose)] {
+        write_atomic(p, b).map_err(|e| CliError::input(p, format!("cannot write the ONNX file: {e:#}")))?;
+    }
+    Ok(json!({ "depth": dp.display().to_string(), "pose": pp.display().to_string() }))
+}
+
+/// max |core − tract| / max(|tract|, 1e-6) over the depth map; NaN where
+/// either is not finite (`f64::max` would hide a NaN).
+fn max_rel_err(core: &[f32], tract: &[f32]) -> f64 {
+    core.iter().zip(tract).fold(0.0f64, |m, (&c, &t)| {
+        let e = ((c - t).abs() / t.abs().max(1e-6)) as f64;
+        if e.is_nan() || m.is_nan() {
+            f64::NAN
+        } else {
+            m.max(e)
+        }
+    })
+}
+
+/// Runs `dpvo bench`.
+pub fn run(args: &BenchArgs) -> CliResult {
+    let (preset, spec, n) = bench_spec(args)?;
     let (dprog, pprog) = match (Program::build(&spec, Net::Depth), Program::build(&spec, Net::Pose)) {
         (Ok(d), Ok(p)) => (d, p),
         (Err(e), _) | (_, Err(e)) => return Err(CliError::usage(format!("--size {}x{}: {e}", spec.width, spec.height))),
@@ -312,15 +342,10 @@ pub fn run(args: &BenchArgs) -> CliResult {
         Ok(onnx_bytes(&onnx_model(&spec, net, &t).map_err(|e| CliError::internal(format!("ONNX export of {net:?}: {e}")))?))
     };
     let (depth_onnx, pose_onnx) = (to_onnx(&dprog, Net::Depth)?, to_onnx(&pprog, Net::Pose)?);
-    let mut onnx_files = serde_json::Value::Null;
-    if let Some(dir) = &args.onnx_dir {
-        std::fs::create_dir_all(dir).map_err(|e| CliError::input(dir, format!("cannot create the ONNX directory: {e}")))?;
-        let (dp, pp) = (dir.join("depth.onnx"), dir.join("pose.onnx"));
-        for (p, b) in [(&dp, &depth_onnx), (&pp, &pose_onnx)] {
-            write_atomic(p, b).map_err(|e| CliError::input(p, format!("cannot write the ONNX file: {e:#}")))?;
-        }
-        onnx_files = json!({ "depth": dp.display().to_string(), "pose": pp.display().to_string() });
-    }
+    let onnx_files = match &args.onnx_dir {
+        Some(dir) => write_onnx(dir, &depth_onnx, &pose_onnx)?,
+        None => serde_json::Value::Null,
+    };
 
     let gflop_d = dprog.flops() as f64 / 1e9;
     let gflop_p = pprog.flops() as f64 / 1e9;
@@ -352,25 +377,19 @@ pub fn run(args: &BenchArgs) -> CliResult {
     if tract_depth.len() != opt.depth.len() {
         return Err(CliError::internal(format!("tract's depth has {} values, the core's {}", tract_depth.len(), opt.depth.len())));
     }
-    // NaN where either is not finite (`f64::max` would hide a NaN).
-    let tract_err = opt.depth.iter().zip(&tract_depth).fold(0.0f64, |m, (&c, &t)| {
-        let e = ((c - t).abs() / t.abs().max(1e-6)) as f64;
-        if e.is_nan() || m.is_nan() {
-            f64::NAN
-        } else {
-            m.max(e)
-        }
-    });
+    let tract_err = max_rel_err(&opt.depth, &tract_depth);
     let nonfinite = |v: &[f32]| v.iter().filter(|x| !x.is_finite()).count();
     let (depth_min, depth_max) = opt.depth.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &d| (lo.min(d), hi.max(d)));
 
-    let mut layers = Vec::new();
-    for (net_name, prog, ms) in [("depth", &dprog, &opt.op_ms.0), ("pose", &pprog, &opt.op_ms.1)] {
-        for (op, &ms) in prog.ops.iter().zip(ms.iter()) {
-            let (kind, shape) = op_kind_shape(op);
-            layers.push(LayerTime { net: net_name, name: op.name().to_string(), kind, shape, flop: op.flops(), ms });
-        }
-    }
+    let layers: Vec<LayerTime> = [("depth", &dprog, &opt.op_ms.0), ("pose", &pprog, &opt.op_ms.1)]
+        .into_iter()
+        .flat_map(|(net, prog, ms)| {
+            prog.ops.iter().zip(ms.iter()).map(move |(op, &ms)| {
+                let (kind, shape) = op_kind_shape(op);
+                LayerTime { net, name: op.name().to_string(), kind, shape, flop: op.flops(), ms }
+            })
+        })
+        .collect();
     let gf = |gflop: f64, ms: f64| gflop / (ms / 1e3);
     let conv_flop: f64 = layers.iter().filter(|l| l.kind == "conv").map(|l| l.flop as f64 / 1e9).sum();
     let conv_ms: f64 = layers.iter().filter(|l| l.kind == "conv").map(|l| l.ms).sum();
