@@ -28,14 +28,33 @@
 
 use crate::error::{Error, Result};
 
-/// Bytes of an interleaved RGB frame of `w × h`.
-pub const fn rgb_len(w: usize, h: usize) -> usize {
-    3 * w * h
+/// Bytes of an interleaved RGB frame of `w × h`; `None` when that overflows
+/// a `usize` (a camera size from outside, on a 32-bit target).
+pub const fn checked_rgb_len(w: usize, h: usize) -> Option<usize> {
+    match w.checked_mul(h) {
+        Some(n) => n.checked_mul(3),
+        None => None,
+    }
 }
 
-/// f32 scratch elements [`resize_rgb8`] needs: `3 · src_h · dst_w`.
+/// [`checked_rgb_len`], saturated: an overflowing size gives `usize::MAX`,
+/// which no buffer matches, so the length checks refuse it.
+pub const fn rgb_len(w: usize, h: usize) -> usize {
+    match checked_rgb_len(w, h) {
+        Some(n) => n,
+        None => usize::MAX,
+    }
+}
+
+/// f32 scratch elements [`resize_rgb8`] needs: `3 · src_h · dst_w`; `None`
+/// when that overflows a `usize`.
+pub const fn checked_scratch_len(src_h: usize, dst_w: usize) -> Option<usize> {
+    checked_rgb_len(src_h, dst_w)
+}
+
+/// [`checked_scratch_len`], saturated as [`rgb_len`] is.
 pub const fn scratch_len(src_h: usize, dst_w: usize) -> usize {
-    3 * src_h * dst_w
+    rgb_len(src_h, dst_w)
 }
 
 /// The `k`-th source tap of target pixel `i` along an axis `src → dst`:
@@ -169,5 +188,10 @@ mod tests {
         assert_eq!(resize_rgb8(&src[1..], 13, 9, &mut small, 5, 4, &mut scratch), Err(Error::BadLength("resize: src")));
         assert_eq!(resize_rgb8(&src, 13, 9, &mut small, 5, 4, &mut scratch[..10]), Err(Error::BadLength("resize: scratch")));
         assert_eq!(resize_rgb8(&src, 13, 9, &mut small, 0, 4, &mut scratch), Err(Error::BadLength("resize: zero size")));
+        // A size whose byte count overflows is refused, not wrapped or panicked on.
+        assert_eq!(checked_rgb_len(usize::MAX / 2, 2), None);
+        assert_eq!(checked_scratch_len(usize::MAX, 1), None);
+        assert_eq!(rgb_len(usize::MAX / 2, 2), usize::MAX);
+        assert_eq!(resize_rgb8(&src, usize::MAX / 2, 2, &mut small, 5, 4, &mut scratch), Err(Error::BadLength("resize: src")));
     }
 }

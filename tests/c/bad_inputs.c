@@ -113,7 +113,7 @@ int main(int argc, char **argv) {
     EXPECT(dpvo_push_frame(p, frame, rgb, w, h, DPVO_PIXEL_RGB8), DPVO_STATUS_FINISHED);
     dpvo_close(p);
     EXPECT(dpvo_depth(p, depth, n), DPVO_STATUS_BAD_HANDLE);
-    for (int s = 0; s <= 22; s++)
+    for (int s = DPVO_STATUS_OK; s <= DPVO_STATUS_BUFFER_MISALIGNED; s++)
         if (dpvo_status_message(s) == NULL || strcmp(dpvo_status_message(s), "unknown status") == 0) {
             fprintf(stderr, "status %d has no message\n", s);
             failures++;

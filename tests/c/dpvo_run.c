@@ -104,8 +104,9 @@ int main(int argc, char **argv) {
     dpvo_depth_png_size(p, &png_cap);
     unsigned char *png = malloc(png_cap);
     char *poses = malloc(poses_cap);
-    snprintf(path, sizeof path, "%s/depth", out);
-    if ((mkdir(out, 0777) != 0 && errno != EEXIST) || (mkdir(path, 0777) != 0 && errno != EEXIST))
+    char depth_dir[4096];
+    snprintf(depth_dir, sizeof depth_dir, "%s/depth", out);
+    if ((mkdir(out, 0777) != 0 && errno != EEXIST) || (mkdir(depth_dir, 0777) != 0 && errno != EEXIST))
         return fail(2, out, "cannot create the output directory");
 
     for (int k = 0, done = 0; !done; k++) {
@@ -123,8 +124,6 @@ int main(int argc, char **argv) {
                 free(px);
                 if (s != DPVO_STATUS_OK) return fail(2, path, dpvo_status_message(s));
                 s = dpvo_depth_png(p, png, png_cap, &png_len);
-                char depth_dir[4096];
-                snprintf(depth_dir, sizeof depth_dir, "%s/depth", out);
                 if (s != DPVO_STATUS_OK || !frame_path(path, sizeof path, depth_dir, k) || write_atomic(path, png, png_len) != 0)
                     return fail(1, path, "cannot write");
             }

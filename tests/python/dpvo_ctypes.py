@@ -48,7 +48,10 @@ def main(lib_path, flash, out, *frames):
 
     def drain():
         pose, has = Pose(), C.c_bool()
-        while check(lib.dpvo_next_pose(pipeline, C.byref(pose), C.byref(has))) or has.value:
+        while True:
+            check(lib.dpvo_next_pose(pipeline, C.byref(pose), C.byref(has)))
+            if not has.value:
+                return
             check(lib.dpvo_pose_kitti_line(C.byref(pose), line, C.c_size_t(256), C.byref(written)))
             poses.append(line.value.decode() + "\n")
 

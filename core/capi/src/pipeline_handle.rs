@@ -10,7 +10,7 @@
 use core::mem::size_of;
 
 use dpvo_core::pipeline::{FrameResult, PoseRuns, VoPipeline};
-use dpvo_core::resize::{rgb_len, scratch_len};
+use dpvo_core::resize::{checked_rgb_len, checked_scratch_len, rgb_len};
 use dpvo_core::FlashImage;
 
 use crate::status::DpvoStatus;
@@ -36,6 +36,10 @@ pub struct HandleLayout {
     pipeline: usize,
     /// Elements of one depth map (network width × height).
     depth_len: usize,
+    /// Bytes of a camera-size RGB frame (0 without a camera size).
+    camera_rgb_len: usize,
+    /// f32 values of the resize scratch (0 without a camera size).
+    scratch_len: usize,
 }
 
 impl HandleLayout {
@@ -47,25 +51,22 @@ impl HandleLayout {
         let (w, h) = (spec.width as usize, spec.height as usize);
         let depth_len = w * h;
         let bad = DpvoStatus::BadCameraSize;
-        let (camera_rgb, scratch) = match camera {
+        let (camera_rgb_len, scratch_len) = match camera {
             None => (0, 0),
             Some((cw, ch)) if cw == 0 || ch == 0 => return Err(bad),
-            Some((cw, ch)) => {
-                let rgb = cw.checked_mul(ch).and_then(|n| n.checked_mul(3)).ok_or(bad)?;
-                let scratch = ch.checked_mul(w).and_then(|n| n.checked_mul(3)).ok_or(bad)?;
-                debug_assert_eq!(scratch, scratch_len(ch, w));
-                (rgb, scratch.checked_mul(size_of::<f32>()).ok_or(bad)?)
-            }
+            Some((cw, ch)) => (checked_rgb_len(cw, ch).ok_or(bad)?, checked_scratch_len(ch, w).ok_or(bad)?),
         };
         Ok(HandleLayout {
             handle: round_up(size_of::<DpvoPipeline>()).ok_or(bad)?,
             depth: round_up(depth_len * size_of::<f32>()).ok_or(bad)?,
             depth_u16: round_up(depth_len * size_of::<u16>()).ok_or(bad)?,
             frame: round_up(rgb_len(w, h)).ok_or(bad)?,
-            camera_rgb: round_up(camera_rgb).ok_or(bad)?,
-            scratch: round_up(scratch).ok_or(bad)?,
+            camera_rgb: round_up(camera_rgb_len).ok_or(bad)?,
+            scratch: round_up(scratch_len.checked_mul(size_of::<f32>()).ok_or(bad)?).ok_or(bad)?,
             pipeline: round_up(VoPipeline::arena_layout(image).total()).ok_or(bad)?,
             depth_len,
+            camera_rgb_len,
+            scratch_len,
         })
     }
 
@@ -131,8 +132,6 @@ impl DpvoPipeline {
         let (scratch, rest) = take(rest, layout.scratch);
         let spec = image.spec();
         let net = (spec.width as usize, spec.height as usize);
-        let camera_rgb_len = camera.map_or(0, |(w, h)| rgb_len(w, h));
-        let scratch_values = camera.map_or(0, |(_, h)| scratch_len(h, net.0));
         let pipeline = VoPipeline::new(image, rest).map_err(DpvoStatus::from)?;
         let value = DpvoPipeline {
             open: OPEN,
@@ -143,8 +142,8 @@ impl DpvoPipeline {
             depth_u16: values(depth_u16, layout.depth_len)?,
             depth_valid: false,
             frame: &mut frame[..rgb_len(net.0, net.1)],
-            camera_rgb: &mut camera_rgb[..camera_rgb_len],
-            scratch: values(scratch, scratch_values)?,
+            camera_rgb: &mut camera_rgb[..layout.camera_rgb_len],
+            scratch: values(scratch, layout.scratch_len)?,
             poses: None,
         };
         Ok((value, handle))
