@@ -1,20 +1,23 @@
 #!/usr/bin/env bash
 # The paper's ablation on this project's benchmark: six arms of stage-1
-# training, one wall budget each, SEEDS seeds each, every run exported the
+# training, one step budget each, SEEDS seeds each, every run exported the
 # way the shipped image is (mirror average and photometric refinement flags)
 # and scored by bench/heldout_eval.sh on the short and long held-out
 # sequences, with and without the refinement. Then
 # `python3 bench/ablation_table.py WORK` prints the table.
 #
-#   bash bench/ablation.sh WORK [MINUTES] [SEEDS]
+#   bash bench/ablation.sh WORK [STEPS] [SEEDS]
 #
-# MINUTES (default 60) is each run's training wall time; SEEDS (default 2)
-# the seeds per arm (1, 2, ...), taken seed by seed so that every arm has
-# one seed before any has two. Resumable: run the same command again; a
-# finished run (summary.json) is skipped, an interrupted one resumes for the
-# minutes it has left (counted to the minute in RUN.elapsed), a scored one is
-# not scored again. DPVO names the binary (default: the release build
-# through cargo); ARMS, a space-separated list, runs only those arms.
+# STEPS (default 2000) is each run's number of training steps, the same for
+# every arm (the paper's protocol: equal updates, whatever a step costs; a
+# step count is also immune to the machine's other load, where a wall
+# budget is not). Each run's steps/s is in RUN/summary.json. SEEDS (default
+# 2) is the seeds per arm (1, 2, ...), taken seed by seed so that every arm
+# has one seed before any has two. Resumable: run the same command again; a
+# finished run is skipped, an interrupted one resumes from its last
+# checkpoint, a scored one is not scored again. DPVO names the binary
+# (default: the release build through cargo); ARMS, a space-separated list,
+# runs only those arms.
 #
 # Arms (docs/training.md, "The paper's ablation"):
 #   shipped       residual field off, no geometry term: the shipped recipe's stage 1
@@ -25,7 +28,7 @@
 #   no-residual   the paper without the residual translation field
 set -euo pipefail
 work=$1
-minutes=${2:-60}
+steps=${2:-2000}
 seeds=${3:-2}
 HERE=$(cd "$(dirname "$0")" && pwd)
 REPO=$(cd "$HERE/.." && pwd)
@@ -59,26 +62,18 @@ arm_flags() {
     esac
 }
 
-# Trains run $1 with flags $2 until it has had $minutes minutes.
+# Trains run $1 with flags $2 and seed $3 to $steps steps.
 train() {
-    local run=$1 flags=$2 seed=$3 elapsed left resume=""
-    elapsed=$(cat "$run.elapsed" 2>/dev/null || echo 0)
-    left=$(python3 -c "print(max(0.1, $minutes - $elapsed / 60))")
+    local run=$1 flags=$2 seed=$3 resume=""
     if [ -f "$run/checkpoint.bin" ]; then
         resume="--resume"
     else
-        rm -rf "$run" "$run.elapsed" # killed before its first checkpoint: start again
-        elapsed=0
-        left=$minutes
+        rm -rf "$run" # stopped before its first checkpoint: start again
     fi
-    # Counts this run's training minutes while this script lives.
-    (while sleep 60 && kill -0 $$ 2>/dev/null; do echo $(($(cat "$run.elapsed" 2>/dev/null || echo 0) + 60)) > "$run.elapsed"; done) &
-    local ticker=$!
     # shellcheck disable=SC2086
     $DPVO train --data "$data" --sequences 10,11,20,21 --val-sequences 12,22 --preset tiny \
-        --out "$run" --minutes "$left" --val-every 500 --checkpoint-every 250 --seed "$seed" \
-        $flags $resume > "$run.log" 2>&1 || { kill $ticker; echo "training $run failed: $run.log" >&2; exit 1; }
-    kill $ticker
+        --out "$run" --steps "$steps" --val-every 500 --checkpoint-every 250 --seed "$seed" \
+        $flags $resume >> "$run.log" 2>&1 || { echo "training $run failed: $run.log" >&2; exit 1; }
 }
 
 for seed in $(seq 1 "$seeds"); do
@@ -86,7 +81,8 @@ for seed in $(seq 1 "$seeds"); do
         label="$arm-seed$seed"
         run="$work/runs/$label"
         image="$work/images/$label.dpvo"
-        [ -f "$run/summary.json" ] || train "$run" "$(arm_flags $arm)" "$seed"
+        done_steps=$(python3 -c 'import json, sys; print(json.load(open(sys.argv[1]))["steps"])' "$run/summary.json" 2>/dev/null || echo 0)
+        [ "$done_steps" -ge "$steps" ] || train "$run" "$(arm_flags $arm)" "$seed"
         if [ ! -f "$image" ]; then
             best="$run"
             [ -d "$run/best" ] && best="$run/best"

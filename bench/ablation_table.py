@@ -1,8 +1,8 @@
 """The ablation table from bench/ablation.sh's runs: python3 bench/ablation_table.py WORK
 
-One row per arm: the steps its runs reached in their wall budget (from
-WORK/runs/LABEL/summary.json: a run that shared the machine shows it here),
-then the mean over its seeds of each figure and, in brackets, the
+One row per arm: the steps of its runs and their training speed in steps/s
+(from WORK/runs/LABEL/summary.json, the speed of each run's last invocation:
+a run that shared the machine shows it here), then the mean over its seeds of each figure and, in brackets, the
 seed-to-seed spread (max - min). Figures, from WORK/eval/run-LABEL-MODE-NN/report.json:
 short tunnel / street = the mean over the four 300-frame held-out sequences
 of each scene (tunnel 30, 51-53; street 40, 61-63); long = the 2000-frame
@@ -59,16 +59,18 @@ def summary(values, digits):
 def main(work):
     runs = reports(work)
     per_arm = {arm: [runs[k] for k in sorted(runs) if k[0] == arm] for arm in ARMS}
-    print("| arm | seeds | steps | " + " | ".join(name for name, _, _ in FIGURES) + " |")
-    print("|---|---:|---:|" + "---:|" * len(FIGURES))
+    print("| arm | seeds | steps | steps/s | " + " | ".join(name for name, _, _ in FIGURES) + " |")
+    print("|---|---:|---:|---:|" + "---:|" * len(FIGURES))
     for arm, seeds in per_arm.items():
         if seeds:
-            steps = []
+            steps, speeds = [], []
             for arm_, seed in sorted(k for k in runs if k[0] == arm):
                 with open(os.path.join(work, "runs", f"{arm_}-seed{seed}", "summary.json")) as f:
-                    steps.append(str(json.load(f)["steps"]))
+                    s = json.load(f)
+                steps.append(str(s["steps"]))
+                speeds.append(f"{s['steps_per_s']:.2f}")
             cells = [summary([get(r) for r in seeds], digits) for _, get, digits in FIGURES]
-            print(f"| {arm} | {len(seeds)} | {', '.join(steps)} | " + " | ".join(cells) + " |")
+            print(f"| {arm} | {len(seeds)} | {', '.join(steps)} | {', '.join(speeds)} | " + " | ".join(cells) + " |")
     base = per_arm["shipped"]
     if len(base) < 2:
         return
