@@ -11,7 +11,7 @@ use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use dpvo_core::flash_writer::SplitMix64;
-use dpvo_core::kernels::{self, Activation, Conv2d, Pool2d, ResizeMode, Upsample};
+use dpvo_core::kernels::{self, Activation, Backend, Conv2d, Pool2d, ResizeMode, Upsample};
 use half::f16;
 
 fn random(n: usize, scale: f32, seed: u64) -> Vec<f16> {
@@ -54,14 +54,14 @@ fn conv2d(c: &mut Criterion) {
         let mut want = vec![f16::ZERO; p.out_len()];
         kernels::reference::conv2d(&p, &x0, &x1, &w, &b, None, &mut want).unwrap();
         let mut y = vec![f16::ONE; p.out_len()];
-        kernels::conv2d_optimized(&p, &x0, &x1, &w, &b, None, &mut y).unwrap();
+        Backend::fastest().conv2d(&p, &x0, &x1, &w, &b, None, &mut y).unwrap();
         assert!(want.iter().zip(&y).all(|(a, b)| a.to_bits() == b.to_bits()), "{name}: optimized differs from the reference");
         g.throughput(Throughput::Elements(2 * p.macs()));
         g.bench_function(BenchmarkId::new("reference", name), |bch| {
             bch.iter(|| kernels::reference::conv2d(&p, black_box(&x0), &x1, &w, &b, None, &mut y).unwrap())
         });
         g.bench_function(BenchmarkId::new("optimized", name), |bch| {
-            bch.iter(|| kernels::conv2d_optimized(&p, black_box(&x0), &x1, &w, &b, None, &mut y).unwrap())
+            bch.iter(|| Backend::fastest().conv2d(&p, black_box(&x0), &x1, &w, &b, None, &mut y).unwrap())
         });
     }
     g.finish();
@@ -77,7 +77,7 @@ fn pool_upsample(c: &mut Criterion) {
     let mut y = vec![f16::ZERO; p.c as usize * p.out_h as usize * p.out_w as usize];
     g.bench_function("maxpool_3x3s2_32ch_208x64/reference", |bch| bch.iter(|| kernels::pool2d(&p, black_box(&x), &mut y).unwrap()));
     g.bench_function("maxpool_3x3s2_32ch_208x64/optimized", |bch| {
-        bch.iter(|| kernels::pool2d_optimized(&p, black_box(&x), &mut y).unwrap())
+        bch.iter(|| Backend::fastest().pool2d(&p, black_box(&x), &mut y).unwrap())
     });
     // edge decoder upsampling: 2× on 64 channels 52×16, nearest and bilinear.
     for (name, mode) in
@@ -87,7 +87,7 @@ fn pool_upsample(c: &mut Criterion) {
         let x = random(64 * 16 * 52, 1.0, 6);
         let mut y = vec![f16::ZERO; 64 * u.out_h() as usize * u.out_w() as usize];
         g.bench_function(format!("{name}/reference"), |bch| bch.iter(|| kernels::upsample(&u, black_box(&x), &mut y).unwrap()));
-        g.bench_function(format!("{name}/optimized"), |bch| bch.iter(|| kernels::upsample_optimized(&u, black_box(&x), &mut y).unwrap()));
+        g.bench_function(format!("{name}/optimized"), |bch| bch.iter(|| Backend::fastest().upsample(&u, black_box(&x), &mut y).unwrap()));
     }
     g.finish();
 }
@@ -95,7 +95,7 @@ fn pool_upsample(c: &mut Criterion) {
 /// ELU, sigmoid and softplus on one full-resolution 16-channel layer's
 /// outputs (16 × 416 × 128 values, half of them negative): the scalar
 /// activation against the vector one the optimized kernels use.
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
+#[cfg(target_arch = "x86_64")]
 fn activations(c: &mut Criterion) {
     let mut g = c.benchmark_group("activation");
     g.sample_size(20).warm_up_time(Duration::from_millis(300)).measurement_time(Duration::from_secs(1));
@@ -115,18 +115,15 @@ fn activations(c: &mut Criterion) {
         g.bench_function(format!("{name}/vector_852k"), |bch| {
             bch.iter(|| {
                 y.copy_from_slice(black_box(&x));
-                match act {
-                    Activation::Elu(alpha) => kernels::x86_64_elu::elu_in_place(alpha, &mut y),
-                    _ => kernels::x86_64_exp::activate_in_place(act, &mut y),
-                }
+                assert!(kernels::x86_64::activate_in_place(act, &mut y), "this CPU lacks AVX2");
             })
         });
     }
     g.finish();
 }
 
-/// No vector activations in this build.
-#[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]
+/// No vector activations on this target.
+#[cfg(not(target_arch = "x86_64"))]
 fn activations(_: &mut Criterion) {}
 
 criterion_group!(benches, conv2d, pool_upsample, activations);

@@ -1,22 +1,21 @@
-//! Time per frame of the optimized kernels alone (DepthNet on one frame plus
+//! Time per frame of one kernel backend alone (DepthNet on one frame plus
 //! PoseNet on three, residual field included), with the same seeded weights
-//! and frames as `dpvo bench`, but without the host's dependencies: quick to
-//! rebuild with other target features, e.g. the AVX-512 register blocks:
+//! and frames as `dpvo bench`, but without the host's dependencies:
 //!
 //! ```text
-//! cargo run --release -p dpvo-core --example frame_time -- edge 9 [--ops]
-//! RUSTFLAGS="-C target-feature=+avx2,+fma,+f16c,+avx512f" CARGO_TARGET_DIR=target/avx512 \
-//!     cargo run --release -p dpvo-core --example frame_time -- edge 9
+//! cargo run --release -p dpvo-core --example frame_time -- edge 9 [--ops] [--backend NAME]
 //! ```
 //!
-//! Prints the medians of `N` frames after one warm-up (ms), a checksum of the
-//! depth map (equal across builds: the kernels are bit-identical), and with
+//! `--backend` names one of `Backend::available()` ("x86-64 AVX2",
+//! "portable", "reference", ...; default the fastest). Prints the backend,
+//! the medians of `N` frames after one warm-up (ms), a checksum of the depth
+//! map (equal for every backend: the kernels are bit-identical), and with
 //! `--ops` each op's median.
 
 use std::time::Instant;
 
 use dpvo_core::flash_writer::{image_len, random_weights, write_image, SplitMix64};
-use dpvo_core::kernels::KernelSet;
+use dpvo_core::kernels::Backend;
 use dpvo_core::{DepthNet, FlashImage, Frame, Intrinsics, NetSpec, PoseNet, Preset};
 
 fn median(v: &mut [f64]) -> f64 {
@@ -33,6 +32,16 @@ fn main() {
         Some(other) => return eprintln!("frame_time: unknown preset {other:?} (tiny, edge or paper)"),
     };
     let n: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(5).max(1);
+    let backend = match args.iter().position(|a| a == "--backend").map(|i| args.get(i + 1)) {
+        None => Backend::fastest(),
+        Some(name) => match name.and_then(|n| Backend::by_name(n)) {
+            Some(b) => b,
+            None => {
+                let names: Vec<_> = Backend::available().map(Backend::name).collect();
+                return eprintln!("frame_time: --backend {name:?}: not one of {names:?}");
+            }
+        },
+    };
     let spec = NetSpec::preset(preset);
     let (w, h) = (spec.width as usize, spec.height as usize);
     let len = image_len(&spec).expect("preset image length");
@@ -48,10 +57,10 @@ fn main() {
 
     let mut darena = vec![0u8; DepthNet::arena_bytes(&img)];
     let mut depth_net = DepthNet::new(&img, &mut darena).expect("DepthNet");
-    depth_net.set_kernels(KernelSet::Optimized);
+    depth_net.set_kernels(backend);
     let mut parena = vec![0u8; PoseNet::arena_bytes(&img)];
     let mut pose_net = PoseNet::new(&img, &mut parena).expect("PoseNet");
-    pose_net.set_kernels(KernelSet::Optimized);
+    pose_net.set_kernels(backend);
     let mut depth = vec![0f32; w * h];
     let mut field = vec![0f32; if pose_net.has_field() { 6 * w * h } else { 0 }];
     let snippet = [Frame::Rgb(&frames[0]), Frame::Rgb(&frames[1]), Frame::Rgb(&frames[2])];
@@ -99,5 +108,9 @@ fn main() {
     }
     let checksum: f64 = depth.iter().map(|&v| v as f64).sum();
     let (d, p) = (median(&mut dms), median(&mut pms));
-    println!("{preset:?}: {:.2} ms/frame (depth {d:.2}, pose {p:.2}), median of {n}; depth checksum {checksum:.6}", d + p);
+    println!(
+        "{preset:?}, {}: {:.2} ms/frame (depth {d:.2}, pose {p:.2}), median of {n}; depth checksum {checksum:.6}",
+        backend.name(),
+        d + p
+    );
 }

@@ -8,7 +8,7 @@ use std::time::Instant;
 use dpvo_core::arena::Plan;
 use dpvo_core::flash_writer::{image_len, random_weights, write_image};
 use dpvo_core::graph::{Net, Program};
-use dpvo_core::kernels::KernelSet;
+use dpvo_core::kernels::Backend;
 use dpvo_core::{DepthNet, FlashImage, Frame, Intrinsics, NetSpec, PoseNet, Preset};
 
 fn main() {
@@ -35,7 +35,7 @@ fn main() {
         let (w, h) = (spec.width as usize, spec.height as usize);
         let frame: Vec<u8> = (0..w * h * 3).map(|i| (i * 7 % 251) as u8).collect();
         let reps = if preset == Preset::Tiny { 5 } else { 2 };
-        let time = |set: KernelSet| -> (f64, f64) {
+        let time = |set: &'static Backend| -> (f64, f64) {
             let mut arena = vec![0u8; DepthNet::arena_bytes(&img)];
             let mut net = DepthNet::new(&img, &mut arena).unwrap();
             net.set_kernels(set);
@@ -61,10 +61,10 @@ fn main() {
         let (ref_d, ref_p) = if preset == Preset::Paper && skip_paper {
             ("skipped".to_string(), "skipped".to_string())
         } else {
-            let (d, p) = time(KernelSet::Reference);
+            let (d, p) = time(Backend::reference());
             (format!("{d:.1}"), format!("{p:.1}"))
         };
-        let (opt_d, opt_p) = time(KernelSet::Optimized);
+        let (opt_d, opt_p) = time(Backend::fastest());
         println!(
             "| {} | {}×{} | {} / {} | {} | {} / {} | {} / {} | {:.3} + {:.3} | {} / {:.1} | {} / {:.1} |",
             preset.name(),

@@ -69,7 +69,7 @@ use nalgebra::Isometry3;
 
 use crate::error::{Error, Result};
 use crate::flash_image::FlashImage;
-use crate::kernels::KernelSet;
+use crate::kernels::Backend;
 use crate::nets::depth_net::DepthNet;
 use crate::nets::frame::{mirror_rgb_rows, Frame};
 use crate::nets::parallel::Parallelism;
@@ -332,8 +332,9 @@ impl<'a> VoPipeline<'a> {
         self.layout
     }
 
-    /// Chooses both nets' kernels (default: optimized; bit-identical).
-    pub fn set_kernels(&mut self, kernels: KernelSet) {
+    /// Chooses both nets' kernels (default [`Backend::fastest`]; every
+    /// backend gives the same bits).
+    pub fn set_kernels(&mut self, kernels: &'static Backend) {
         self.depth.set_kernels(kernels);
         self.pose.set_kernels(kernels);
     }

@@ -20,7 +20,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use dpvo_core::flash_writer::SplitMix64;
-use dpvo_core::kernels::KernelSet;
+use dpvo_core::kernels::Backend;
 use dpvo_core::nets::parallel::Parallelism;
 use dpvo_core::pipeline::{quantise_depth, ArenaLayout, Stage, VoPipeline};
 use dpvo_core::pose::odometry::FramePose;
@@ -72,7 +72,7 @@ pub struct Settings {
     /// How convolutions are split across cores ([`crate::core_pool`]).
     pub parallelism: Parallelism,
     /// Which kernels the nets run.
-    pub kernels: KernelSet,
+    pub kernels: &'static Backend,
 }
 
 /// Wall times of one frame, seconds.

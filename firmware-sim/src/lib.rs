@@ -77,20 +77,22 @@ pub struct DeviceRunArgs {
     pub json: bool,
 }
 
-/// `--kernels`: the command-line name of a [`dpvo_core::kernels::KernelSet`].
+/// `--kernels`: which [`dpvo_core::kernels::Backend`] the nets run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum KernelChoice {
-    /// The fastest kernels this build has (NEON on aarch64, AVX2 on x86-64).
+    /// The fastest kernels this CPU runs ([`dpvo_core::kernels::Backend::fastest`]:
+    /// NEON on aarch64, AVX-512 or AVX2 on x86-64).
     Optimized,
     /// The scalar reference everywhere.
     Reference,
 }
 
-impl From<KernelChoice> for dpvo_core::kernels::KernelSet {
-    fn from(k: KernelChoice) -> Self {
-        match k {
-            KernelChoice::Optimized => dpvo_core::kernels::KernelSet::Optimized,
-            KernelChoice::Reference => dpvo_core::kernels::KernelSet::Reference,
+impl KernelChoice {
+    /// The backend of this choice.
+    pub fn backend(self) -> &'static dpvo_core::kernels::Backend {
+        match self {
+            KernelChoice::Optimized => dpvo_core::kernels::Backend::fastest(),
+            KernelChoice::Reference => dpvo_core::kernels::Backend::reference(),
         }
     }
 }
@@ -151,7 +153,7 @@ pub fn run(a: &DeviceRunArgs) -> Result<(), CliError> {
         fps: a.fps,
         seed: a.seed,
         parallelism: core_pool::start(a.threads)?,
-        kernels: a.kernels.into(),
+        kernels: a.kernels.backend(),
     };
     std::fs::create_dir_all(a.out.join("depth")).map_err(|e| CliError::input(&a.out, format!("cannot create output directory: {e}")))?;
     let out = device::run(&image, &frames, &settings)?;

@@ -57,7 +57,7 @@ use std::time::Instant;
 
 use dpvo_core::flash_writer::{image_len, random_weights, write_image, SplitMix64};
 use dpvo_core::graph::{Net, Op, Program};
-use dpvo_core::kernels::KernelSet;
+use dpvo_core::kernels::Backend;
 use dpvo_core::nets::parallel::{Parallelism, MAX_PARTS};
 use dpvo_core::{DepthNet, FlashImage, Frame, Intrinsics, NetSpec, PoseNet, Preset};
 use serde_json::json;
@@ -158,7 +158,7 @@ struct CoreTimes {
     motion: [f32; 12],
 }
 
-fn time_core(img: &FlashImage<'_>, set: KernelSet, par: Parallelism, frames: &[Vec<u8>; 3], n: usize) -> anyhow::Result<CoreTimes> {
+fn time_core(img: &FlashImage<'_>, set: &'static Backend, par: Parallelism, frames: &[Vec<u8>; 3], n: usize) -> anyhow::Result<CoreTimes> {
     let spec = *img.spec();
     let hw = spec.width as usize * spec.height as usize;
     let mut darena = vec![0u8; DepthNet::arena_bytes(img)];
@@ -361,10 +361,10 @@ pub fn run(args: &BenchArgs) -> CliResult {
         args.threads
     );
 
-    eprintln!("dpvo bench: core, optimized kernels ...");
-    let opt = time_core(&img, KernelSet::Optimized, par, &frames, n)?;
+    eprintln!("dpvo bench: core, optimized kernels ({}) ...", Backend::fastest().name());
+    let opt = time_core(&img, Backend::fastest(), par, &frames, n)?;
     eprintln!("dpvo bench: core, reference kernels ...");
-    let reference = time_core(&img, KernelSet::Reference, par, &frames, n)?;
+    let reference = time_core(&img, Backend::reference(), par, &frames, n)?;
     eprintln!("dpvo bench: tract (f32, single-threaded) ...");
     let (tract_d, tract_p, tract_ms, tract_depth) = time_tract(&depth_onnx, &pose_onnx, &spec, &frames, n)?;
     eprintln!("dpvo bench: FMA peak on {} thread(s) ...", args.threads);

@@ -53,7 +53,7 @@ use std::path::{Path, PathBuf};
 
 use burn::tensor::{Device, Tensor};
 use dpvo_core::graph::Net;
-use dpvo_core::kernels::KernelSet;
+use dpvo_core::kernels::Backend;
 use dpvo_core::{DepthNet, FlashImage, Frame, Motion, NetSpec, PoseNet, PoseOutput};
 use half::f16;
 use nalgebra::{Rotation3, Vector3};
@@ -456,10 +456,10 @@ impl Engines<'_> {
             tract_worst.note(rel_err_max_abs(&tract[0], &burn), format!("depth map of frame {i}"));
             let mut core_ref = vec![0f32; hw];
             let mut core_opt = vec![0f32; hw];
-            dn.set_kernels(KernelSet::Reference);
+            dn.set_kernels(Backend::reference());
             dn.run(Frame::Rgb(px), &mut core_ref).map_err(|e| CliError::internal(format!("core DepthNet: {e}")))?;
             depth_probe.add_depth(dn, px).map_err(probe_err)?;
-            dn.set_kernels(KernelSet::Optimized);
+            dn.set_kernels(Backend::fastest());
             dn.run(Frame::Rgb(px), &mut core_opt).map_err(|e| CliError::internal(format!("core DepthNet: {e}")))?;
             bit_exact &= bits_eq(&core_ref, &core_opt);
             rel.extend(core_ref.iter().zip(&burn).map(|(&c, &b)| ((c as f64 - b as f64) / b as f64).abs()));
@@ -511,11 +511,11 @@ impl Engines<'_> {
             let snippet = [Frame::Rgb(&frames[c - 1]), Frame::Rgb(&frames[c]), Frame::Rgb(&frames[c + 1])];
             let mut field_ref = vec![0f32; 6 * hw];
             let mut field_opt = vec![0f32; 6 * hw];
-            pn.set_kernels(KernelSet::Reference);
+            pn.set_kernels(Backend::reference());
             pose_probe.add_pose(pn, [&frames[c - 1], &frames[c], &frames[c + 1]]).map_err(probe_err)?;
             let core =
                 pn.run(snippet, with_field.then_some(&mut field_ref[..])).map_err(|e| CliError::internal(format!("core PoseNet: {e}")))?;
-            pn.set_kernels(KernelSet::Optimized);
+            pn.set_kernels(Backend::fastest());
             let opt =
                 pn.run(snippet, with_field.then_some(&mut field_opt[..])).map_err(|e| CliError::internal(format!("core PoseNet: {e}")))?;
             bit_exact &= motion_bits_eq(&core, &opt) && bits_eq(&field_ref, &field_opt);

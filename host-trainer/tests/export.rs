@@ -12,7 +12,7 @@ use std::sync::OnceLock;
 
 use burn::tensor::{Device, Tensor};
 use dpvo_core::graph::Net;
-use dpvo_core::kernels::KernelSet;
+use dpvo_core::kernels::Backend;
 use dpvo_core::{FlashImage, Frame};
 use dpvo_trainer::check::translation_rel_err_max;
 use dpvo_trainer::data::kitti::Sequence;
@@ -185,7 +185,7 @@ fn agreement(image: &[u8], run: &Path, frames: &[Vec<u8>], depth_frames: &[usize
 
     let mut arena = vec![0u8; dpvo_core::DepthNet::arena_bytes(&img) + 16];
     let mut dn = dpvo_core::DepthNet::new(&img, &mut arena).unwrap();
-    dn.set_kernels(KernelSet::Reference);
+    dn.set_kernels(Backend::reference());
     let mut errs = Vec::new();
     for &i in depth_frames {
         let px = &frames[i];
@@ -199,7 +199,7 @@ fn agreement(image: &[u8], run: &Path, frames: &[Vec<u8>], depth_frames: &[usize
 
     let mut arena = vec![0u8; dpvo_core::PoseNet::arena_bytes(&img) + 16];
     let mut pn = dpvo_core::PoseNet::new(&img, &mut arena).unwrap();
-    pn.set_kernels(KernelSet::Reference);
+    pn.set_kernels(Backend::reference());
     let with_field = pn.has_field();
     let (mut rot_max, mut field_max, mut t_norm_min) = (0f64, 0f64, f64::INFINITY);
     let (mut core_t, mut burn_t) = (Vec::new(), Vec::new());

@@ -7,82 +7,26 @@
 //! CHW (one image, channels outermost). Each kernel documents its per-element
 //! accumulation order; an optimized kernel must reproduce that order and the
 //! same fused multiply-add (`libm::fmaf`, a single rounding) bit for bit.
+//!
+//! # Backends
+//! [`Backend`] is one table of these kernels per instruction set, chosen
+//! once per net at run time: [`reference`] (the definition), the
+//! [`portable`] kernels, [`x86_64`] (AVX2, AVX-512; CPUID) and [`aarch64`]
+//! (NEON). Every backend gives the reference's bits.
 
 #[cfg(all(target_arch = "aarch64", target_feature = "neon"))]
 pub mod aarch64;
-pub mod pool_max;
+mod backend;
+pub mod portable;
 pub mod reference;
-pub mod upsample_nearest;
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
+// Every x86-64 OS target has SSE2; the soft-float `x86_64-unknown-none`,
+// whose code may not touch vector registers, has not.
+#[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]
 pub mod x86_64;
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
-pub mod x86_64_attention;
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
-mod x86_64_block;
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
-pub mod x86_64_elu;
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
-pub mod x86_64_exp;
 
-/// The fastest DE-module pixel kernels this build has (here: the reference).
-#[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]
-pub use reference::{
-    channel_mean_max as channel_mean_max_optimized, global_avg_max_pool as global_avg_max_pool_optimized,
-    scale_channels as scale_channels_optimized, scale_pixels as scale_pixels_optimized,
-};
-/// The fastest DE-module pixel kernels this build has: AVX2/F16C on x86-64
-/// built with those features. Bit-identical to the reference either way.
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
-pub use x86_64_attention::{
-    channel_mean_max as channel_mean_max_optimized, global_avg_max_pool as global_avg_max_pool_optimized,
-    scale_channels as scale_channels_optimized, scale_pixels as scale_pixels_optimized,
-};
-
-/// The fastest f16 → sigmoid plane kernel this build has (here: the reference).
-#[cfg(not(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c")))]
-pub use reference::sigmoid_f16_into as sigmoid_f16_into_optimized;
-/// The fastest f16 → sigmoid plane kernel this build has: AVX2 on x86-64
-/// built with it. Bit-identical to the reference either way.
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
-pub use x86_64_exp::sigmoid_f16_into as sigmoid_f16_into_optimized;
-
-/// The fastest convolution this build has: AVX2/FMA/F16C on x86-64 built
-/// with those features, NEON on aarch64, the reference elsewhere; the
-/// contract and the bits of [`conv2d`] either way.
-pub fn conv2d_optimized(p: &Conv2d, x0: &[f16], x1: &[f16], w: &[f16], b: &[f16], residual: Option<&[f16]>, y: &mut [f16]) -> Result<()> {
-    check_conv(p, x0, x1, w, b, residual, y)?;
-    conv2d_channels_optimized(p, x0, x1, w, b, residual, 0..p.cout as usize, y);
-    Ok(())
-}
-
-/// Output channels of the fastest convolution this build has (see
-/// [`conv2d_optimized`]), for splitting a layer across cores.
-#[cfg(all(target_arch = "aarch64", target_feature = "neon"))]
-pub(crate) use aarch64::conv2d_channels as conv2d_channels_optimized;
-/// Output channels of the fastest convolution this build has (here: the reference).
-#[cfg(not(any(
-    all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"),
-    all(target_arch = "aarch64", target_feature = "neon")
-)))]
-pub(crate) use reference::conv2d_channels as conv2d_channels_optimized;
-/// Output channels of the fastest convolution this build has (see
-/// [`conv2d_optimized`]), for splitting a layer across cores.
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
-pub(crate) use x86_64::conv2d_channels as conv2d_channels_optimized;
-
-/// Which kernels a net runs.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum KernelSet {
-    /// The scalar reference everywhere.
-    Reference,
-    /// The optimized kernels where this build has them (bit-identical).
-    #[default]
-    Optimized,
-}
+pub use backend::Backend;
 
 use half::f16;
-
-use crate::error::Result;
 
 /// Activation applied in f32 to the accumulator before rounding to f16.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -369,12 +313,7 @@ pub enum BinaryOp {
     Mul,
 }
 
-/// The fastest pooling this build has (portable, bit-identical).
-pub use pool_max::pool2d as pool2d_optimized;
 pub use reference::{
     binary, binary_broadcast_inner, channel_attention, channel_mean_max, concat, conv2d, global_avg_max_pool, linear, pool2d,
     scale_channels, scale_pixels, sigmoid_f16_into, unary, upsample,
 };
-pub(crate) use reference::{check_conv, conv2d_channels};
-/// The fastest upsampling this build has (portable, bit-identical).
-pub use upsample_nearest::upsample as upsample_optimized;

@@ -7,7 +7,7 @@
 use half::f16;
 
 use crate::error::{Error, Result};
-use crate::kernels::{self, Activation, Conv2d, KernelSet};
+use crate::kernels::{Activation, Backend, Conv2d};
 
 /// Shape of one DE module: `c × h × w` features, `hid` hidden units.
 #[derive(Debug, Clone, Copy)]
@@ -27,9 +27,8 @@ impl DeShape {
 }
 
 /// Runs the module on `feat` (`c × h × w`) with `tensors` = fc1 w, fc1 b, fc2 w,
-/// fc2 b, spatial w (1×2×7×7), spatial b; the per-pixel kernels and the
-/// spatial conv from `set`.
-pub(crate) fn run(s: &DeShape, tensors: &[&[f16]], feat: &mut [f16], scratch: &mut [f16], set: KernelSet) -> Result<()> {
+/// fc2 b, spatial w (1×2×7×7), spatial b; every kernel from `kernels`.
+pub(crate) fn run(s: &DeShape, tensors: &[&[f16]], feat: &mut [f16], scratch: &mut [f16], kernels: &Backend) -> Result<()> {
     let hw = s.h * s.w;
     if scratch.len() != s.scratch_len() || tensors.len() != 6 {
         return Err(Error::BadLength("DE scratch"));
@@ -39,25 +38,12 @@ pub(crate) fn run(s: &DeShape, tensors: &[&[f16]], feat: &mut [f16], scratch: &m
     let (hidden, rest) = rest.split_at_mut(2 * s.hid);
     let (a_c, rest) = rest.split_at_mut(s.c);
     let (mean_max, a_s) = rest.split_at_mut(2 * hw);
-    match set {
-        KernelSet::Reference => kernels::global_avg_max_pool(s.c, hw, feat, avg, max)?,
-        KernelSet::Optimized => kernels::global_avg_max_pool_optimized(s.c, hw, feat, avg, max)?,
-    }
-    kernels::channel_attention(avg, max, tensors[0], tensors[1], tensors[2], tensors[3], hidden, a_c)?;
+    kernels.global_avg_max_pool(s.c, hw, feat, avg, max)?;
+    kernels.channel_attention(avg, max, tensors[0], tensors[1], tensors[2], tensors[3], hidden, a_c)?;
     let (mean, maxmap) = mean_max.split_at_mut(hw);
     let conv = Conv2d::same([2, 0], 1, s.h as u16, s.w as u16, 7, 1, Activation::Sigmoid);
-    match set {
-        KernelSet::Reference => {
-            kernels::scale_channels(hw, a_c, feat)?;
-            kernels::channel_mean_max(s.c, hw, feat, mean, maxmap)?;
-            kernels::conv2d(&conv, mean_max, &[], tensors[4], tensors[5], None, a_s)?;
-            kernels::scale_pixels(a_s, feat)
-        }
-        KernelSet::Optimized => {
-            kernels::scale_channels_optimized(hw, a_c, feat)?;
-            kernels::channel_mean_max_optimized(s.c, hw, feat, mean, maxmap)?;
-            kernels::conv2d_optimized(&conv, mean_max, &[], tensors[4], tensors[5], None, a_s)?;
-            kernels::scale_pixels_optimized(a_s, feat)
-        }
-    }
+    kernels.scale_channels(hw, a_c, feat)?;
+    kernels.channel_mean_max(s.c, hw, feat, mean, maxmap)?;
+    kernels.conv2d(&conv, mean_max, &[], tensors[4], tensors[5], None, a_s)?;
+    kernels.scale_pixels(a_s, feat)
 }

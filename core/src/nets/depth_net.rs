@@ -8,7 +8,7 @@ use crate::arena::Plan;
 use crate::error::{Error, Result};
 use crate::flash_image::FlashImage;
 use crate::graph::{Net, Program};
-use crate::kernels::KernelSet;
+use crate::kernels::Backend;
 use crate::nets::executor::Planned;
 use crate::nets::frame::{normalise_into, Frame};
 use crate::nets::parallel::Parallelism;
@@ -42,8 +42,14 @@ impl<'a> DepthNet<'a> {
         &self.net.plan
     }
 
-    /// Chooses the kernels (default: optimized; the results are bit-identical).
-    pub fn set_kernels(&mut self, kernels: KernelSet) {
+    /// The kernels this net runs: [`Backend::fastest`] from `new`.
+    pub fn kernels(&self) -> &'static Backend {
+        self.net.kernels
+    }
+
+    /// Chooses the kernels (default [`Backend::fastest`]; every backend
+    /// gives the same bits).
+    pub fn set_kernels(&mut self, kernels: &'static Backend) {
         self.net.kernels = kernels;
     }
 

@@ -8,7 +8,7 @@ use crate::arena::{split, two_mut, Plan};
 use crate::error::{Error, Result};
 use crate::flash_image::FlashImage;
 use crate::graph::{Net, Op, Program, MAX_TENSORS};
-use crate::kernels::{self, KernelSet};
+use crate::kernels::{reference, Backend};
 use crate::nets::de_module;
 use crate::nets::parallel::{ConvPart, Parallelism};
 
@@ -35,7 +35,7 @@ pub(crate) struct Planned<'a> {
     pub(crate) plan: Plan,
     pub(crate) weights: Weights<'a>,
     pub(crate) arena: &'a mut [f16],
-    pub(crate) kernels: KernelSet,
+    pub(crate) kernels: &'static Backend,
     pub(crate) parallelism: Parallelism,
 }
 
@@ -46,7 +46,7 @@ impl<'a> Planned<'a> {
         let plan = Plan::new(&program);
         let weights = resolve(image, net, &program)?;
         let arena = crate::arena::arena_as_f16(arena, plan.arena_bytes())?;
-        Ok(Planned { program, plan, weights, arena, kernels: KernelSet::default(), parallelism: Parallelism::SERIAL })
+        Ok(Planned { program, plan, weights, arena, kernels: Backend::fastest(), parallelism: Parallelism::SERIAL })
     }
 
     /// The input buffer, to be filled before [`Planned::run`].
@@ -75,7 +75,7 @@ impl<'a> Planned<'a> {
     }
 }
 
-fn run_op(op: &Op, plan: &Plan, w: &[&[f16]], arena: &mut [f16], set: KernelSet, par: &Parallelism) -> Result<()> {
+fn run_op(op: &Op, plan: &Plan, w: &[&[f16]], arena: &mut [f16], kernels: &Backend, par: &Parallelism) -> Result<()> {
     match *op {
         Op::Conv { p, src, residual, out, weight, .. } => {
             let (s, y) = split(arena, plan.region(out))?;
@@ -87,34 +87,27 @@ fn run_op(op: &Op, plan: &Plan, w: &[&[f16]], arena: &mut [f16], set: KernelSet,
             };
             let wi = weight as usize;
             let (wt, b) = (w[wi], w[wi + 1]);
-            kernels::check_conv(&p, x0, x1, wt, b, r, y)?;
+            reference::check_conv(&p, x0, x1, wt, b, r, y)?;
             // One mechanism for every split, serial included (one part).
             let plane = p.out_h as usize * p.out_w as usize;
-            par.run_channels(p.cout as usize, plane, y, &|part: &mut ConvPart<'_>| match set {
-                KernelSet::Reference => kernels::conv2d_channels(&p, x0, x1, wt, b, r, part.channels.clone(), part.out),
-                KernelSet::Optimized => kernels::conv2d_channels_optimized(&p, x0, x1, wt, b, r, part.channels.clone(), part.out),
+            par.run_channels(p.cout as usize, plane, y, &|part: &mut ConvPart<'_>| {
+                (kernels.conv2d_channels)(&p, x0, x1, wt, b, r, part.channels.clone(), part.out)
             });
             Ok(())
         }
         Op::Pool { p, src, out } => {
             let (s, y) = split(arena, plan.region(out))?;
-            match set {
-                KernelSet::Reference => kernels::pool2d(&p, s.get(plan.region(src))?, y),
-                KernelSet::Optimized => kernels::pool2d_optimized(&p, s.get(plan.region(src))?, y),
-            }
+            kernels.pool2d(&p, s.get(plan.region(src))?, y)
         }
         Op::Upsample { p, src, out } => {
             let (s, y) = split(arena, plan.region(out))?;
-            match set {
-                KernelSet::Reference => kernels::upsample(&p, s.get(plan.region(src))?, y),
-                KernelSet::Optimized => kernels::upsample_optimized(&p, s.get(plan.region(src))?, y),
-            }
+            kernels.upsample(&p, s.get(plan.region(src))?, y)
         }
         Op::De { c, h, w: width, hid, feat, scratch, first_tensor, .. } => {
             let (f, s) = two_mut(arena, plan.region(feat), plan.region(scratch))?;
             let t = first_tensor as usize;
             let shape = de_module::DeShape { c: c as usize, h: h as usize, w: width as usize, hid: hid as usize };
-            de_module::run(&shape, &w[t..t + 6], f, s, set)
+            de_module::run(&shape, &w[t..t + 6], f, s, kernels)
         }
     }
 }

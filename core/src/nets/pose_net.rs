@@ -8,7 +8,7 @@ use crate::arena::Plan;
 use crate::error::{Error, Result};
 use crate::flash_image::FlashImage;
 use crate::graph::{Net, PoseOutputs, Program};
-use crate::kernels::{self, KernelSet};
+use crate::kernels::Backend;
 use crate::nets::executor::Planned;
 use crate::nets::frame::{normalise_into, Frame};
 use crate::nets::parallel::Parallelism;
@@ -98,8 +98,14 @@ impl<'a> PoseNet<'a> {
         &self.net.plan
     }
 
-    /// Chooses the kernels (default: optimized; the results are bit-identical).
-    pub fn set_kernels(&mut self, kernels: KernelSet) {
+    /// The kernels this net runs: [`Backend::fastest`] from `new`.
+    pub fn kernels(&self) -> &'static Backend {
+        self.net.kernels
+    }
+
+    /// Chooses the kernels (default [`Backend::fastest`]; every backend
+    /// gives the same bits).
+    pub fn set_kernels(&mut self, kernels: &'static Backend) {
         self.net.kernels = kernels;
     }
 
@@ -158,10 +164,7 @@ impl<'a> PoseNet<'a> {
                 let mask = &f[(6 + s) * hw..(7 + s) * hw];
                 // σ(m) once per pixel, kept in the z plane until z is written last.
                 let (xy, z) = dst[3 * s * hw..(3 * s + 3) * hw].split_at_mut(2 * hw);
-                match self.net.kernels {
-                    KernelSet::Reference => kernels::sigmoid_f16_into(mask, z),
-                    KernelSet::Optimized => kernels::sigmoid_f16_into_optimized(mask, z),
-                }
+                self.net.kernels.sigmoid_f16_into(mask, z)?;
                 for (axis, o) in xy.chunks_exact_mut(hw).enumerate() {
                     let delta = &f[(3 * s + axis) * hw..(3 * s + axis + 1) * hw];
                     let t0 = mo.translation[axis];

@@ -3,6 +3,8 @@
 //! reference's operations for its pixel in the reference's order (channel sums
 //! in channel order, one division; products rounded once to f16 with
 //! `vcvtps2ph`, nearest-even like `f16::from_f32`). Tails use the reference.
+//! Each kernel is compiled for AVX2 + FMA + F16C and called only through the
+//! backends of [`super`], which CPUID chose.
 
 #![allow(unsafe_code)]
 
@@ -13,8 +15,8 @@ use core::arch::x86_64::{
 
 use half::f16;
 
-use super::reference;
-use super::x86_64::load8;
+use super::super::reference;
+use super::conv::load8;
 use crate::error::Result;
 
 /// `d[k..k + 8] = f16(v)`, nearest-even.
@@ -28,14 +30,13 @@ fn store8(d: &mut [f16], k: usize, v: __m256) {
 
 /// [`reference::channel_mean_max`], same contract and bits. The maximum is
 /// `v > m ? v : m`, which `vmaxps(v, m)` computes (NaN `v` keeps `m`).
-pub fn channel_mean_max(c: usize, hw: usize, x: &[f16], mean: &mut [f16], max: &mut [f16]) -> Result<()> {
+#[target_feature(enable = "avx2,fma,f16c")]
+pub(super) fn channel_mean_max(c: usize, hw: usize, x: &[f16], mean: &mut [f16], max: &mut [f16]) -> Result<()> {
     if c == 0 || x.len() != c * hw || mean.len() != hw || max.len() != hw {
         return reference::channel_mean_max(c, hw, x, mean, max);
     }
     let vec_px = hw / 8 * 8;
-    // SAFETY: this module is compiled only where avx2, fma and f16c are
-    // enabled for the whole build (`cfg(target_feature)` in `kernels`).
-    unsafe { mean_max_vec(c, hw, vec_px, x, mean, max) };
+    mean_max_vec(c, hw, vec_px, x, mean, max);
     for i in vec_px..hw {
         (mean[i], max[i]) = reference::mean_max_at(c, hw, x, i);
     }
@@ -62,15 +63,15 @@ fn mean_max_vec(c: usize, hw: usize, vec_px: usize, x: &[f16], mean: &mut [f16],
 /// eight channels into eight vectors, added (and maxed) into the lanes in
 /// pixel order, so every channel's sum runs in the reference's order; the
 /// reference's one dependent add per pixel becomes one per eight channels.
-pub fn global_avg_max_pool(c: usize, hw: usize, x: &[f16], avg: &mut [f16], max: &mut [f16]) -> Result<()> {
+#[target_feature(enable = "avx2,fma,f16c")]
+pub(super) fn global_avg_max_pool(c: usize, hw: usize, x: &[f16], avg: &mut [f16], max: &mut [f16]) -> Result<()> {
     if hw == 0 || x.len() != c * hw || avg.len() != c || max.len() != c {
         return reference::global_avg_max_pool(c, hw, x, avg, max);
     }
     let groups = c / 8;
     for g in 0..groups {
         let planes = &x[8 * g * hw..8 * (g + 1) * hw];
-        // SAFETY: as in `channel_mean_max`.
-        let (sums, maxes) = unsafe { pool8(hw, planes) };
+        let (sums, maxes) = pool8(hw, planes);
         for k in 0..8 {
             let (mut s, mut m) = (sums[k], maxes[k]);
             for &v in &planes[k * hw + hw / 8 * 8..(k + 1) * hw] {
@@ -143,25 +144,25 @@ fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
 }
 
 /// [`reference::scale_channels`], same contract and bits.
-pub fn scale_channels(hw: usize, s: &[f16], x: &mut [f16]) -> Result<()> {
+#[target_feature(enable = "avx2,fma,f16c")]
+pub(super) fn scale_channels(hw: usize, s: &[f16], x: &mut [f16]) -> Result<()> {
     if hw == 0 || x.len() != s.len() * hw {
         return reference::scale_channels(hw, s, x);
     }
     for (xc, &sv) in x.chunks_exact_mut(hw).zip(s) {
-        // SAFETY: as in `channel_mean_max`.
-        unsafe { scale_row(xc, Scale::One(sv.to_f32())) };
+        scale_row(xc, Scale::One(sv.to_f32()));
     }
     Ok(())
 }
 
 /// [`reference::scale_pixels`], same contract and bits.
-pub fn scale_pixels(s: &[f16], x: &mut [f16]) -> Result<()> {
+#[target_feature(enable = "avx2,fma,f16c")]
+pub(super) fn scale_pixels(s: &[f16], x: &mut [f16]) -> Result<()> {
     if s.is_empty() || x.len() % s.len() != 0 {
         return reference::scale_pixels(s, x);
     }
     for xc in x.chunks_exact_mut(s.len()) {
-        // SAFETY: as in `channel_mean_max`.
-        unsafe { scale_row(xc, Scale::Each(s)) };
+        scale_row(xc, Scale::Each(s));
     }
     Ok(())
 }

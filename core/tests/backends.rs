@@ -1,15 +1,100 @@
-//! Optimized kernels against the scalar reference: bit-identical outputs on
-//! random shapes (odd sizes, both strides, borders, concatenated inputs,
-//! residuals, every activation) and on both whole networks, serially and with
-//! every convolution split across threads.
+//! Every kernel backend against the scalar reference: bit-identical outputs
+//! on random shapes (odd sizes, both strides, borders, concatenated inputs,
+//! residuals, every activation), signed zeros and non-finite values, and on
+//! both whole networks, serially and with every convolution split across
+//! threads. [`backend_tests!`] instantiates the same tests for each backend
+//! of the target; a backend the CPU lacks is reported and skipped.
 
 mod common;
 
 use dpvo_core::flash_writer::SplitMix64;
-use dpvo_core::kernels::{self, Activation, Conv2d, KernelSet};
+use dpvo_core::kernels::{self, Activation, Backend, Conv2d};
 use dpvo_core::nets::parallel::{ConvPart, Parallelism};
 use dpvo_core::{DepthNet, FlashImage, Frame, NetSpec, PoseNet, PoseOutput, Preset};
 use half::f16;
+
+/// The bit-identity tests for the backend `$backend` (an
+/// `Option<&'static Backend>`: `None` where the CPU lacks it).
+macro_rules! backend_tests {
+    ($name:ident, $backend:expr) => {
+        mod $name {
+            use super::*;
+
+            fn backend() -> Option<&'static Backend> {
+                let b: Option<&'static Backend> = $backend;
+                if b.is_none() {
+                    eprintln!("{}: skipped, this CPU lacks the backend", stringify!($name));
+                }
+                b
+            }
+
+            #[test]
+            fn conv2d_is_bit_identical_on_random_shapes() {
+                backend().map(super::conv2d_random_shapes);
+            }
+
+            #[test]
+            fn conv2d_is_bit_identical_on_blocking_edge_cases() {
+                backend().map(super::conv2d_blocking_edge_cases);
+            }
+
+            #[test]
+            fn conv2d_channel_lanes_are_bit_identical() {
+                backend().map(super::conv2d_channel_lanes);
+            }
+
+            #[test]
+            fn conv2d_matches_signed_zeros_and_non_finite_weights() {
+                backend().map(super::conv2d_signed_zeros_and_non_finite_weights);
+            }
+
+            #[test]
+            fn de_pixel_kernels_are_bit_identical() {
+                backend().map(super::de_pixel_kernels);
+            }
+
+            #[test]
+            fn upsample_is_bit_identical() {
+                backend().map(super::upsample_cases);
+            }
+
+            #[test]
+            fn pool2d_is_bit_identical() {
+                backend().map(super::pool2d_cases);
+            }
+
+            #[test]
+            fn whole_networks_are_bit_identical_with_any_split() {
+                backend().map(super::whole_networks);
+            }
+        }
+    };
+}
+
+backend_tests!(portable, Backend::by_name("portable"));
+#[cfg(target_arch = "x86_64")]
+backend_tests!(x86_64_avx2, kernels::x86_64::avx2());
+#[cfg(target_arch = "x86_64")]
+backend_tests!(x86_64_avx512, kernels::x86_64::avx512());
+#[cfg(all(target_arch = "aarch64", target_feature = "neon"))]
+backend_tests!(aarch64_neon, Some(&kernels::aarch64::NEON));
+
+/// The run-time choice on x86-64 agrees with the standard library's
+/// detection: AVX-512 where the CPU has AVX-512F (and AVX2, FMA, F16C),
+/// else AVX2 where it has those, else the portable kernels.
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn the_fastest_backend_is_the_widest_the_cpu_has() {
+    let avx2 = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") && is_x86_feature_detected!("f16c");
+    let want = match (avx2, is_x86_feature_detected!("avx512f")) {
+        (true, true) => "x86-64 AVX-512",
+        (true, false) => "x86-64 AVX2",
+        _ => "portable",
+    };
+    assert_eq!(Backend::fastest().name(), want);
+    assert_eq!(Backend::available().next().map(Backend::name), Some(want));
+    assert_eq!(Backend::available().last().map(Backend::name), Some("reference"));
+}
 
 fn rand_vec(rng: &mut SplitMix64, n: usize, scale: f32) -> Vec<f16> {
     (0..n).map(|_| f16::from_f32(scale * rng.uniform_pm1())).collect()
@@ -19,8 +104,7 @@ fn bits(v: &[f16]) -> Vec<u16> {
     v.iter().map(|x| x.to_bits()).collect()
 }
 
-#[test]
-fn conv2d_optimized_is_bit_identical_on_random_shapes() {
+fn conv2d_random_shapes(backend: &'static Backend) {
     let mut rng = SplitMix64(2024);
     let acts =
         [Activation::None, Activation::Relu, Activation::Elu(1.0), Activation::Sigmoid, Activation::Softplus { scale: 1.0, offset: 0.01 }];
@@ -44,16 +128,16 @@ fn conv2d_optimized_is_bit_identical_on_random_shapes() {
         let mut y_ref = vec![f16::ZERO; p.out_len()];
         let mut y_opt = vec![f16::ONE; p.out_len()];
         kernels::conv2d(&p, &x0, &x1, &wt, &b, res.as_deref(), &mut y_ref).unwrap();
-        kernels::conv2d_optimized(&p, &x0, &x1, &wt, &b, res.as_deref(), &mut y_opt).unwrap();
+        backend.conv2d(&p, &x0, &x1, &wt, &b, res.as_deref(), &mut y_opt).unwrap();
         assert!(bits(&y_ref) == bits(&y_opt), "case {case}: {p:?}");
     }
     assert!(vector_cases > 20, "too few cases reach the vector path: {vector_cases}");
 }
 
 /// Random inputs (two of them where `p` has a second), weights, biases and,
-/// with `with_res`, a residual for `p`; the optimized convolution must give
+/// with `with_res`, a residual for `p`; `backend`'s convolution must give
 /// the reference's bits.
-fn assert_conv_bit_identical(rng: &mut SplitMix64, p: &Conv2d, with_res: bool) {
+fn assert_conv_bit_identical(backend: &Backend, rng: &mut SplitMix64, p: &Conv2d, with_res: bool) {
     let x0 = rand_vec(rng, p.in_len(0), 2.0);
     let x1 = rand_vec(rng, p.in_len(1), 2.0);
     let wt = rand_vec(rng, p.weight_len(), 0.3);
@@ -62,7 +146,7 @@ fn assert_conv_bit_identical(rng: &mut SplitMix64, p: &Conv2d, with_res: bool) {
     let mut y_ref = vec![f16::ZERO; p.out_len()];
     let mut y_opt = vec![f16::ONE; p.out_len()];
     kernels::conv2d(p, &x0, &x1, &wt, &b, res.as_deref(), &mut y_ref).unwrap();
-    kernels::conv2d_optimized(p, &x0, &x1, &wt, &b, res.as_deref(), &mut y_opt).unwrap();
+    backend.conv2d(p, &x0, &x1, &wt, &b, res.as_deref(), &mut y_opt).unwrap();
     assert!(bits(&y_ref) == bits(&y_opt), "{p:?}");
 }
 
@@ -73,8 +157,7 @@ fn assert_conv_bit_identical(rng: &mut SplitMix64, p: &Conv2d, with_res: bool) {
 /// weight chunks (many taps per channel), a one-channel block over 6300
 /// taps, and the reference fallback (a 7×7 stride-2 row too wide for one
 /// channel's stage).
-#[test]
-fn conv2d_optimized_is_bit_identical_on_blocking_edge_cases() {
+fn conv2d_blocking_edge_cases(backend: &'static Backend) {
     let mut rng = SplitMix64(99);
     let mut shapes = Vec::new();
     for cout in 1..=13 {
@@ -86,7 +169,7 @@ fn conv2d_optimized_is_bit_identical_on_blocking_edge_cases() {
     shapes.push(Conv2d::same([700, 0], 7, 2, 17, 3, 1, Activation::Sigmoid));
     shapes.push(Conv2d::same([1, 0], 3, 3, 4800, 7, 2, Activation::Elu(1.0)));
     for p in shapes {
-        assert_conv_bit_identical(&mut rng, &p, p.cout % 2 == 0);
+        assert_conv_bit_identical(backend, &mut rng, &p, p.cout % 2 == 0);
     }
 }
 
@@ -95,8 +178,7 @@ fn conv2d_optimized_is_bit_identical_on_blocking_edge_cases() {
 /// column blocks), two inputs, residuals and every activation; then weight
 /// chunks of one 16-channel block (256 input channels, 3×3) and input
 /// channels staged in several groups.
-#[test]
-fn conv2d_channel_lanes_are_bit_identical() {
+fn conv2d_channel_lanes(backend: &'static Backend) {
     let mut rng = SplitMix64(77);
     let acts =
         [Activation::None, Activation::Relu, Activation::Elu(1.0), Activation::Sigmoid, Activation::Softplus { scale: 1.0, offset: 0.01 }];
@@ -113,7 +195,7 @@ fn conv2d_channel_lanes_are_bit_identical() {
     shapes.push((Conv2d::same([256, 0], 48, 4, 13, 3, 1, Activation::Relu), true));
     shapes.push((Conv2d::same([128, 72], 16, 3, 128, 3, 1, Activation::Elu(1.0)), false));
     for (p, with_res) in shapes {
-        assert_conv_bit_identical(&mut rng, &p, with_res);
+        assert_conv_bit_identical(backend, &mut rng, &p, with_res);
     }
 }
 
@@ -121,8 +203,7 @@ fn conv2d_channel_lanes_are_bit_identical() {
 /// inputs −0, positive weights, so every product is −0) in identity and ELU
 /// layers, with and without a −0 residual; and non-finite weights, whose
 /// `w · 0` is NaN where the reference skips the tap.
-#[test]
-fn conv2d_optimized_matches_signed_zeros_and_non_finite_weights() {
+fn conv2d_signed_zeros_and_non_finite_weights(backend: &'static Backend) {
     let nz = f16::from_f32(-0.0);
     for (act, cout) in [Activation::None, Activation::Elu(1.0), Activation::Relu].into_iter().flat_map(|a| [(a, 5u16), (a, 16)]) {
         for k in [3u8, 5] {
@@ -134,7 +215,7 @@ fn conv2d_optimized_matches_signed_zeros_and_non_finite_weights() {
                 let mut y_ref = vec![f16::ZERO; p.out_len()];
                 let mut y_opt = vec![f16::ONE; p.out_len()];
                 kernels::conv2d(&p, &x, &[], &wt, &b, res.as_deref(), &mut y_ref).unwrap();
-                kernels::conv2d_optimized(&p, &x, &[], &wt, &b, res.as_deref(), &mut y_opt).unwrap();
+                backend.conv2d(&p, &x, &[], &wt, &b, res.as_deref(), &mut y_opt).unwrap();
                 assert!(bits(&y_ref) == bits(&y_opt), "{act:?} k {k} residual {}", res.is_some());
                 if act == Activation::None && res.is_none() {
                     assert!(y_ref.iter().all(|v| v.to_bits() == 0x8000), "the case keeps −0 sums");
@@ -155,14 +236,13 @@ fn conv2d_optimized_matches_signed_zeros_and_non_finite_weights() {
             let mut y_ref = vec![f16::ZERO; p.out_len()];
             let mut y_opt = vec![f16::ONE; p.out_len()];
             kernels::conv2d(&p, &x, &[], &wt, &b, None, &mut y_ref).unwrap();
-            kernels::conv2d_optimized(&p, &x, &[], &wt, &b, None, &mut y_opt).unwrap();
+            backend.conv2d(&p, &x, &[], &wt, &b, None, &mut y_opt).unwrap();
             assert!(bits(&y_ref) == bits(&y_opt), "weight {bad} at {at}, {cout} channels");
         }
     }
 }
 
-#[test]
-fn de_pixel_kernels_optimized_are_bit_identical() {
+fn de_pixel_kernels(backend: &'static Backend) {
     let mut rng = SplitMix64(77);
     for case in 0..80 {
         let c = 1 + (rng.next_u64() % 20) as usize;
@@ -171,7 +251,7 @@ fn de_pixel_kernels_optimized_are_bit_identical() {
         let (mut m_ref, mut x_ref) = (vec![f16::ZERO; hw], vec![f16::ZERO; hw]);
         let (mut m_opt, mut x_opt) = (vec![f16::ONE; hw], vec![f16::ONE; hw]);
         kernels::channel_mean_max(c, hw, &x, &mut m_ref, &mut x_ref).unwrap();
-        kernels::channel_mean_max_optimized(c, hw, &x, &mut m_opt, &mut x_opt).unwrap();
+        backend.channel_mean_max(c, hw, &x, &mut m_opt, &mut x_opt).unwrap();
         assert!(bits(&m_ref) == bits(&m_opt) && bits(&x_ref) == bits(&x_opt), "channel_mean_max case {case}: c {c}, hw {hw}");
         let mut xg = x.clone();
         if case % 5 == 0 {
@@ -181,22 +261,31 @@ fn de_pixel_kernels_optimized_are_bit_identical() {
         let (mut a_ref, mut g_ref) = (vec![f16::ZERO; c], vec![f16::ZERO; c]);
         let (mut a_opt, mut g_opt) = (vec![f16::ONE; c], vec![f16::ONE; c]);
         kernels::global_avg_max_pool(c, hw, &xg, &mut a_ref, &mut g_ref).unwrap();
-        kernels::global_avg_max_pool_optimized(c, hw, &xg, &mut a_opt, &mut g_opt).unwrap();
+        backend.global_avg_max_pool(c, hw, &xg, &mut a_opt, &mut g_opt).unwrap();
         assert!(bits(&a_ref) == bits(&a_opt) && bits(&g_ref) == bits(&g_opt), "global_avg_max_pool case {case}: c {c}, hw {hw}");
         let sc = rand_vec(&mut rng, c, 2.0);
         let (mut a, mut b) = (x.clone(), x.clone());
         kernels::scale_channels(hw, &sc, &mut a).unwrap();
-        kernels::scale_channels_optimized(hw, &sc, &mut b).unwrap();
+        backend.scale_channels(hw, &sc, &mut b).unwrap();
         assert!(bits(&a) == bits(&b), "scale_channels case {case}");
         let sp = rand_vec(&mut rng, hw, 2.0);
         let (mut a, mut b) = (x.clone(), x.clone());
         kernels::scale_pixels(&sp, &mut a).unwrap();
-        kernels::scale_pixels_optimized(&sp, &mut b).unwrap();
+        backend.scale_pixels(&sp, &mut b).unwrap();
         assert!(bits(&a) == bits(&b), "scale_pixels case {case}");
+    }
+    // PoseNet's mask plane: every f16 bit pattern, in rows of odd lengths.
+    let all: Vec<f16> = (0..=u16::MAX).map(f16::from_bits).collect();
+    for row in all.chunks(997) {
+        let (mut s_ref, mut s_opt) = (vec![0f32; row.len()], vec![1f32; row.len()]);
+        Backend::reference().sigmoid_f16_into(row, &mut s_ref).unwrap();
+        backend.sigmoid_f16_into(row, &mut s_opt).unwrap();
+        assert!(s_ref.iter().zip(&s_opt).all(|(a, b)| a.to_bits() == b.to_bits()), "sigmoid_f16_into from {:?}", row[0]);
     }
     // Bad shapes give the reference's typed error.
     let mut out = vec![f16::ZERO; 3];
-    assert!(kernels::channel_mean_max_optimized(2, 3, &[f16::ZERO; 5], &mut out.clone(), &mut out).is_err());
+    assert!(backend.channel_mean_max(2, 3, &[f16::ZERO; 5], &mut out.clone(), &mut out).is_err());
+    assert!(backend.sigmoid_f16_into(&all[..4], &mut [0f32; 5]).is_err());
 }
 
 /// Runs every part on its own OS thread (what a host does).
@@ -216,7 +305,7 @@ fn reversed(parts: &mut [ConvPart<'_>], work: &(dyn Fn(&mut ConvPart<'_>) + Sync
 }
 
 /// Depth, motions and residual field of both nets with `set` and `par`, as bits.
-fn run_nets(img: &FlashImage<'_>, frames: &[Vec<u8>; 3], set: KernelSet, par: Parallelism) -> (Vec<u32>, PoseOutput, Vec<u32>) {
+fn run_nets(img: &FlashImage<'_>, frames: &[Vec<u8>; 3], set: &'static Backend, par: Parallelism) -> (Vec<u32>, PoseOutput, Vec<u32>) {
     let mut arena = vec![0u8; DepthNet::arena_bytes(img)];
     let mut d = DepthNet::new(img, &mut arena).unwrap();
     d.set_kernels(set);
@@ -234,31 +323,33 @@ fn run_nets(img: &FlashImage<'_>, frames: &[Vec<u8>; 3], set: KernelSet, par: Pa
     (to_bits(&depth), m, to_bits(&field))
 }
 
-#[test]
-fn whole_networks_are_bit_identical_with_either_kernel_set_and_any_split() {
+/// Both nets with `backend`, serially, on threads and in reverse order, and
+/// the reference on threads, all against the reference run serially.
+fn whole_networks(backend: &'static Backend) {
     let spec = NetSpec::preset(Preset::Tiny).with_size(96, 64);
     let bytes = common::random_image(&spec, 77);
     let img = FlashImage::new_checked(&bytes).unwrap();
     let frames = [common::frame(96, 64, 4), common::frame(96, 64, 5), common::frame(96, 64, 6)];
-    let serial = run_nets(&img, &frames, KernelSet::Reference, Parallelism::SERIAL);
-    let mut cases = vec![("optimized, serial", KernelSet::Optimized, Parallelism::SERIAL)];
+    let serial = run_nets(&img, &frames, Backend::reference(), Parallelism::SERIAL);
+    let mut cases = vec![("serial", backend, Parallelism::SERIAL)];
     for parts in [2, 3, 7, 16] {
-        cases.push(("reference, threads", KernelSet::Reference, Parallelism::new(parts, threads).unwrap()));
-        cases.push(("optimized, threads", KernelSet::Optimized, Parallelism::new(parts, threads).unwrap()));
-        cases.push(("optimized, reversed", KernelSet::Optimized, Parallelism::new(parts, reversed).unwrap()));
+        cases.push(("reference, threads", Backend::reference(), Parallelism::new(parts, threads).unwrap()));
+        cases.push(("threads", backend, Parallelism::new(parts, threads).unwrap()));
+        cases.push(("reversed", backend, Parallelism::new(parts, reversed).unwrap()));
     }
     for (what, set, par) in cases {
         let r = run_nets(&img, &frames, set, par);
-        assert!(r.0 == serial.0, "{what} ({} parts): depth differs", par.parts());
-        assert_eq!(r.1, serial.1, "{what} ({} parts): motions differ", par.parts());
-        assert!(r.2 == serial.2, "{what} ({} parts): residual field differs", par.parts());
+        let name = set.name();
+        assert!(r.0 == serial.0, "{name}, {what} ({} parts): depth differs", par.parts());
+        assert_eq!(r.1, serial.1, "{name}, {what} ({} parts): motions differ", par.parts());
+        assert!(r.2 == serial.2, "{name}, {what} ({} parts): residual field differs", par.parts());
     }
 }
 
 /// The vector ELU against the scalar one: every 61st negative bit pattern
 /// (35 million values, all exponents), 512 patterns around each of libm's
 /// branch points, both zeros, infinities, NaN and positive values.
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
+#[cfg(target_arch = "x86_64")]
 #[test]
 fn elu_vector_is_bit_identical_to_the_scalar_activation() {
     let mut xs: Vec<f32> = (0x8000_0000u32..=0xff80_0000).step_by(61).map(f32::from_bits).collect();
@@ -268,7 +359,9 @@ fn elu_vector_is_bit_identical_to_the_scalar_activation() {
     xs.extend([0.0, -0.0, f32::INFINITY, f32::NEG_INFINITY, f32::NAN, -f32::NAN, 1.0, 3.5e-8, f32::MAX, f32::MIN]);
     for alpha in [1.0f32, 0.3] {
         let mut got = xs.clone();
-        kernels::x86_64_elu::elu_in_place(alpha, &mut got);
+        if !kernels::x86_64::activate_in_place(Activation::Elu(alpha), &mut got) {
+            return eprintln!("skipped: this CPU lacks AVX2");
+        }
         for (x, g) in xs.iter().zip(&got) {
             let want = Activation::Elu(alpha).apply(*x);
             assert!(want.to_bits() == g.to_bits(), "alpha {alpha}, x {x:e} ({:#010x}): {want:e} vs {g:e}", x.to_bits());
@@ -280,7 +373,7 @@ fn elu_vector_is_bit_identical_to_the_scalar_activation() {
 /// eight lanes) against the scalar activations: every 97th f32 bit pattern
 /// of either sign, 512 patterns around each of `expf`'s and `log1pf`'s branch
 /// points and softplus's cut at 20, both zeros, infinities and NaN.
-#[cfg(all(target_arch = "x86_64", target_feature = "avx2", target_feature = "fma", target_feature = "f16c"))]
+#[cfg(target_arch = "x86_64")]
 #[test]
 fn sigmoid_and_softplus_vectors_are_bit_identical_to_the_scalar_activations() {
     let mut xs: Vec<f32> = (0u32..=u32::MAX).step_by(97).map(f32::from_bits).collect();
@@ -307,21 +400,25 @@ fn sigmoid_and_softplus_vectors_are_bit_identical_to_the_scalar_activations() {
     xs.extend([0.0, -0.0, f32::INFINITY, f32::NEG_INFINITY, f32::NAN, -f32::NAN, f32::MAX, f32::MIN]);
     for act in [Activation::Sigmoid, Activation::Softplus { scale: 1.0, offset: 0.0 }, Activation::Softplus { scale: 0.37, offset: 0.01 }] {
         let mut got = xs.clone();
-        kernels::x86_64_exp::activate_in_place(act, &mut got);
+        if !kernels::x86_64::activate_in_place(act, &mut got) {
+            return eprintln!("skipped: this CPU lacks AVX2");
+        }
         for (x, g) in xs.iter().zip(&got) {
             let want = act.apply(*x);
             assert!(want.to_bits() == g.to_bits(), "{act:?}, x {x:e} ({:#010x}): {want:e} vs {g:e}", x.to_bits());
         }
     }
-    let mut sig = xs.clone();
-    kernels::x86_64_exp::sigmoid_in_place(&mut sig);
-    assert!(xs.iter().zip(&sig).all(|(x, g)| kernels::sigmoid(*x).to_bits() == g.to_bits()), "sigmoid_in_place");
+    let (src, mut sig): (Vec<f16>, Vec<f32>) = xs.iter().map(|&x| (f16::from_f32(x), 0.0)).unzip();
+    if let Some(avx2) = kernels::x86_64::avx2() {
+        avx2.sigmoid_f16_into(&src, &mut sig).unwrap();
+        assert!(src.iter().zip(&sig).all(|(x, g)| kernels::sigmoid(x.to_f32()).to_bits() == g.to_bits()), "sigmoid_f16_into");
+        assert!(avx2.sigmoid_f16_into(&src, &mut sig[1..]).is_err(), "unequal lengths");
+    }
 }
 
 /// Upsampling, both modes, random shapes and factors, with infinities and
 /// NaNs in the input; bad shapes give the reference's error.
-#[test]
-fn upsample_optimized_is_bit_identical() {
+fn upsample_cases(backend: &'static Backend) {
     use dpvo_core::kernels::{ResizeMode, Upsample};
     let mut rng = SplitMix64(31);
     for case in 0..60 {
@@ -343,7 +440,7 @@ fn upsample_optimized_is_bit_identical() {
         let n = p.c as usize * p.out_h() as usize * p.out_w() as usize;
         let (mut y_ref, mut y_opt) = (vec![f16::ZERO; n], vec![f16::ONE; n]);
         kernels::upsample(&p, &x, &mut y_ref).unwrap();
-        kernels::upsample_optimized(&p, &x, &mut y_opt).unwrap();
+        backend.upsample(&p, &x, &mut y_opt).unwrap();
         assert!(bits(&y_ref) == bits(&y_opt), "case {case}: {p:?}");
     }
     // Rows wider than the optimized kernel's 256-value conversion chunk.
@@ -354,19 +451,18 @@ fn upsample_optimized_is_bit_identical() {
         let n = p.c as usize * p.out_h() as usize * p.out_w() as usize;
         let (mut y_ref, mut y_opt) = (vec![f16::ZERO; n], vec![f16::ONE; n]);
         kernels::upsample(&p, &x, &mut y_ref).unwrap();
-        kernels::upsample_optimized(&p, &x, &mut y_opt).unwrap();
+        backend.upsample(&p, &x, &mut y_opt).unwrap();
         assert!(bits(&y_ref) == bits(&y_opt), "{p:?}");
     }
     let p = Upsample { mode: ResizeMode::Nearest, c: 2, in_h: 3, in_w: 4, fy: 2, fx: 2 };
     let mut y = vec![f16::ZERO; 96];
-    assert_eq!(kernels::upsample_optimized(&p, &[f16::ZERO; 23], &mut y), kernels::upsample(&p, &[f16::ZERO; 23], &mut y));
-    assert!(kernels::upsample_optimized(&p, &[f16::ZERO; 23], &mut y).is_err());
+    assert_eq!(backend.upsample(&p, &[f16::ZERO; 23], &mut y), kernels::upsample(&p, &[f16::ZERO; 23], &mut y));
+    assert!(backend.upsample(&p, &[f16::ZERO; 23], &mut y).is_err());
 }
 
 /// Pooling, max and average, random windows, strides, dilations and pads
 /// (windows wider than the input included), with `±0`, infinities and NaNs.
-#[test]
-fn pool2d_optimized_is_bit_identical() {
+fn pool2d_cases(backend: &'static Backend) {
     use dpvo_core::kernels::{Pool2d, PoolKind};
     let mut rng = SplitMix64(41);
     let mut interior_cases = 0;
@@ -409,7 +505,7 @@ fn pool2d_optimized_is_bit_identical() {
         let n = p.c as usize * p.out_h as usize * p.out_w as usize;
         let (mut y_ref, mut y_opt) = (vec![f16::ZERO; n], vec![f16::ONE; n]);
         kernels::pool2d(&p, &x, &mut y_ref).unwrap();
-        kernels::pool2d_optimized(&p, &x, &mut y_opt).unwrap();
+        backend.pool2d(&p, &x, &mut y_opt).unwrap();
         assert!(bits(&y_ref) == bits(&y_opt), "case {case}: {p:?}");
     }
     assert!(interior_cases > 30, "too few cases with an interior: {interior_cases}");

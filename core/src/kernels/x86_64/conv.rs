@@ -1,5 +1,5 @@
-//! AVX2 + FMA + F16C convolution (AVX-512F register blocks where the build
-//! enables it), bit-identical to [`super::reference::conv2d`].
+//! AVX2 + FMA + F16C convolution, with `ymm` or `zmm` (AVX-512F) register
+//! blocks, bit-identical to [`super::super::reference::conv2d`].
 //!
 //! An implicit GEMM with the reduction `(ci, ky, kx)` kept in registers:
 //! - a chunk of output channels has its weights converted to f32 once per
@@ -12,7 +12,7 @@
 //!   `iy % kh` of its channel, so where all channels fit, only the rows not
 //!   staged for the previous output row are converted (one of three for a
 //!   3×3 stride-1 layer);
-//! - a register block ([`super::x86_64_block`]) loads its partial sums once,
+//! - a register block ([`super::block`]) loads its partial sums once,
 //!   adds every staged channel's taps with one fused multiply-add each, and
 //!   stores them. Rows of up to 128 columns with 16 or more channels use
 //!   channel lanes: each vector holds 8 or 16 output channels of one pixel,
@@ -33,13 +33,15 @@
 //! recomputes every zero output with the reference routine. A chunk with a
 //! non-finite weight (`∞ · 0 = NaN`) runs the reference routine. Rows in the
 //! padding are skipped, as in the reference. The residual add, the
-//! activations (ELU: [`super::x86_64_elu`]; sigmoid and softplus:
-//! [`super::x86_64_exp`]) and the f16 rounding run eight lanes at a time
+//! activations (ELU: [`super::elu`]; sigmoid and softplus:
+//! [`super::exp`]) and the f16 rounding run eight lanes at a time
 //! (the same IEEE operations). Layers whose one-channel buffers would exceed
 //! the stack caps below use the reference routine.
 //!
 //! The buffers live on the stack (336 KiB per call): this module is
 //! built for x86-64 hosts only, where threads have megabytes of stack.
+//! Everything here runs only on a CPU with AVX2, FMA and F16C: the module
+//! is reached only through the backends of [`super`], which CPUID chose.
 
 #![allow(unsafe_code)]
 
@@ -54,11 +56,11 @@ use core::ops::Range;
 
 use half::f16;
 
-use super::reference::{self, conv_point_with};
-use super::x86_64_block::{add_block, add_lanes, Layout, Reduction, Shape, LANE_BLOCK, MAX_K};
-use super::x86_64_elu::elu8;
-use super::x86_64_exp::activate8;
-use super::{Activation, Conv2d};
+use super::super::reference::{self, conv_point_with};
+use super::super::{Activation, Conv2d};
+use super::block::{BlockShape, Layout, Reduction, RegisterBlocks, LANE_BLOCK, MAX_K};
+use super::elu::elu8;
+use super::exp::activate8;
 
 /// f32 weights of one channel chunk (the chunk shrinks to fit; 144 KiB).
 const W_CAP: usize = 36864;
@@ -67,11 +69,10 @@ const ACC_CAP: usize = 8192;
 /// f32 staged rows of a group of input channels (128 KiB).
 const STAGE_CAP: usize = 32768;
 
-/// Row geometry of a vectorisable convolution.
-#[derive(Clone, Copy)]
-struct Geometry {
+/// Row geometry of a vectorisable convolution in the register blocks `B`.
+struct Geometry<B: RegisterBlocks> {
     /// Register-block shape.
-    shape: Shape,
+    shape: B::Shape,
     /// What the register blocks read and write.
     l: Layout,
     /// Horizontal stride (1 or 2).
@@ -84,7 +85,7 @@ struct Geometry {
     lanes: bool,
 }
 
-impl Geometry {
+impl<B: RegisterBlocks> Geometry<B> {
     /// Output channels per register block.
     fn co_blk(&self) -> usize {
         if self.lanes {
@@ -96,13 +97,13 @@ impl Geometry {
 
     /// The geometry for output channels `n` of `p`, or `None` where the
     /// reference routine must run.
-    fn new(p: &Conv2d, n: usize) -> Option<Geometry> {
+    fn new(p: &Conv2d, n: usize) -> Option<Geometry<B>> {
         let (kh, kw) = (p.kh as usize, p.kw as usize);
         let s = p.sw as usize;
         let taps = p.cin_total() * kh * kw;
-        // Rows are padded to 8 columns (see `x86_64_block::add_block`).
+        // Rows are padded to 8 columns (see `block::add_block_ymm`).
         let cols = (p.out_w as usize).div_ceil(8) * 8;
-        let shape = Shape::best(n, cols);
+        let shape = B::Shape::best(n, cols);
         // Phase index read by column `c`, tap `kx`: `c + kx / s` (< cols + kw).
         let half = cols + kw;
         let channel = kh * s * half;
@@ -134,11 +135,15 @@ impl Geometry {
 }
 
 /// Output channels `cos` of the convolution into `y_part` (those channels'
-/// planes, contiguous). Lengths must have passed [`super::check_conv`]; `y_part`
-/// must hold `cos.len() · out_h · out_w` values. Disjoint channel ranges can
-/// run on different cores with identical results.
+/// planes, contiguous), in the register blocks `B`. Lengths must have passed
+/// [`reference::check_conv`]; `y_part` must hold `cos.len() · out_h · out_w`
+/// values. Disjoint channel ranges can run on different cores with
+/// identical results.
+///
+/// # Safety
+/// The CPU has AVX2, FMA, F16C and the features of `B`.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn conv2d_channels(
+pub(super) unsafe fn conv2d_channels<B: RegisterBlocks>(
     p: &Conv2d,
     x0: &[f16],
     x1: &[f16],
@@ -149,7 +154,7 @@ pub(crate) fn conv2d_channels(
     y_part: &mut [f16],
 ) {
     let out_plane = p.out_h as usize * p.out_w as usize;
-    let Some(g) = Geometry::new(p, cos.len()) else {
+    let Some(g) = Geometry::<B>::new(p, cos.len()) else {
         return reference::conv2d_channels(p, x0, x1, w, b, residual, cos, y_part);
     };
     let co_blk = g.co_blk();
@@ -160,8 +165,7 @@ pub(crate) fn conv2d_channels(
     while co < cos.end {
         let n = fit.min(cos.end - co);
         let base = (co - cos.start) * out_plane;
-        // SAFETY: this module is compiled only where avx2, fma and f16c are
-        // enabled for the whole build (`cfg(target_feature)` in `kernels`).
+        // SAFETY: the caller's CPU has the features of `chunk` and of `B`.
         unsafe { chunk(p, &g, x0, x1, w, b, residual, co..co + n, &mut y_part[base..base + n * out_plane], &mut bufs) };
         co += n;
     }
@@ -181,18 +185,21 @@ struct Buffers {
 }
 
 /// `a · b + c` rounded once: the hardware FMA, the same IEEE operation as `libm::fmaf`.
-#[inline]
+#[inline(always)]
 fn fma_hw(a: f32, b: f32, c: f32) -> f32 {
-    // SAFETY: this module is compiled only where fma is enabled for the whole build.
+    // SAFETY: this module runs only on CPUs with fma (module documentation).
     unsafe { _mm_cvtss_f32(_mm_fmadd_ss(_mm_set_ss(a), _mm_set_ss(b), _mm_set_ss(c))) }
 }
 
 /// Channels `cos` (at most what the buffers hold) into `out` (their planes).
+///
+/// # Safety
+/// The CPU has the features of `B` (this function's own are enabled).
 #[allow(clippy::too_many_arguments)]
 #[target_feature(enable = "avx2,fma,f16c")]
-fn chunk(
+unsafe fn chunk<B: RegisterBlocks>(
     p: &Conv2d,
-    g: &Geometry,
+    g: &Geometry<B>,
     x0: &[f16],
     x1: &[f16],
     w: &[f16],
@@ -278,14 +285,16 @@ fn chunk(
                 for blk in 0..blocks {
                     let wp = &wbuf[blk * LANE_BLOCK * g.l.taps..(blk + 1) * LANE_BLOCK * g.l.taps];
                     let at = &mut acct[blk * out_w * LANE_BLOCK..(blk + 1) * out_w * LANE_BLOCK];
-                    add_lanes(&g.l, &k, &stage[..], wp, at, out_w);
+                    // SAFETY: the caller's CPU has `B`'s features.
+                    unsafe { B::add_lanes(&g.l, &k, &stage[..], wp, at, out_w) };
                 }
             } else {
                 for c0 in (0..g.l.cols).step_by(g.shape.px()) {
                     for blk in 0..blocks {
                         let wb = &wbuf[blk * co_blk * g.l.taps..(blk + 1) * co_blk * g.l.taps];
                         let accb = &mut acc[blk * co_blk * g.l.cols..(blk + 1) * co_blk * g.l.cols];
-                        add_block(g.shape, &g.l, &k, &stage[..], wb, accb, c0);
+                        // SAFETY: the caller's CPU has `B`'s features.
+                        unsafe { B::add_block(g.shape, &g.l, &k, &stage[..], wb, accb, c0) };
                     }
                 }
             }
@@ -322,12 +331,12 @@ fn chunk(
 }
 
 /// Whether `c` (at most 16 values) holds a `±0`.
+#[target_feature(enable = "avx2,fma,f16c")]
 fn any_zero(c: &[f16]) -> bool {
     if c.len() < 16 {
         return c.iter().any(|v| v.to_bits() & 0x7fff == 0);
     }
-    // SAFETY: avx2 is enabled for the whole build (`cfg(target_feature)` in
-    // `kernels`); `c` holds 16 f16 = 32 bytes for the unaligned load.
+    // SAFETY: `c` holds 16 f16 = 32 bytes for the unaligned load.
     unsafe {
         let v = _mm256_and_si256(_mm256_loadu_si256(c.as_ptr() as *const __m256i), _mm256_set1_epi16(0x7fff));
         _mm256_movemask_epi8(_mm256_cmpeq_epi16(v, _mm256_setzero_si256())) != 0
@@ -470,7 +479,7 @@ fn epilogue(act: Activation, acc: &[f32], residual: Option<&[f16]>, out: &mut [f
 /// input column `q − pl`; at stride 2, phase 0 (`dst[..half]`) holds the even
 /// positions and phase 1 the odd ones.
 #[target_feature(enable = "avx2,fma,f16c")]
-fn stage_row(row: &[f16], pl: usize, g: &Geometry, dst: &mut [f32]) {
+fn stage_row<B: RegisterBlocks>(row: &[f16], pl: usize, g: &Geometry<B>, dst: &mut [f32]) {
     let value = |q: usize| if q >= pl && q - pl < row.len() { row[q - pl].to_f32() } else { 0.0 };
     if g.s == 1 {
         let len = g.half;

@@ -7,8 +7,9 @@
 //! `e_expf.c` and `s_log1pf.c`: the same argument reduction, polynomial and
 //! reconstruction, each an IEEE mul, add, sub or div without contraction) in
 //! every lane and blend the branch each lane would have taken.
-//! [`activate_in_place`] applies these or ELU ([`super::x86_64_elu`]) to a
-//! slice.
+//! [`activate_in_place`] applies these or ELU ([`super::elu`]) to a
+//! slice. Everything here is compiled for AVX2 + FMA + F16C and called only
+//! through the backends of [`super`], which CPUID chose.
 
 #![allow(unsafe_code)]
 
@@ -21,8 +22,8 @@ use core::arch::x86_64::{
 
 use half::f16;
 
-use super::x86_64_elu::elu8;
-use super::Activation;
+use super::super::Activation;
+use super::elu::elu8;
 
 // libm's expf constants, by their bits (libm's decimal literal beside).
 const EXP_LN2_HI: f32 = f32::from_bits(0x3f31_7200);
@@ -39,14 +40,16 @@ const LG2: f32 = f32::from_bits(0x3ecc_ce13); // 0.40000972152
 const LG3: f32 = f32::from_bits(0x3e91_e9ee); // 0.28498786688
 const LG4: f32 = f32::from_bits(0x3e78_9e26); // 0.24279078841
 
-/// `1 / (1 + e^−x)` of every value in place, with [`super::sigmoid`]'s bits.
-pub fn sigmoid_in_place(x: &mut [f32]) {
+/// `1 / (1 + e^−x)` of every value in place, with [`super::super::sigmoid`]'s bits.
+#[target_feature(enable = "avx2,fma,f16c")]
+pub(super) fn sigmoid_in_place(x: &mut [f32]) {
     activate_in_place(Activation::Sigmoid, x);
 }
 
 /// `dst[i] = sigmoid(src[i])` for f16 inputs (PoseNet's mask plane), with
-/// [`super::sigmoid`]'s bits; `dst` and `src` of equal length.
-pub fn sigmoid_f16_into(src: &[f16], dst: &mut [f32]) {
+/// [`super::super::sigmoid`]'s bits; `dst` and `src` of equal length.
+#[target_feature(enable = "avx2,fma,f16c")]
+pub(super) fn sigmoid_f16_into(src: &[f16], dst: &mut [f32]) {
     for (d, s) in dst.iter_mut().zip(src) {
         *d = s.to_f32();
     }
@@ -56,12 +59,11 @@ pub fn sigmoid_f16_into(src: &[f16], dst: &mut [f32]) {
 /// Applies an activation to every value in place, with [`Activation::apply`]'s
 /// bits: ELU ([`elu8`]), sigmoid and softplus in vector code, the others lane
 /// by lane.
-pub fn activate_in_place(act: Activation, x: &mut [f32]) {
+#[target_feature(enable = "avx2,fma,f16c")]
+pub(super) fn activate_in_place(act: Activation, x: &mut [f32]) {
     let mut chunks = x.chunks_exact_mut(8);
     for c in &mut chunks {
-        // SAFETY: this module is compiled only where avx2, fma and f16c are
-        // enabled for the whole build (`cfg(target_feature)` in `kernels`);
-        // `c` holds 8 f32 for the unaligned load and store.
+        // SAFETY: `c` holds 8 f32 for the unaligned load and store.
         unsafe { _mm256_storeu_ps(c.as_mut_ptr(), activate8(act, _mm256_loadu_ps(c.as_ptr()))) };
     }
     for v in chunks.into_remainder() {

@@ -17,8 +17,8 @@
 use half::f16;
 use half::slice::HalfFloatSliceExt;
 
-use super::reference::{self, pool_point};
-use super::{Pool2d, PoolKind};
+use super::super::reference::{self, pool_point};
+use super::super::{Pool2d, PoolKind};
 use crate::error::Result;
 
 /// [`reference::pool2d`], same contract and bits; faster for max pooling.

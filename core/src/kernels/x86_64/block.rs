@@ -6,22 +6,31 @@
 //!   × `V` vectors of consecutive columns; each tap loads the inputs and
 //!   broadcasts one weight per channel. The shapes a build chooses from are
 //!   [`Shape`]'s variants.
-//! - **channel lanes** ([`lane_taps`], [`add_lanes`]): `P` pixels × 16 output
+//! - **channel lanes** ([`lane_taps`], [`add_lanes_ymm`]): `P` pixels × 16 output
 //!   channels in lanes; each tap loads the packed weights and broadcasts one
 //!   input per pixel, so a row needs no padded columns.
 //!
-//! Both run on 8-lane `ymm` ([`Ymm`]) or, in builds with AVX-512F
-//! (`RUSTFLAGS="-C target-feature=+avx512f"`), 16-lane `zmm` vectors
-//! ([`Zmm`]). The lane width changes which outputs share a register, never
-//! the order of any element's additions, so every build gives the
+//! Both come in two families of [`RegisterBlocks`]: [`Avx2Blocks`] on
+//! 8-lane `ymm` vectors ([`Ymm`]) and [`Avx512Blocks`] on 16-lane `zmm`
+//! vectors ([`Zmm`]). The lane width changes which outputs share a
+//! register, never the order of any element's additions, so both give the
 //! reference's bits. In `ymm`, 16 registers hold at most 12 accumulators
 //! besides one tap's vectors and a broadcast; in `zmm`, 32 hold 24.
+//!
+//! The generic block code below has no `target_feature` of its own: it is
+//! `#[inline(always)]` into the four entry points ([`add_block_ymm`],
+//! [`add_lanes_ymm`], [`add_block_zmm`], [`add_lanes_zmm`]), each compiled
+//! for its family's instruction set, so that the intrinsics inline there.
+//! Everything in this module runs only on a CPU with AVX2, FMA and F16C
+//! (and AVX-512F for the `zmm` family): the module is reached only through
+//! the backends that [`super::avx2`] and [`super::avx512`] return after CPUID.
 
 #![allow(unsafe_code)]
 
-use core::arch::x86_64::{__m256, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_set1_ps, _mm256_storeu_ps};
-#[cfg(target_feature = "avx512f")]
-use core::arch::x86_64::{__m512, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_set1_ps, _mm512_storeu_ps};
+use core::arch::x86_64::{
+    __m256, __m512, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_set1_ps, _mm256_storeu_ps, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_set1_ps,
+    _mm512_storeu_ps,
+};
 use core::ops::Range;
 
 /// Widest and tallest kernel (the per-tap column and per-row tables).
@@ -85,8 +94,9 @@ macro_rules! lanes_impl {
             }
             #[inline(always)]
             fn splat(w: f32) -> $v {
-                // SAFETY: this module is compiled only where the register's
-                // features are enabled for the whole build (`cfg(target_feature)`).
+                // SAFETY: this module runs only on CPUs with the register's
+                // features (module documentation), and this function is
+                // inlined into an entry point compiled for them.
                 unsafe { $set1(w) }
             }
             #[inline(always)]
@@ -113,15 +123,12 @@ pub(super) struct Ymm;
 lanes_impl!(Ymm, __m256, 8, _mm256_set1_ps, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_storeu_ps);
 
 /// 16 lanes in a `zmm` register (AVX-512F).
-#[cfg(target_feature = "avx512f")]
 pub(super) struct Zmm;
-#[cfg(target_feature = "avx512f")]
 lanes_impl!(Zmm, __m512, 16, _mm512_set1_ps, _mm512_fmadd_ps, _mm512_loadu_ps, _mm512_storeu_ps);
 
-/// Register-block shapes of an AVX2 build: channels × columns.
-#[cfg(not(target_feature = "avx512f"))]
+/// Register-block shapes of the `ymm` family: channels × columns.
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
-pub(super) enum Shape {
+pub(super) enum YmmShape {
     /// 6 × 16: 12 accumulators, 8 loads per 12 FMAs.
     C6x16,
     /// 4 × 16: 8 accumulators.
@@ -132,36 +139,31 @@ pub(super) enum Shape {
     C1x64,
 }
 
-#[cfg(not(target_feature = "avx512f"))]
-impl Shape {
-    /// Candidates with their throughput relative to [`Shape::C6x16`]
-    /// (4 × 16 measured equal within this machine's noise; the others estimated).
-    pub const ALL: [(Shape, usize); 4] = [(Shape::C6x16, 100), (Shape::C4x16, 100), (Shape::C2x32, 85), (Shape::C1x64, 80)];
+impl BlockShape for YmmShape {
+    /// 4 × 16 measured equal to 6 × 16 within this machine's noise; the others estimated.
+    const ALL: [(YmmShape, usize); 4] = [(YmmShape::C6x16, 100), (YmmShape::C4x16, 100), (YmmShape::C2x32, 85), (YmmShape::C1x64, 80)];
 
-    /// Output channels per block.
-    pub fn co(self) -> usize {
+    fn co(self) -> usize {
         match self {
-            Shape::C6x16 => 6,
-            Shape::C4x16 => 4,
-            Shape::C2x32 => 2,
-            Shape::C1x64 => 1,
+            YmmShape::C6x16 => 6,
+            YmmShape::C4x16 => 4,
+            YmmShape::C2x32 => 2,
+            YmmShape::C1x64 => 1,
         }
     }
 
-    /// Output columns per block.
-    pub fn px(self) -> usize {
+    fn px(self) -> usize {
         match self {
-            Shape::C6x16 | Shape::C4x16 => 16,
-            Shape::C2x32 => 32,
-            Shape::C1x64 => 64,
+            YmmShape::C6x16 | YmmShape::C4x16 => 16,
+            YmmShape::C2x32 => 32,
+            YmmShape::C1x64 => 64,
         }
     }
 }
 
-/// Register-block shapes of an AVX-512 build: channels × columns.
-#[cfg(target_feature = "avx512f")]
+/// Register-block shapes of the `zmm` family: channels × columns.
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
-pub(super) enum Shape {
+pub(super) enum ZmmShape {
     /// 6 × 64: 24 accumulators, 10 loads per 24 FMAs.
     C6x64,
     /// 8 × 32: 16 accumulators, for rows of 32–63 columns.
@@ -172,42 +174,49 @@ pub(super) enum Shape {
     C1x128,
 }
 
-#[cfg(target_feature = "avx512f")]
-impl Shape {
-    /// Candidates with their throughput relative to [`Shape::C6x64`] (estimated).
-    pub const ALL: [(Shape, usize); 4] = [(Shape::C6x64, 100), (Shape::C8x32, 100), (Shape::C4x64, 95), (Shape::C1x128, 85)];
+impl BlockShape for ZmmShape {
+    /// Estimated.
+    const ALL: [(ZmmShape, usize); 4] = [(ZmmShape::C6x64, 100), (ZmmShape::C8x32, 100), (ZmmShape::C4x64, 95), (ZmmShape::C1x128, 85)];
 
-    /// Output channels per block.
-    pub fn co(self) -> usize {
+    fn co(self) -> usize {
         match self {
-            Shape::C6x64 => 6,
-            Shape::C8x32 => 8,
-            Shape::C4x64 => 4,
-            Shape::C1x128 => 1,
+            ZmmShape::C6x64 => 6,
+            ZmmShape::C8x32 => 8,
+            ZmmShape::C4x64 => 4,
+            ZmmShape::C1x128 => 1,
         }
     }
 
-    /// Output columns per block.
-    pub fn px(self) -> usize {
+    fn px(self) -> usize {
         match self {
-            Shape::C6x64 | Shape::C4x64 => 64,
-            Shape::C8x32 => 32,
-            Shape::C1x128 => 128,
+            ZmmShape::C6x64 | ZmmShape::C4x64 => 64,
+            ZmmShape::C8x32 => 32,
+            ZmmShape::C1x128 => 128,
         }
     }
 }
 
-impl Shape {
+/// A family's register-block shapes: channels × columns.
+pub(super) trait BlockShape: Copy + Sized + 'static {
+    /// Candidates with their throughput relative to the first.
+    const ALL: [(Self, usize); 4];
+
+    /// Output channels per block.
+    fn co(self) -> usize;
+
+    /// Output columns per block.
+    fn px(self) -> usize;
+
     /// The shape with the least padded work per throughput for `n` channels
     /// of `cols` (8-aligned) columns. Columns past the last whole block run
     /// in narrower blocks of the same channels, counted at 4/5 speed.
-    pub fn best(n: usize, cols: usize) -> Shape {
-        let cost = |(s, speed): (Shape, usize)| {
+    fn best(n: usize, cols: usize) -> Self {
+        let cost = |(s, speed): (Self, usize)| {
             let (whole, rest) = (cols / s.px() * s.px(), cols % s.px());
             n.div_ceil(s.co()) * s.co() * (whole * 4 + rest * 5) * 100 / speed
         };
-        let mut best = Shape::ALL[0];
-        for s in Shape::ALL {
+        let mut best = Self::ALL[0];
+        for s in Self::ALL {
             if cost(s) < cost(best) {
                 best = s;
             }
@@ -216,10 +225,63 @@ impl Shape {
     }
 }
 
+/// One family of register blocks: its shapes and its two kinds of block.
+pub(super) trait RegisterBlocks {
+    /// The column-block shapes.
+    type Shape: BlockShape;
+
+    /// Adds a block of `shape`'s channels at columns `c0 .. c0 + shape.px()`
+    /// to `accb` ([`add_block_ymm`]).
+    ///
+    /// # Safety
+    /// The CPU has the family's features.
+    unsafe fn add_block(shape: Self::Shape, l: &Layout, k: &Reduction, stage: &[f32], wb: &[f32], accb: &mut [f32], c0: usize);
+
+    /// The channel-lane blocks of one output row ([`add_lanes_ymm`]).
+    ///
+    /// # Safety
+    /// The CPU has the family's features.
+    unsafe fn add_lanes(l: &Layout, k: &Reduction, stage: &[f32], wp: &[f32], acct: &mut [f32], out_w: usize);
+}
+
+/// The `ymm` family: AVX2 + FMA.
+pub(super) struct Avx2Blocks;
+
+impl RegisterBlocks for Avx2Blocks {
+    type Shape = YmmShape;
+
+    unsafe fn add_block(shape: YmmShape, l: &Layout, k: &Reduction, stage: &[f32], wb: &[f32], accb: &mut [f32], c0: usize) {
+        // SAFETY: the caller's CPU has avx2 and fma.
+        unsafe { add_block_ymm(shape, l, k, stage, wb, accb, c0) }
+    }
+
+    unsafe fn add_lanes(l: &Layout, k: &Reduction, stage: &[f32], wp: &[f32], acct: &mut [f32], out_w: usize) {
+        // SAFETY: the caller's CPU has avx2 and fma.
+        unsafe { add_lanes_ymm(l, k, stage, wp, acct, out_w) }
+    }
+}
+
+/// The `zmm` family: AVX-512F (with AVX2 + FMA for the 8-column tails).
+pub(super) struct Avx512Blocks;
+
+impl RegisterBlocks for Avx512Blocks {
+    type Shape = ZmmShape;
+
+    unsafe fn add_block(shape: ZmmShape, l: &Layout, k: &Reduction, stage: &[f32], wb: &[f32], accb: &mut [f32], c0: usize) {
+        // SAFETY: the caller's CPU has avx512f, avx2 and fma.
+        unsafe { add_block_zmm(shape, l, k, stage, wb, accb, c0) }
+    }
+
+    unsafe fn add_lanes(l: &Layout, k: &Reduction, stage: &[f32], wp: &[f32], acct: &mut [f32], out_w: usize) {
+        // SAFETY: the caller's CPU has avx512f, avx2 and fma.
+        unsafe { add_lanes_zmm(l, k, stage, wp, acct, out_w) }
+    }
+}
+
 /// Adds a block of `shape`'s channels at columns `c0 .. c0 + shape.px()`
 /// (fewer at the row's end: 8 columns at a time) to `accb`.
-#[cfg(not(target_feature = "avx512f"))]
-pub(super) fn add_block(shape: Shape, l: &Layout, k: &Reduction, stage: &[f32], wb: &[f32], accb: &mut [f32], c0: usize) {
+#[target_feature(enable = "avx2,fma")]
+fn add_block_ymm(shape: YmmShape, l: &Layout, k: &Reduction, stage: &[f32], wb: &[f32], accb: &mut [f32], c0: usize) {
     macro_rules! run {
         ($co:literal, $v:literal) => {
             if c0 + shape.px() <= l.cols {
@@ -232,17 +294,17 @@ pub(super) fn add_block(shape: Shape, l: &Layout, k: &Reduction, stage: &[f32], 
         };
     }
     match shape {
-        Shape::C6x16 => run!(6, 2),
-        Shape::C4x16 => run!(4, 2),
-        Shape::C2x32 => run!(2, 4),
-        Shape::C1x64 => run!(1, 8),
+        YmmShape::C6x16 => run!(6, 2),
+        YmmShape::C4x16 => run!(4, 2),
+        YmmShape::C2x32 => run!(2, 4),
+        YmmShape::C1x64 => run!(1, 8),
     }
 }
 
 /// Adds a block of `shape`'s channels at columns `c0 .. c0 + shape.px()`
 /// (fewer at the row's end: 16 columns at a time, then 8) to `accb`.
-#[cfg(target_feature = "avx512f")]
-pub(super) fn add_block(shape: Shape, l: &Layout, k: &Reduction, stage: &[f32], wb: &[f32], accb: &mut [f32], c0: usize) {
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn add_block_zmm(shape: ZmmShape, l: &Layout, k: &Reduction, stage: &[f32], wb: &[f32], accb: &mut [f32], c0: usize) {
     macro_rules! run {
         ($co:literal, $v:literal) => {
             if c0 + shape.px() <= l.cols {
@@ -260,104 +322,82 @@ pub(super) fn add_block(shape: Shape, l: &Layout, k: &Reduction, stage: &[f32], 
         };
     }
     match shape {
-        Shape::C6x64 => run!(6, 4),
-        Shape::C8x32 => run!(8, 2),
-        Shape::C4x64 => run!(4, 4),
-        Shape::C1x128 => run!(1, 8),
+        ZmmShape::C6x64 => run!(6, 4),
+        ZmmShape::C8x32 => run!(8, 2),
+        ZmmShape::C4x64 => run!(4, 4),
+        ZmmShape::C1x128 => run!(1, 8),
     }
 }
 
 /// Output channels per channel-lane block: two `ymm` or one `zmm` vector.
 pub(super) const LANE_BLOCK: usize = 16;
 
-/// This build's widest vectors.
-#[cfg(not(target_feature = "avx512f"))]
-type Widest = Ymm;
-/// This build's widest vectors.
-#[cfg(target_feature = "avx512f")]
-type Widest = Zmm;
-
-/// Pixels per channel-lane block (12 accumulators).
-#[cfg(not(target_feature = "avx512f"))]
-const LANE_PIXELS: usize = 6;
-/// Pixels per channel-lane block (12 accumulators).
-#[cfg(target_feature = "avx512f")]
-const LANE_PIXELS: usize = 12;
+/// `lanes::<$l, p, $u>$args` for the run-time pixel count `p`: one of
+/// `$n…`, else `$last`.
+macro_rules! lanes_of {
+    ($l:ty, $u:literal, $p:expr, ($($n:literal)*), $last:literal, $args:tt) => {
+        match $p {
+            $($n => lanes::<$l, $n, $u> $args,)*
+            _ => lanes::<$l, $last, $u> $args,
+        }
+    };
+}
 
 /// The channel-lane register blocks of one output row for one block of
 /// [`LANE_BLOCK`] channels: the staged channels' taps added to `acct`
 /// (`acct[c·16 + j]`: column `c`, channel `j`; `out_w` columns), the
 /// weights `wp` packed tap-major (`wp[t·16 + j]`, `t` over `cin·kh·kw`).
-/// Each vector holds 8 or 16 output channels of one pixel and every input
-/// value is broadcast, so rows of any width are computed without padded
-/// columns.
-pub(super) fn add_lanes(l: &Layout, k: &Reduction, stage: &[f32], wp: &[f32], acct: &mut [f32], out_w: usize) {
-    // Whole blocks of `LANE_PIXELS`; a remainder under half a block is merged
-    // with the last whole block and the two split evenly, so that no block
-    // has fewer than half the accumulators (13 columns: 6 + 4 + 3, not 6 + 6 + 1).
-    let (whole, rem) = (out_w / LANE_PIXELS, out_w % LANE_PIXELS);
-    let (whole, tail) = if rem > 0 && rem < LANE_PIXELS / 2 && whole > 0 {
-        (whole - 1, [(LANE_PIXELS + rem).div_ceil(2), (LANE_PIXELS + rem) / 2])
-    } else {
-        (whole, [rem, 0])
-    };
+/// Each vector holds 8 output channels of one pixel and every input value
+/// is broadcast, so rows of any width are computed without padded columns.
+/// Blocks of 6 pixels (12 accumulators; [`lane_blocks`]).
+#[target_feature(enable = "avx2,fma")]
+fn add_lanes_ymm(l: &Layout, k: &Reduction, stage: &[f32], wp: &[f32], acct: &mut [f32], out_w: usize) {
     let mut c0 = 0;
-    for _ in 0..whole {
-        lanes_of(LANE_PIXELS, l, k, stage, wp, acct, c0);
-        c0 += LANE_PIXELS;
-    }
-    for p in tail.into_iter().filter(|&p| p > 0) {
-        lanes_of(p, l, k, stage, wp, acct, c0);
+    for p in lane_blocks(6, out_w) {
+        lanes_of!(Ymm, 2, p, (1 2 3 4 5), 6, (l, k, stage, wp, acct, c0));
         c0 += p;
     }
 }
 
-/// [`lanes`] for a run-time pixel count `p` (1 ..= [`LANE_PIXELS`]).
-#[cfg(not(target_feature = "avx512f"))]
-fn lanes_of(p: usize, l: &Layout, k: &Reduction, stage: &[f32], wp: &[f32], acct: &mut [f32], c0: usize) {
-    match p {
-        1 => lanes::<1>(l, k, stage, wp, acct, c0),
-        2 => lanes::<2>(l, k, stage, wp, acct, c0),
-        3 => lanes::<3>(l, k, stage, wp, acct, c0),
-        4 => lanes::<4>(l, k, stage, wp, acct, c0),
-        5 => lanes::<5>(l, k, stage, wp, acct, c0),
-        _ => lanes::<6>(l, k, stage, wp, acct, c0),
+/// [`add_lanes_ymm`] with each vector holding all 16 channels of a pixel:
+/// blocks of 12 pixels (12 accumulators).
+#[target_feature(enable = "avx512f,avx2,fma")]
+fn add_lanes_zmm(l: &Layout, k: &Reduction, stage: &[f32], wp: &[f32], acct: &mut [f32], out_w: usize) {
+    let mut c0 = 0;
+    for p in lane_blocks(12, out_w) {
+        lanes_of!(Zmm, 1, p, (1 2 3 4 5 6 7 8 9 10 11), 12, (l, k, stage, wp, acct, c0));
+        c0 += p;
     }
 }
 
-/// [`lanes`] for a run-time pixel count `p` (1 ..= [`LANE_PIXELS`]).
-#[cfg(target_feature = "avx512f")]
-fn lanes_of(p: usize, l: &Layout, k: &Reduction, stage: &[f32], wp: &[f32], acct: &mut [f32], c0: usize) {
-    match p {
-        1 => lanes::<1>(l, k, stage, wp, acct, c0),
-        2 => lanes::<2>(l, k, stage, wp, acct, c0),
-        3 => lanes::<3>(l, k, stage, wp, acct, c0),
-        4 => lanes::<4>(l, k, stage, wp, acct, c0),
-        5 => lanes::<5>(l, k, stage, wp, acct, c0),
-        6 => lanes::<6>(l, k, stage, wp, acct, c0),
-        7 => lanes::<7>(l, k, stage, wp, acct, c0),
-        8 => lanes::<8>(l, k, stage, wp, acct, c0),
-        9 => lanes::<9>(l, k, stage, wp, acct, c0),
-        10 => lanes::<10>(l, k, stage, wp, acct, c0),
-        11 => lanes::<11>(l, k, stage, wp, acct, c0),
-        _ => lanes::<12>(l, k, stage, wp, acct, c0),
-    }
-}
-
-/// [`lane_taps`] in this build's widest vectors, the kernel width as a
-/// constant where it is 3.
-#[inline(always)]
-fn lanes<const P: usize>(l: &Layout, k: &Reduction, stage: &[f32], wp: &[f32], acct: &mut [f32], c0: usize) {
-    const U: usize = LANE_BLOCK / <Widest as Lanes>::N;
-    if k.kw == 3 {
-        lane_taps::<Widest, P, U, 3>(l, k, stage, wp, acct, c0)
+/// The pixel counts of the channel-lane blocks of a row of `out_w` pixels,
+/// left to right: whole blocks of `pixels`; a remainder under half a block
+/// is merged with the last whole block and the two split evenly, so that no
+/// block has fewer than half the accumulators (13 columns in blocks of 6:
+/// 6 + 4 + 3, not 6 + 6 + 1).
+fn lane_blocks(pixels: usize, out_w: usize) -> impl Iterator<Item = usize> {
+    let (whole, rem) = (out_w / pixels, out_w % pixels);
+    let (whole, tail) = if rem > 0 && rem < pixels / 2 && whole > 0 {
+        (whole - 1, [(pixels + rem).div_ceil(2), (pixels + rem) / 2])
     } else {
-        lane_taps::<Widest, P, U, 0>(l, k, stage, wp, acct, c0)
+        (whole, [rem, 0])
+    };
+    core::iter::repeat_n(pixels, whole).chain(tail.into_iter().filter(|&p| p > 0))
+}
+
+/// [`lane_taps`] with `U` vectors of `L` per pixel (16 channels), the
+/// kernel width as a constant where it is 3.
+#[inline(always)]
+fn lanes<L: Lanes, const P: usize, const U: usize>(l: &Layout, k: &Reduction, stage: &[f32], wp: &[f32], acct: &mut [f32], c0: usize) {
+    if k.kw == 3 {
+        lane_taps::<L, P, U, 3>(l, k, stage, wp, acct, c0)
+    } else {
+        lane_taps::<L, P, U, 0>(l, k, stage, wp, acct, c0)
     }
 }
 
 /// One channel-lane block: `P` pixels from `c0` × `U·L::N` (= 16) channels.
-#[inline]
+#[inline(always)]
 fn lane_taps<L: Lanes, const P: usize, const U: usize, const KW: usize>(
     l: &Layout,
     k: &Reduction,
@@ -436,7 +476,7 @@ fn taps<L: Lanes, const CO: usize, const V: usize>(l: &Layout, k: &Reduction, st
 /// One register block: `CO` channels × `V·L::N` columns from `c0`, the
 /// staged channels' taps added to the partial sums in `accb` (`CO × cols`).
 /// `KW` > 0: the kernel width known at compile time (the kx loop unrolls).
-#[inline]
+#[inline(always)]
 fn block_taps<L: Lanes, const CO: usize, const V: usize, const KW: usize>(
     l: &Layout,
     k: &Reduction,

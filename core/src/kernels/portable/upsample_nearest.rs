@@ -12,7 +12,7 @@
 use half::f16;
 use half::slice::HalfFloatSliceExt;
 
-use super::{reference, ResizeMode, Upsample};
+use super::super::{reference, ResizeMode, Upsample};
 use crate::error::Result;
 
 /// Input values converted at once (1 KiB of f32 on the stack).

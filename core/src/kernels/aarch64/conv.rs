@@ -1,4 +1,4 @@
-//! aarch64 NEON convolution, bit-identical to [`super::reference::conv2d`].
+//! aarch64 NEON convolution, bit-identical to [`super::super::reference::conv2d`].
 //!
 //! Output channels are computed four at a time, their weights widened to f32
 //! once per call and packed tap-major (`w4[tap·4 + j]`, zeros past the last
@@ -16,7 +16,7 @@
 //! `ci`, `ky`, `kx` ascending, one fused multiply-add per tap (`FMLA` rounds
 //! once, like `libm::fmaf`), taps in the padding skipped, so even the sign of
 //! a zero sum agrees. f16 → f32 widening is exact. The residual add, the
-//! activation ([`Activation::apply`](super::Activation::apply), libm) and the
+//! activation ([`Activation::apply`](super::super::Activation::apply), libm) and the
 //! rounding to f16 run per element as in the reference. Strides other than 1
 //! and 2, and layers with more than 2048 taps per channel (the 32 KiB stack
 //! buffer), use the reference.
@@ -31,8 +31,8 @@ use core::ops::Range;
 
 use half::f16;
 
-use super::reference;
-use super::Conv2d;
+use super::super::reference;
+use super::super::Conv2d;
 
 /// Output channels computed together (the lanes of a vector).
 const LANES: usize = 4;
@@ -42,11 +42,11 @@ const W_CAP: usize = 8192;
 const COLS: usize = 8;
 
 /// Output channels `cos` of the convolution into `y_part` (those channels'
-/// planes, contiguous). Lengths must have passed [`super::check_conv`]; `y_part`
+/// planes, contiguous). Lengths must have passed [`reference::check_conv`]; `y_part`
 /// must hold `cos.len() · out_h · out_w` values. Disjoint channel ranges can
 /// run on different cores with identical results.
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn conv2d_channels(
+pub(super) fn conv2d_channels(
     p: &Conv2d,
     x0: &[f16],
     x1: &[f16],

@@ -18,7 +18,7 @@ use core::arch::x86_64::{
     _mm256_set1_epi32, _mm256_set1_ps, _mm256_slli_epi32, _mm256_storeu_ps, _mm256_sub_ps, _CMP_GT_OQ, _CMP_LT_OQ, _CMP_UNORD_Q,
 };
 
-use super::Activation;
+use super::super::Activation;
 
 // libm's constants, by their bits.
 const LN2_HI: f32 = f32::from_bits(0x3f31_7180);
@@ -34,11 +34,6 @@ const THREE_HALF_LN2: i32 = 0x3f85_1592; // |x| < 1.5·ln2: k = −1 directly
 const TINY: i32 = 0x3300_0000; // |x| < 2^−25: the result is x
 
 /// Applies `Activation::Elu(alpha)` to every value of `x` in place, with
-/// the scalar [`Activation::apply`]'s bits.
-pub fn elu_in_place(alpha: f32, x: &mut [f32]) {
-    super::x86_64_exp::activate_in_place(Activation::Elu(alpha), x);
-}
-
 /// `x > 0 ? x : alpha · expm1f(x)` in each lane, the scalar ELU's bits.
 #[target_feature(enable = "avx2,fma,f16c")]
 #[inline]

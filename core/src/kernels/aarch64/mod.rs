@@ -1,0 +1,22 @@
+//! The aarch64 backend: NEON (every aarch64 Linux target has it), chosen at
+//! build time by `cfg(target_feature = "neon")`. The convolution in NEON
+//! register blocks; every other kernel portable.
+
+use super::backend::Backend;
+use super::{portable, reference};
+
+mod conv;
+
+/// NEON.
+pub const NEON: Backend = Backend {
+    name: "aarch64 NEON",
+    conv2d_channels: conv::conv2d_channels,
+    pool2d: portable::pool2d,
+    upsample: portable::upsample,
+    global_avg_max_pool: reference::global_avg_max_pool,
+    channel_attention: reference::channel_attention,
+    channel_mean_max: reference::channel_mean_max,
+    scale_channels: reference::scale_channels,
+    scale_pixels: reference::scale_pixels,
+    sigmoid_f16_into: reference::sigmoid_f16_into,
+};
