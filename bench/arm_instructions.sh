@@ -4,8 +4,9 @@
 # granularity):
 # - aarch64: dpvo-fw cross-built for aarch64-unknown-linux-gnu under
 #   qemu-aarch64, `--kernels reference` and `--kernels optimized` (NEON);
-# - Cortex-M7: firmware-sim/cortex-m7 on QEMU's mps2-an500 (the core's
-#   reference kernels, thumbv7em-none-eabihf with the M7's FPv5).
+# - Cortex-M7: firmware-sim/cortex-m7 on QEMU's mps2-an500
+#   (thumbv7em-none-eabihf with the M7's FPv5), the reference kernels
+#   (feature reference-kernels) and the portable backend it runs by default.
 # Per frame = (count over N2 frames - count over N1) / (N2 - N1), so boot,
 # image checks and the first two frames (no PoseNet yet) cancel; on aarch64
 # the difference includes dpvo-fw's PNG decoding and writing of the frames.
@@ -42,13 +43,19 @@ for k in reference optimized; do
     echo "| aarch64 | $k | $(( (b - a) / 5 )) |"
 done
 
+# m7 FRAMES [CARGO FLAGS...]: the firmware's instruction count over FRAMES frames.
 m7() {
-    (cd firmware-sim/cortex-m7 && DPVO_M7_FLASH="$img" DPVO_M7_DATA="$data" DPVO_M7_SEQUENCE="$seq" DPVO_M7_FRAMES=$1 \
-        CARGO_TARGET_DIR="$root/target/cortex-m7" cargo build --release -q)
+    local frames=$1
+    shift
+    (cd firmware-sim/cortex-m7 && DPVO_M7_FLASH="$img" DPVO_M7_DATA="$data" DPVO_M7_SEQUENCE="$seq" DPVO_M7_FRAMES=$frames \
+        CARGO_TARGET_DIR="$root/target/cortex-m7" cargo build --release -q "$@")
     cp target/cortex-m7/thumbv7em-none-eabihf/release/dpvo-fw-cortex-m7 "$work/m7.elf"
     count qemu-system-arm -M mps2-an500 -nographic -monitor none -serial none \
         -semihosting-config enable=on,target=native -kernel "$work/m7.elf"
 }
+a=$(m7 3 --features reference-kernels)
+b=$(m7 6 --features reference-kernels)
+echo "| Cortex-M7 | reference | $(( (b - a) / 3 )) |"
 a=$(m7 3)
 b=$(m7 6)
-echo "| Cortex-M7 | reference | $(( (b - a) / 3 )) |"
+echo "| Cortex-M7 | optimized (portable) | $(( (b - a) / 3 )) |"

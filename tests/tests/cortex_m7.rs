@@ -96,6 +96,8 @@ fn cortex_m7_firmware_on_qemu_matches_dpvo_run() {
     assert_eq!(code, 0, "the firmware exits 0; it printed:\n{out}");
     let lines: Vec<&str> = out.lines().collect();
     assert!(lines.first().is_some_and(|l| l.starts_with("boot ")), "boot line first:\n{out}");
+    // A Cortex-M has no instruction-set backend: the portable kernels run.
+    assert!(lines.contains(&"kernels portable"), "the portable backend runs:\n{out}");
     assert_eq!(lines.last().copied(), Some(format!("done {FRAMES}").as_str()));
     let mut poses = Vec::new();
     let mut depths = Vec::new();

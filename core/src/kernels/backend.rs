@@ -54,9 +54,16 @@ const REFERENCE: Backend = Backend {
     sigmoid_f16_into: reference::sigmoid_f16_into,
 };
 
-/// The reference with the [`portable`] pooling and upsampling: the fastest
-/// backend of a target without an instruction-set module.
-const PORTABLE: Backend = Backend { name: "portable", pool2d: portable::pool2d, upsample: portable::upsample, ..REFERENCE };
+/// The reference with the [`portable`] convolution, pooling and
+/// upsampling: the fastest backend of a target without an instruction-set
+/// module (a Cortex-M, for one).
+const PORTABLE: Backend = Backend {
+    name: "portable",
+    conv2d_channels: portable::conv2d_channels,
+    pool2d: portable::pool2d,
+    upsample: portable::upsample,
+    ..REFERENCE
+};
 
 /// This target's instruction-set backends the CPU runs, fastest first.
 #[cfg(all(target_arch = "x86_64", target_feature = "sse2"))]

@@ -5,6 +5,7 @@
 //!
 //! Everything it computes goes out through semihosting, one line each:
 //! - `boot crc32=XXXXXXXX width=W height=H arena=B frames=F`;
+//! - `kernels NAME`: the core's backend the nets run ([`kernels`]);
 //! - `depth NNNNNN crc32=XXXXXXXX`: the CRC-32 (ISO-HDLC) of frame NNNNNN's
 //!   depth PNG, written here by the core's `write_depth_png` into a static
 //!   buffer — the bytes of `dpvo run`'s `depth/NNNNNN.png`;
@@ -23,6 +24,7 @@ use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
 use crc::{Crc, CRC_32_ISO_HDLC};
 use dpvo_core::flash_image::image_crc;
+use dpvo_core::kernels::Backend;
 use dpvo_core::output_format::{quantise_depth, write_depth_png, KittiLine};
 use dpvo_core::pipeline::VoPipeline;
 use dpvo_core::pose::odometry::FramePose;
@@ -99,6 +101,8 @@ fn run(arena: &'static mut [u8], depth: &mut [f32], depth_u16: &mut [u16], png: 
         FRAME_COUNT
     );
     let mut vo = VoPipeline::new(&image, arena).map_err(|e| Failure::Core("arena refused", e))?;
+    vo.set_kernels(kernels());
+    hprintln!("kernels {}", kernels().name());
     if vo.frame_bytes() != FRAME_BYTES || vo.depth_len() != DEPTH_LEN {
         return Err(Failure::FrameSize);
     }
@@ -116,6 +120,18 @@ fn run(arena: &'static mut [u8], depth: &mut [f32], depth_u16: &mut [u16], png: 
     vo.finish().for_each(print_pose);
     hprintln!("done {}", FRAME_COUNT);
     Ok(())
+}
+
+/// The kernels: the fastest this part has.
+#[cfg(not(feature = "reference-kernels"))]
+fn kernels() -> &'static Backend {
+    Backend::fastest()
+}
+
+/// The kernels: the scalar reference (feature `reference-kernels`).
+#[cfg(feature = "reference-kernels")]
+fn kernels() -> &'static Backend {
+    Backend::reference()
 }
 
 fn print_pose(p: FramePose) {

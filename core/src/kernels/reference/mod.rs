@@ -44,11 +44,29 @@ pub(crate) fn conv2d_channels(
     cos: core::ops::Range<usize>,
     y_part: &mut [f16],
 ) {
+    conv2d_channels_with(libm::fmaf, p, x0, x1, w, b, residual, cos, y_part)
+}
+
+/// [`conv2d_channels`] with a given multiply-add (see [`conv_point_with`]).
+/// A backend passes its hardware's and gets the reference's bits.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub(crate) fn conv2d_channels_with<F: Fn(f32, f32, f32) -> f32 + Copy>(
+    fma: F,
+    p: &Conv2d,
+    x0: &[f16],
+    x1: &[f16],
+    w: &[f16],
+    b: &[f16],
+    residual: Option<&[f16]>,
+    cos: core::ops::Range<usize>,
+    y_part: &mut [f16],
+) {
     let (out_h, out_w) = (p.out_h as usize, p.out_w as usize);
     for (j, co) in cos.enumerate() {
         for oy in 0..out_h {
             for ox in 0..out_w {
-                y_part[(j * out_h + oy) * out_w + ox] = conv_point(p, x0, x1, w, b, residual, co, oy, ox);
+                y_part[(j * out_h + oy) * out_w + ox] = conv_point_with(fma, p, x0, x1, w, b, residual, co, oy, ox);
             }
         }
     }
@@ -65,27 +83,11 @@ pub(crate) fn check_conv(p: &Conv2d, x0: &[f16], x1: &[f16], w: &[f16], b: &[f16
     check(p.sh > 0 && p.sw > 0, "conv2d stride")
 }
 
-/// One output element of [`conv2d`], in the documented order. Lengths must
-/// have passed [`check_conv`].
-#[allow(clippy::too_many_arguments)]
-#[inline]
-pub(crate) fn conv_point(
-    p: &Conv2d,
-    x0: &[f16],
-    x1: &[f16],
-    w: &[f16],
-    b: &[f16],
-    residual: Option<&[f16]>,
-    co: usize,
-    oy: usize,
-    ox: usize,
-) -> f16 {
-    conv_point_with(libm::fmaf, p, x0, x1, w, b, residual, co, oy, ox)
-}
-
-/// [`conv_point`] with a given fused multiply-add `fma(w, x, acc)`, which must
-/// round once (IEEE fused): optimized kernels pass the hardware instruction
-/// and get the same bits for their border pixels.
+/// One output element of [`conv2d`], in the documented order, with the
+/// multiply-add `fma(w, x, acc) = w·x + acc`, which must round once:
+/// `libm::fmaf`, a hardware fused multiply-add, or `acc + w * x` (the
+/// product of two f16 values is exact in f32, so only the add rounds; see
+/// [`super::portable`]). Lengths must have passed [`check_conv`].
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 pub(crate) fn conv_point_with<F: Fn(f32, f32, f32) -> f32>(
