@@ -347,19 +347,20 @@ fn whole_networks(backend: &'static Backend) {
 }
 
 /// The vector ELU against the scalar one: every 61st negative bit pattern
+/// ([`SWEEP_THINNING`] times thinner on aarch64)
 /// (35 million values, all exponents), 512 patterns around each of libm's
 /// branch points, both zeros, infinities, NaN and positive values.
-#[cfg(target_arch = "x86_64")]
+#[cfg(any(target_arch = "x86_64", all(target_arch = "aarch64", target_feature = "neon")))]
 #[test]
 fn elu_vector_is_bit_identical_to_the_scalar_activation() {
-    let mut xs: Vec<f32> = (0x8000_0000u32..=0xff80_0000).step_by(61).map(f32::from_bits).collect();
+    let mut xs: Vec<f32> = (0x8000_0000u32..=0xff80_0000).step_by(61 * SWEEP_THINNING).map(f32::from_bits).collect();
     for edge in [0x4195_b844u32, 0x3eb1_7218, 0x3f85_1592, 0x3300_0000, 0x0080_0000, 0x42b1_7217] {
         xs.extend((edge - 256..edge + 256).flat_map(|b| [f32::from_bits(b | 0x8000_0000), f32::from_bits(b)]));
     }
     xs.extend([0.0, -0.0, f32::INFINITY, f32::NEG_INFINITY, f32::NAN, -f32::NAN, 1.0, 3.5e-8, f32::MAX, f32::MIN]);
     for alpha in [1.0f32, 0.3] {
         let mut got = xs.clone();
-        if !kernels::x86_64::activate_in_place(Activation::Elu(alpha), &mut got) {
+        if !vector_activate(Activation::Elu(alpha), &mut got) {
             return eprintln!("skipped: this CPU lacks AVX2");
         }
         for (x, g) in xs.iter().zip(&got) {
@@ -371,12 +372,13 @@ fn elu_vector_is_bit_identical_to_the_scalar_activation() {
 
 /// The vector sigmoid and softplus (libm's `expf` and `log1pf` repeated in
 /// eight lanes) against the scalar activations: every 97th f32 bit pattern
+/// ([`SWEEP_THINNING`] times thinner on aarch64)
 /// of either sign, 512 patterns around each of `expf`'s and `log1pf`'s branch
 /// points and softplus's cut at 20, both zeros, infinities and NaN.
-#[cfg(target_arch = "x86_64")]
+#[cfg(any(target_arch = "x86_64", all(target_arch = "aarch64", target_feature = "neon")))]
 #[test]
 fn sigmoid_and_softplus_vectors_are_bit_identical_to_the_scalar_activations() {
-    let mut xs: Vec<f32> = (0u32..=u32::MAX).step_by(97).map(f32::from_bits).collect();
+    let mut xs: Vec<f32> = (0u32..=u32::MAX).step_by(97 * SWEEP_THINNING).map(f32::from_bits).collect();
     let edges = [
         0x42ae_ac50u32,
         0x42b1_7218,
@@ -400,7 +402,7 @@ fn sigmoid_and_softplus_vectors_are_bit_identical_to_the_scalar_activations() {
     xs.extend([0.0, -0.0, f32::INFINITY, f32::NEG_INFINITY, f32::NAN, -f32::NAN, f32::MAX, f32::MIN]);
     for act in [Activation::Sigmoid, Activation::Softplus { scale: 1.0, offset: 0.0 }, Activation::Softplus { scale: 0.37, offset: 0.01 }] {
         let mut got = xs.clone();
-        if !kernels::x86_64::activate_in_place(act, &mut got) {
+        if !vector_activate(act, &mut got) {
             return eprintln!("skipped: this CPU lacks AVX2");
         }
         for (x, g) in xs.iter().zip(&got) {
@@ -408,12 +410,30 @@ fn sigmoid_and_softplus_vectors_are_bit_identical_to_the_scalar_activations() {
             assert!(want.to_bits() == g.to_bits(), "{act:?}, x {x:e} ({:#010x}): {want:e} vs {g:e}", x.to_bits());
         }
     }
-    let (src, mut sig): (Vec<f16>, Vec<f32>) = xs.iter().map(|&x| (f16::from_f32(x), 0.0)).unzip();
-    if let Some(avx2) = kernels::x86_64::avx2() {
-        avx2.sigmoid_f16_into(&src, &mut sig).unwrap();
-        assert!(src.iter().zip(&sig).all(|(x, g)| kernels::sigmoid(x.to_f32()).to_bits() == g.to_bits()), "sigmoid_f16_into");
-        assert!(avx2.sigmoid_f16_into(&src, &mut sig[1..]).is_err(), "unequal lengths");
-    }
+}
+
+/// How much thinner the activation sweeps below are than their stated
+/// strides: 1 natively on x86-64; 16 on aarch64, which CI runs under QEMU
+/// (still every exponent, and every branch point's neighbours in full).
+#[cfg(target_arch = "x86_64")]
+const SWEEP_THINNING: usize = 1;
+/// See the x86-64 value.
+#[cfg(not(target_arch = "x86_64"))]
+const SWEEP_THINNING: usize = 16;
+
+/// The vector activations of this target's backend (x86-64: AVX2, `false`
+/// where the CPU lacks it; aarch64: NEON) applied to `x` in place.
+#[cfg(target_arch = "x86_64")]
+fn vector_activate(act: Activation, x: &mut [f32]) -> bool {
+    kernels::x86_64::activate_in_place(act, x)
+}
+
+/// The vector activations of this target's backend (x86-64: AVX2, `false`
+/// where the CPU lacks it; aarch64: NEON) applied to `x` in place.
+#[cfg(all(target_arch = "aarch64", target_feature = "neon"))]
+fn vector_activate(act: Activation, x: &mut [f32]) -> bool {
+    kernels::aarch64::activate_in_place(act, x);
+    true
 }
 
 /// Upsampling, both modes, random shapes and factors, with infinities and

@@ -33,6 +33,7 @@ use half::f16;
 
 use super::super::reference;
 use super::super::Conv2d;
+use super::activation;
 
 /// Output channels computed together (the lanes of a vector).
 const LANES: usize = 4;
@@ -157,10 +158,9 @@ impl Block<'_> {
                 if ox >= lo && ox + COLS <= hi {
                     // SAFETY: NEON is enabled for the whole build (`cfg` in `kernels`).
                     let acc = unsafe { self.interior(top, ox * sw - pl, rows) };
-                    for j in 0..self.m {
-                        for c in 0..COLS {
-                            ys[j * out_plane + oy * out_w + ox + c] = self.finish(acc[j][c], j, oy, ox + c);
-                        }
+                    for (j, a) in acc.into_iter().enumerate().take(self.m) {
+                        let at = j * out_plane + oy * out_w + ox;
+                        ys[at..at + COLS].copy_from_slice(&self.finish_columns(a, j, oy, ox));
                     }
                     ox += COLS;
                 } else {
@@ -183,6 +183,21 @@ impl Block<'_> {
             acc += r[((self.co + j) * p.out_h as usize + oy) * p.out_w as usize + ox].to_f32();
         }
         f16::from_f32(p.act.apply(acc))
+    }
+
+    /// [`Block::finish`] of channel `j`'s sums at columns `ox .. ox + COLS`,
+    /// the activation in NEON ([`activation`]).
+    #[inline]
+    fn finish_columns(&self, mut acc: [f32; COLS], j: usize, oy: usize, ox: usize) -> [f16; COLS] {
+        let p = self.p;
+        if let Some(r) = self.residual {
+            let at = ((self.co + j) * p.out_h as usize + oy) * p.out_w as usize + ox;
+            for (a, v) in acc.iter_mut().zip(&r[at..at + COLS]) {
+                *a += v.to_f32();
+            }
+        }
+        activation::activate_in_place(p.act, &mut acc);
+        acc.map(f16::from_f32)
     }
 
     /// The input plane of channel `ci` of the concatenation.

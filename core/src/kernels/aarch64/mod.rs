@@ -1,11 +1,20 @@
 //! The aarch64 backend: NEON (every aarch64 Linux target has it), chosen at
 //! build time by `cfg(target_feature = "neon")`. The convolution in NEON
-//! register blocks; every other kernel portable.
+//! register blocks, its ELU, sigmoid and softplus in NEON lanes; every
+//! other kernel portable or the reference.
 
 use super::backend::Backend;
-use super::{portable, reference};
+use super::{portable, reference, Activation};
 
+mod activation;
 mod conv;
+
+/// Applies `act` to every value of `x` in place with the NEON activations
+/// that end the convolution's interior columns ([`Activation::apply`]'s
+/// bits). For tests and benchmarks of the activations alone.
+pub fn activate_in_place(act: Activation, x: &mut [f32]) {
+    activation::activate_in_place(act, x)
+}
 
 /// NEON.
 pub const NEON: Backend = Backend {
