@@ -56,8 +56,8 @@ const REFERENCE: Backend = Backend {
 
 /// The reference with the [`portable`] convolution, pooling and
 /// upsampling: the fastest backend of a target without an instruction-set
-/// module (a Cortex-M, for one).
-const PORTABLE: Backend = Backend {
+/// module (a Cortex-M, for one), and what the others start from.
+pub(crate) const PORTABLE: Backend = Backend {
     name: "portable",
     conv2d_channels: portable::conv2d_channels,
     pool2d: portable::pool2d,

@@ -1,17 +1,18 @@
 //! fp16 kernels: shapes and parameters here, the portable scalar reference in
-//! [`reference`].
+//! [`reference`](mod@reference).
 //!
 //! # Numerics contract (docs/design.md §5)
-//! Inputs, weights and outputs are IEEE binary16 ([`f16`]); arithmetic is f32;
+//! Inputs, weights and outputs are IEEE binary16 ([`f16`](struct@f16)); arithmetic is f32;
 //! every stored value is rounded to nearest-even by `f16::from_f32`. Layout is
 //! CHW (one image, channels outermost). Each kernel documents its per-element
 //! accumulation order; an optimized kernel must reproduce that order and the
-//! same fused multiply-add (`libm::fmaf`, a single rounding) bit for bit.
+//! same fused multiply-add (`libm::fmaf`, a single rounding; for two f16
+//! operands the same as an f32 multiply then add, [`portable`]) bit for bit.
 //!
 //! # Backends
 //! [`Backend`] is one table of these kernels per instruction set, chosen
-//! once per net at run time: [`reference`] (the definition), the
-//! [`portable`] kernels, [`x86_64`] (AVX2, AVX-512; CPUID) and [`aarch64`]
+//! once per net at run time: [`reference`](mod@reference) (the definition), the
+//! [`portable`] kernels, [`x86_64`] (AVX2, AVX-512; CPUID) and `aarch64`
 //! (NEON). Every backend gives the reference's bits.
 
 #[cfg(all(target_arch = "aarch64", target_feature = "neon"))]

@@ -3,8 +3,8 @@
 //! register blocks, its ELU, sigmoid and softplus in NEON lanes; every
 //! other kernel portable or the reference.
 
-use super::backend::Backend;
-use super::{portable, reference, Activation};
+use super::backend::{Backend, PORTABLE};
+use super::Activation;
 
 mod activation;
 mod conv;
@@ -16,16 +16,5 @@ pub fn activate_in_place(act: Activation, x: &mut [f32]) {
     activation::activate_in_place(act, x)
 }
 
-/// NEON.
-pub const NEON: Backend = Backend {
-    name: "aarch64 NEON",
-    conv2d_channels: conv::conv2d_channels,
-    pool2d: portable::pool2d,
-    upsample: portable::upsample,
-    global_avg_max_pool: reference::global_avg_max_pool,
-    channel_attention: reference::channel_attention,
-    channel_mean_max: reference::channel_mean_max,
-    scale_channels: reference::scale_channels,
-    scale_pixels: reference::scale_pixels,
-    sigmoid_f16_into: reference::sigmoid_f16_into,
-};
+/// NEON: the [`PORTABLE`] kernels but for the convolution.
+pub const NEON: Backend = Backend { name: "aarch64 NEON", conv2d_channels: conv::conv2d_channels, ..PORTABLE };

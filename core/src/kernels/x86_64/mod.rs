@@ -19,8 +19,8 @@ use core::ops::Range;
 
 use half::f16;
 
-use super::backend::Backend;
-use super::{portable, reference, Activation, Conv2d};
+use super::backend::{Backend, PORTABLE};
+use super::{Activation, Conv2d};
 use crate::error::Result;
 
 mod attention;
@@ -105,18 +105,16 @@ entry!(
     (src: &[f16], dst: &mut [f32])
 );
 
-/// AVX2 + FMA + F16C.
+/// AVX2 + FMA + F16C (the [`PORTABLE`] pooling, upsampling and channel attention).
 const AVX2: Backend = Backend {
     name: "x86-64 AVX2",
     conv2d_channels: conv_avx2,
-    pool2d: portable::pool2d,
-    upsample: portable::upsample,
     global_avg_max_pool,
-    channel_attention: reference::channel_attention,
     channel_mean_max,
     scale_channels,
     scale_pixels,
     sigmoid_f16_into,
+    ..PORTABLE
 };
 
 /// [`AVX2`] with the convolution in AVX-512F register blocks.
