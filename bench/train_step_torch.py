@@ -3,8 +3,8 @@
 
 The reference point for `dpvo bench-train` (bench/README.md, "Training step").
 It builds DepthNet and PoseNet of a preset (`tiny`'s widths by default) as
-`host-trainer/src/model/` does — the same layers, batch norm, DE modules and
-heads — and times the same step as `host-trainer/src/train/step.rs` on the
+`host-trainer/src/learn/model/` does — the same layers, batch norm, DE modules and
+heads — and times the same step as `host-trainer/src/learn/train/step.rs` on the
 shipped stage-1 recipe (no residual field, no geometry term, occlusion mask,
 photometric blur level 5, first-order smoothness, cycle terms):
 

@@ -12,7 +12,7 @@ $DPVO synth --scene urban --frames 400 --seed 202 --movers 3 --out data --sequen
 $DPVO synth --scene tunnel --frames 400 --seed 103 --out data --sequence 12
 $DPVO synth --scene urban --frames 400 --seed 203 --movers 3 --out data --sequence 22
 # 88 minutes of wall time on the project's 2-core machine: the default config
-# (host-trainer/src/train/config.rs) without PoseNet's residual field
+# (host-trainer/src/learn/train/config.rs) without PoseNet's residual field
 # (tiny.recipe.json) and without the geometry-consistency term (the
 # no-geometry ablation); the run's whole config is models/tiny.config.json.
 $DPVO train --data data --sequences 10,11,20,21 --val-sequences 12,22 --preset tiny \

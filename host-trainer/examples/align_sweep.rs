@@ -12,10 +12,10 @@ use dpvo_core::flash_writer::set_flags;
 use dpvo_core::pipeline::VoPipeline;
 use dpvo_core::pose::photometric_align::AlignConfig;
 use dpvo_core::FlashImage;
-use dpvo_trainer::data::Sequence;
+use dpvo_trainer::datasets::Sequence;
+use dpvo_trainer::deploy::flash_file::FlashBytes;
 use dpvo_trainer::eval::odometry::{evaluate_odometry, OdometryOptions};
 use dpvo_trainer::eval::Trajectory;
-use dpvo_trainer::flash_file::FlashBytes;
 
 /// One run: (t_err %, r_err °/100 m, ATE m, share of motions refined).
 fn score(

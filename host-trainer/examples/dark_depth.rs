@@ -11,7 +11,7 @@
 //! (`DATA/sequences/SEQ/` with `image_2/` and `depth/`, as `dpvo synth` writes them).
 
 use anyhow::{bail, Context, Result};
-use dpvo_trainer::data::Sequence;
+use dpvo_trainer::datasets::Sequence;
 
 /// Upper edges of the ground-truth depth bins, metres (`depth_breakdown`'s);
 /// a last bin takes everything beyond.

@@ -21,9 +21,9 @@
 
 use anyhow::{bail, Context, Result};
 use dpvo_core::{DepthNet, Frame};
-use dpvo_trainer::data::Sequence;
+use dpvo_trainer::datasets::Sequence;
+use dpvo_trainer::deploy::flash_file::FlashBytes;
 use dpvo_trainer::eval::depth::{depth_metrics, DepthMetrics, DepthOptions};
-use dpvo_trainer::flash_file::FlashBytes;
 
 /// Upper edges of the input-luma bins (0–1, the mean of R, G and B).
 const LUMA_BINS: [f32; 4] = [0.1, 0.2, 0.35, 1.01];
@@ -40,7 +40,7 @@ const TURNS: [&str; 3] = ["yaw < -1°", "|yaw| ≤ 1°", "yaw > 1°"];
 
 /// Signed yaw (about the camera's y axis) from frame `k − 1` to `k + 1`,
 /// degrees; 0 at the ends or without poses.
-fn yaw_deg(poses: Option<&[dpvo_trainer::data::Pose]>, k: usize) -> f64 {
+fn yaw_deg(poses: Option<&[dpvo_trainer::datasets::Pose]>, k: usize) -> f64 {
     match poses {
         Some(p) if k >= 1 && k + 1 < p.len() => (p[k - 1].inverse() * p[k + 1]).rotation.scaled_axis().y.to_degrees(),
         _ => 0.0,

@@ -11,9 +11,9 @@
 use anyhow::{bail, Context, Result};
 use dpvo_core::nets::frame::mirror_rgb_rows;
 use dpvo_core::{DepthNet, Frame};
-use dpvo_trainer::data::Sequence;
+use dpvo_trainer::datasets::Sequence;
+use dpvo_trainer::deploy::flash_file::FlashBytes;
 use dpvo_trainer::eval::depth::{depth_metrics, resize_bilinear, DepthMetrics, DepthOptions};
-use dpvo_trainer::flash_file::FlashBytes;
 
 /// Reverses each row of a `w`-wide depth map in place.
 fn mirror_rows(d: &mut [f32], w: usize) {

@@ -27,11 +27,11 @@
 use anyhow::{bail, Context, Result};
 use burn::tensor::{Device, Tensor};
 use dpvo_core::{DepthNet, Frame};
-use dpvo_trainer::data::Sequence;
+use dpvo_trainer::datasets::Sequence;
+use dpvo_trainer::deploy::flash_file::FlashBytes;
 use dpvo_trainer::eval::depth::{depth_metrics, DepthOptions};
-use dpvo_trainer::flash_file::FlashBytes;
-use dpvo_trainer::loss::{box_blur, photometric_error};
-use dpvo_trainer::warp::{inverse_warp, sample, BatchCamera, Camera};
+use dpvo_trainer::learn::loss::{box_blur, photometric_error};
+use dpvo_trainer::learn::warp::{inverse_warp, sample, BatchCamera, Camera};
 
 /// Ground truth nearer than this is scaled, metres.
 const NEAR_M: f32 = 5.0;
@@ -73,7 +73,7 @@ fn main() -> Result<()> {
         }
     }
     let poses = match run_poses {
-        Some(p) => dpvo_trainer::data::kitti_format::read_poses(p.as_ref())?,
+        Some(p) => dpvo_trainer::datasets::kitti::format::read_poses(p.as_ref())?,
         None => seq.gt_poses().context("no ground-truth poses")?.to_vec(),
     };
     if poses.len() != seq.len() {

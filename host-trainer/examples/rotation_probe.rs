@@ -1,6 +1,6 @@
 //! Does a PoseNet see rotation? Turns the cameras of the previous and the next
 //! frame of real snippets by known yaws (the exact homography of
-//! `dpvo_trainer::train::rotation_aug`) and prints the yaw the core's PoseNet
+//! `dpvo_trainer::learn::train::rotation_aug`) and prints the yaw the core's PoseNet
 //! predicts for each.
 //!
 //! A network that has learned rotation predicts about `+θ` for the previous
@@ -11,9 +11,9 @@
 
 use anyhow::{bail, Context, Result};
 use dpvo_core::{FlashImage, Frame, PoseNet};
-use dpvo_trainer::data::Sequence;
-use dpvo_trainer::train::rotation_aug::rotate_view;
-use dpvo_trainer::warp::Camera;
+use dpvo_trainer::datasets::Sequence;
+use dpvo_trainer::learn::train::rotation_aug::rotate_view;
+use dpvo_trainer::learn::warp::Camera;
 
 const YAWS_DEG: [f64; 6] = [0.0, 1.0, 2.0, 4.0, 6.0, 8.0];
 

@@ -13,9 +13,9 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use dpvo_trainer::data::kitti_format::encode_rgb_png;
-use dpvo_trainer::data::preview::strip;
-use dpvo_trainer::data::{SceneKind, SynthConfig, Synthesizer};
+use dpvo_trainer::datasets::kitti::format::encode_rgb_png;
+use dpvo_trainer::datasets::synth::preview::strip;
+use dpvo_trainer::datasets::{SceneKind, SynthConfig, Synthesizer};
 
 fn write_preview(dir: &Path, scene: SceneKind, seed: u64, frames: &[usize], movers: usize) -> anyhow::Result<()> {
     let last = frames.iter().max().context("no frames to preview")?;

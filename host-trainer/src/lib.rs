@@ -1,23 +1,16 @@
-//! dpvo host side: synthetic sequences and the KITTI-layout reader (`data`),
-//! the community-compatible evaluation (`eval`), and the pieces of the `dpvo` CLI.
+//! dpvo host side, by what each part is:
+//! - [`datasets`]: the synthetic sequence generator and the KITTI-layout reader;
+//! - [`learn`]: the Burn networks, the losses, view synthesis and training;
+//! - [`deploy`]: what goes to the device: fp16 quantisation, flash images
+//!   read from disk, the ONNX export;
+//! - [`eval`]: the community-compatible evaluation;
+//! - [`commands`]: the `dpvo` commands built from them.
 
-pub mod average;
-pub mod bench;
-pub mod check;
-pub mod configure;
-pub mod data;
+pub mod commands;
+pub mod datasets;
+pub mod deploy;
 pub mod eval;
-pub mod export;
-pub mod flash_file;
-pub mod flex_ops;
-pub mod layer_check;
-pub mod loss;
-pub mod model;
-pub mod onnx_export;
-pub mod quantize;
-pub mod run;
-pub mod train;
-pub mod warp;
+pub mod learn;
 
 /// Atomic file writes, shared with `dpvo-fw`.
 pub use dpvo_firmware_sim::atomic_write;

@@ -13,12 +13,12 @@ use std::fs;
 use std::path::Path;
 
 use burn::tensor::Device;
-use dpvo_trainer::average::{average_run, float_tensors, mean};
-use dpvo_trainer::data::SceneKind;
-use dpvo_trainer::export::{export_run, ExportOptions};
-use dpvo_trainer::model::DepthNet;
-use dpvo_trainer::train::checkpoint::{self, kept, kept_path};
-use dpvo_trainer::train::{continuation, load_run, StopRule, TrainConfig, Trainer};
+use dpvo_trainer::commands::average::{average_run, float_tensors, mean};
+use dpvo_trainer::commands::export::{export_run, ExportOptions};
+use dpvo_trainer::datasets::SceneKind;
+use dpvo_trainer::learn::model::DepthNet;
+use dpvo_trainer::learn::train::checkpoint::{self, kept, kept_path};
+use dpvo_trainer::learn::train::{continuation, load_run, StopRule, TrainConfig, Trainer};
 
 fn config(root: &Path) -> TrainConfig {
     let mut c = TrainConfig::new(&train_common::small_spec(), root.to_path_buf(), vec!["00".into()]);

@@ -14,7 +14,7 @@ use std::process::Command;
 
 use clap::Parser;
 use dpvo_core::flash_image::{image_crc, CRC_RANGE, ENTRY_LEN, HEADER_LEN};
-use dpvo_trainer::data::SceneKind;
+use dpvo_trainer::datasets::SceneKind;
 
 /// `dpvo-fw run`'s arguments, parsed as the binary parses them.
 #[derive(Debug, Parser)]

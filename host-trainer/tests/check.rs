@@ -12,8 +12,8 @@ use std::sync::OnceLock;
 
 use dpvo_core::flash_writer::{image_len, write_image};
 use dpvo_core::Intrinsics;
-use dpvo_trainer::check::{check, translation_rel_err_max, CheckOptions, TRANS_REL_BOUND};
-use dpvo_trainer::export::{export_run, ExportOptions};
+use dpvo_trainer::commands::check::{check, translation_rel_err_max, CheckOptions, TRANS_REL_BOUND};
+use dpvo_trainer::commands::export::{export_run, ExportOptions};
 
 const FRAMES: usize = 6;
 
@@ -31,7 +31,7 @@ fn fixture() -> &'static Fixture {
         let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("check_test");
         let _ = std::fs::remove_dir_all(&dir);
         let (root, run, other) = (dir.join("data"), dir.join("run"), dir.join("other-run"));
-        train_common::synth(&root, "00", dpvo_trainer::data::SceneKind::Urban, FRAMES, 5);
+        train_common::synth(&root, "00", dpvo_trainer::datasets::SceneKind::Urban, FRAMES, 5);
         // The run judged against the bounds: fixed weights, the same on every machine.
         train_common::golden_run(&root, &run);
         // Other weights: another seed, and a large learning rate so that two

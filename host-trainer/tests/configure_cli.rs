@@ -87,7 +87,7 @@ fn the_camera_of_a_sequence_is_its_calibration_at_network_size() {
     let j =
         json(&dpvo(&["configure", "--flash", flash.to_str().unwrap(), "--out", out.to_str().unwrap(), "--camera-of", &camera, "--json"]));
     let spec = NetSpec::preset(Preset::Custom).with_size(64, 32);
-    let want = dpvo_trainer::export::sequence_intrinsics(&data, "07", &spec).unwrap();
+    let want = dpvo_trainer::commands::export::sequence_intrinsics(&data, "07", &spec).unwrap();
     let bytes = std::fs::read(&out).unwrap();
     let k = FlashImage::new_checked(&bytes).unwrap().intrinsics();
     assert_eq!((k.fx, k.fy, k.cx, k.cy), (want.fx, want.fy, want.cx, want.cy));

@@ -14,12 +14,12 @@ use burn::tensor::{Device, Tensor};
 use dpvo_core::graph::Net;
 use dpvo_core::kernels::Backend;
 use dpvo_core::{FlashImage, Frame};
-use dpvo_trainer::check::translation_rel_err_max;
-use dpvo_trainer::data::kitti::Sequence;
-use dpvo_trainer::export::{export_run, parse_intrinsics, to_f16, ExportOptions};
-use dpvo_trainer::model::folded_tensors;
-use dpvo_trainer::train::data::frame_tensor;
-use dpvo_trainer::train::load_run;
+use dpvo_trainer::commands::check::translation_rel_err_max;
+use dpvo_trainer::commands::export::{export_run, parse_intrinsics, to_f16, ExportOptions};
+use dpvo_trainer::datasets::kitti::Sequence;
+use dpvo_trainer::learn::model::folded_tensors;
+use dpvo_trainer::learn::train::data::frame_tensor;
+use dpvo_trainer::learn::train::load_run;
 use nalgebra::{Rotation3, Vector3};
 
 const W: usize = 64;
@@ -378,8 +378,8 @@ fn max_position_gap(a: &[nalgebra::Matrix4<f64>], b: &[nalgebra::Matrix4<f64>]) 
 #[test]
 fn a_mirror_averaged_run_exports_the_flag_and_the_core_follows_its_validation() {
     use dpvo_core::pipeline::VoPipeline;
-    use dpvo_trainer::train::data::LoadedSequence;
-    use dpvo_trainer::train::validate::{path_length, predict_trajectory};
+    use dpvo_trainer::learn::train::data::LoadedSequence;
+    use dpvo_trainer::learn::train::validate::{path_length, predict_trajectory};
     let f = fixture();
     let run = f.dir.join("run-mirror");
     std::fs::create_dir_all(&run).unwrap();

@@ -6,8 +6,8 @@ mod synth_files;
 
 use std::path::{Path, PathBuf};
 
-use dpvo_trainer::data::camera::IndexIntrinsics;
-use dpvo_trainer::data::{DataError, Sequence};
+use dpvo_trainer::datasets::camera::IndexIntrinsics;
+use dpvo_trainer::datasets::{DataError, Sequence};
 use image::ExtendedColorType;
 use nalgebra::Vector3;
 use synth_files::{dpvo_synth, read_depth, read_poses, read_rgb};

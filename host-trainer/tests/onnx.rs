@@ -12,12 +12,12 @@ use std::sync::OnceLock;
 use burn::tensor::{Device, Tensor};
 use dpvo_core::graph::Net;
 use dpvo_core::spec::UpsampleMode;
-use dpvo_trainer::check::rel_err_max_abs;
-use dpvo_trainer::data::kitti::Sequence;
-use dpvo_trainer::model::{folded_tensors, DepthNet, PoseNet};
-use dpvo_trainer::onnx_export::{frame_chw, names, onnx_bytes, onnx_model, onnx_paths, TractNet, OPSET};
-use dpvo_trainer::train::data::frame_tensor;
-use dpvo_trainer::train::load_run;
+use dpvo_trainer::commands::check::rel_err_max_abs;
+use dpvo_trainer::datasets::kitti::Sequence;
+use dpvo_trainer::deploy::onnx_export::{frame_chw, names, onnx_bytes, onnx_model, onnx_paths, TractNet, OPSET};
+use dpvo_trainer::learn::model::{folded_tensors, DepthNet, PoseNet};
+use dpvo_trainer::learn::train::data::frame_tensor;
+use dpvo_trainer::learn::train::load_run;
 use prost::Message;
 use tract_onnx::pb::ModelProto;
 
@@ -75,7 +75,7 @@ fn exporting_twice_gives_identical_bytes_equal_to_the_in_memory_model() {
     assert!(std::fs::read(dp).unwrap() == f.depth_onnx, "DepthNet ONNX differs between exports");
     assert!(std::fs::read(pp).unwrap() == f.pose_onnx, "PoseNet ONNX differs between exports");
     let (config, nets) = load_run(&f.run, &Device::flex()).unwrap();
-    let (d, p) = dpvo_trainer::onnx_export::run_onnx_bytes(&config.net_spec().unwrap(), &nets).unwrap();
+    let (d, p) = dpvo_trainer::deploy::onnx_export::run_onnx_bytes(&config.net_spec().unwrap(), &nets).unwrap();
     assert!(d == f.depth_onnx && p == f.pose_onnx);
 }
 

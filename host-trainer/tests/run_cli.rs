@@ -99,7 +99,7 @@ fn bad_flash_images_and_arguments_exit_2_naming_the_file() {
 fn a_sequence_where_no_frame_decodes_exits_2() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("data");
-    train_common::synth(&data, "00", dpvo_trainer::data::SceneKind::Urban, 4, 3);
+    train_common::synth(&data, "00", dpvo_trainer::datasets::SceneKind::Urban, 4, 3);
     let images = data.join("sequences/00/image_2");
     for e in std::fs::read_dir(&images).unwrap() {
         let p = e.unwrap().path();

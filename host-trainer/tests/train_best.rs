@@ -13,10 +13,10 @@ use std::fs;
 use std::path::Path;
 
 use burn::tensor::Device;
-use dpvo_trainer::data::SceneKind;
-use dpvo_trainer::export::{export_run, ExportOptions};
-use dpvo_trainer::train::best::BestRecord;
-use dpvo_trainer::train::{continuation, StopRule, TrainConfig, Trainer};
+use dpvo_trainer::commands::export::{export_run, ExportOptions};
+use dpvo_trainer::datasets::SceneKind;
+use dpvo_trainer::learn::train::best::BestRecord;
+use dpvo_trainer::learn::train::{continuation, StopRule, TrainConfig, Trainer};
 
 fn config(root: &Path) -> TrainConfig {
     let mut c = TrainConfig::new(&train_common::small_spec(), root.to_path_buf(), vec!["00".into()]);

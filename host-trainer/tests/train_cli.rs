@@ -8,7 +8,7 @@ mod train_common;
 use std::path::Path;
 use std::process::Command;
 
-use dpvo_trainer::data::SceneKind;
+use dpvo_trainer::datasets::SceneKind;
 
 fn dpvo(args: &[&str]) -> (i32, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_dpvo")).args(args).output().expect("dpvo runs");

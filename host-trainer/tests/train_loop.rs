@@ -8,8 +8,8 @@ use std::path::Path;
 
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
-use dpvo_trainer::data::SceneKind;
-use dpvo_trainer::train::{compute_losses, Nets, StopRule, TrainConfig, Trainer};
+use dpvo_trainer::datasets::SceneKind;
+use dpvo_trainer::learn::train::{compute_losses, Nets, StopRule, TrainConfig, Trainer};
 
 fn dataset(root: &Path) {
     train_common::synth(root, "00", SceneKind::Tunnel, 10, 3);
@@ -156,7 +156,7 @@ fn the_gain_makes_the_photometric_term_exposure_invariant() {
     dark.prev = bright.prev.clone() * 0.5;
     dark.target = bright.target.clone() * 0.5;
     dark.next = bright.next.clone() * 0.5;
-    let terms = |b: &dpvo_trainer::train::data::Batch, gain: f32| {
+    let terms = |b: &dpvo_trainer::learn::train::data::Batch, gain: f32| {
         let mut cfg = t.config.loss.clone();
         cfg.gain_target = gain;
         let v = compute_losses(&t.nets, b, &cfg).values();
@@ -188,7 +188,7 @@ fn the_auto_mask_drops_a_camera_at_rest_and_the_minimum_keeps_either_sources_pix
     // Shares from separate calls are compared, so on one thread (a pixel at
     // a mask's threshold must not flip between them).
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
-    let terms = |b: &dpvo_trainer::train::data::Batch, cfg: &dpvo_trainer::train::LossConfig| {
+    let terms = |b: &dpvo_trainer::learn::train::data::Batch, cfg: &dpvo_trainer::learn::train::LossConfig| {
         let v = pool.install(|| compute_losses(&t.nets, b, cfg).values());
         (v[1], v[8])
     };
@@ -309,8 +309,8 @@ fn rotation_augmentation_turns_only_the_sources() {
 /// The snippets of [`dataset`] under `root` with flip probability 0.5,
 /// brightness 0.2, turns of up to `deg` degrees on a share `share` of the
 /// samples, and seed 5.
-fn snippet_set(root: &Path, deg: f64, share: f64) -> dpvo_trainer::train::data::SnippetSet {
-    use dpvo_trainer::train::data::{Augmentation, LoadedSequence, SnippetSet};
+fn snippet_set(root: &Path, deg: f64, share: f64) -> dpvo_trainer::learn::train::data::SnippetSet {
+    use dpvo_trainer::learn::train::data::{Augmentation, LoadedSequence, SnippetSet};
     let spec = train_common::small_spec();
     let size = (spec.width as u32, spec.height as u32);
     let seqs = ["00", "01"].iter().map(|n| LoadedSequence::load(root, n, size).unwrap()).collect();
@@ -432,7 +432,7 @@ fn lr_milestones_scale_the_steps_after_them() {
 /// nothing written.
 #[test]
 fn continue_from_starts_a_patched_stage_and_leaves_the_source() {
-    use dpvo_trainer::train::continuation::{self, Data};
+    use dpvo_trainer::learn::train::continuation::{self, Data};
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
     pool.install(|| {
         let dir = tempfile::tempdir().unwrap();
@@ -527,7 +527,7 @@ fn coarse_depth_levels_train_the_coarse_heads() {
         assert!(g.is_finite() && g > 0.0, "coarse head {i}: gradient {g}");
     }
     multi.run(StopRule::Steps(3), false, false).unwrap();
-    let (cfg, nets) = dpvo_trainer::train::load_run(&dir.path().join("multi"), &Device::flex()).unwrap();
+    let (cfg, nets) = dpvo_trainer::learn::train::load_run(&dir.path().join("multi"), &Device::flex()).unwrap();
     assert_eq!((cfg.loss.coarse_depth_levels, nets.depth.coarse.len()), (2, 2));
     c.loss.coarse_depth_levels = 5;
     let err = Trainer::open(c, &dir.path().join("five"), false, device()).unwrap_err().to_string();

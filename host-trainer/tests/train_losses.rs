@@ -1,11 +1,11 @@
 //! Each loss on hand-built inputs.
 
 use burn::tensor::{Device, Distribution, Tensor};
-use dpvo_trainer::loss::{
+use dpvo_trainer::learn::loss::{
     auto_mask, box_blur, cycle_consistency, depth_diff, min_over_sources, occlusion_mask, photometric_error, residual_prior,
     rotation_equivariance, smoothness, smoothness_second_order, ssim,
 };
-use dpvo_trainer::warp::{inverse_warp, so3_exp, BatchCamera, Camera};
+use dpvo_trainer::learn::warp::{inverse_warp, so3_exp, BatchCamera, Camera};
 
 fn scalar(t: Tensor<1>) -> f32 {
     t.into_scalar()

@@ -7,7 +7,7 @@ use burn::tensor::{Device, Tensor};
 use dpvo_core::graph::{Net, Program};
 use dpvo_core::spec::Preset;
 use dpvo_core::NetSpec;
-use dpvo_trainer::model::{check_against_program, folded_tensors, DepthNet, ModelInit, PoseNet};
+use dpvo_trainer::learn::model::{check_against_program, folded_tensors, DepthNet, ModelInit, PoseNet};
 
 #[test]
 fn tiny_models_match_the_core_programs() {

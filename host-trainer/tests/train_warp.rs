@@ -1,7 +1,7 @@
 //! Inverse warping and the rotation parameterisation.
 
 use burn::tensor::{Device, Distribution, Tensor};
-use dpvo_trainer::warp::{inverse_warp, so3_exp, BatchCamera, Camera};
+use dpvo_trainer::learn::warp::{inverse_warp, so3_exp, BatchCamera, Camera};
 
 fn cam() -> Camera {
     Camera { fx: 40.0, fy: 40.0, cx: 32.0, cy: 16.0 }
@@ -64,7 +64,7 @@ fn so3_exp_matches_rodrigues() {
 fn flipping_mirrors_the_principal_point() {
     let c = Camera { fx: 40.0, fy: 40.0, cx: 30.0, cy: 16.0 }.flipped(64);
     assert_eq!(c.cx, 34.0);
-    let k = dpvo_trainer::data::IndexIntrinsics::kitti_like(64, 32);
+    let k = dpvo_trainer::datasets::IndexIntrinsics::kitti_like(64, 32);
     let c = Camera::from_index_intrinsics(&k);
     assert_eq!((c.cx, c.cy), (32.0, 16.0));
 }

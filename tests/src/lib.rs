@@ -10,8 +10,8 @@ pub mod trained_fixture;
 
 use dpvo_core::flash_writer::{image_len, random_weights, write_image};
 use dpvo_core::{Intrinsics, NetSpec, Preset};
+use dpvo_trainer::commands::run::RunArgs;
 use dpvo_trainer::eval::poses_io::PoseFormat;
-use dpvo_trainer::run::RunArgs;
 
 /// A very small network (widths 4–8, 64×32): a frame runs in milliseconds.
 pub fn small_spec() -> NetSpec {

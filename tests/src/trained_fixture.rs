@@ -17,9 +17,9 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 use burn::tensor::Device;
-use dpvo_trainer::data::synth::{write_sequence, SceneKind, SynthConfig};
-use dpvo_trainer::train::continuation::{self, Data};
-use dpvo_trainer::train::{StopRule, TrainConfig, Trainer};
+use dpvo_trainer::datasets::synth::{write_sequence, SceneKind, SynthConfig};
+use dpvo_trainer::learn::train::continuation::{self, Data};
+use dpvo_trainer::learn::train::{StopRule, TrainConfig, Trainer};
 
 use crate::small_spec;
 

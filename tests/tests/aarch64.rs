@@ -13,7 +13,7 @@ use std::process::Command;
 
 use dpvo_firmware_sim as fw;
 use dpvo_tests::{device_args, repo, tools_present, tree};
-use dpvo_trainer::data::synth::{write_sequence, SceneKind, SynthConfig};
+use dpvo_trainer::datasets::synth::{write_sequence, SceneKind, SynthConfig};
 
 const TARGET: &str = "aarch64-unknown-linux-gnu";
 const FRAMES: usize = 8;

@@ -20,8 +20,8 @@ use dpvo_core::graph::{Net, Program};
 use dpvo_core::FlashImage;
 use dpvo_tests::small_spec;
 use dpvo_tests::trained_fixture::{install_golden_run, train_small_run, GOLDEN_STEPS};
-use dpvo_trainer::check::{check, CheckOptions};
-use dpvo_trainer::export::{export_run, ExportOptions};
+use dpvo_trainer::commands::check::{check, CheckOptions};
+use dpvo_trainer::commands::export::{export_run, ExportOptions};
 
 /// Per-layer bound: `max |core − f32| / max |f32|` of each op's output. The
 /// end-to-end depth bound is 2 % (max) and a trained `tiny` model's worst

@@ -17,8 +17,8 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use dpvo_tests::{arrange_kitti_gray, files_present, repo, run_args, small_spec, tools_present, tree, write_flash};
-use dpvo_trainer::data::synth::{write_sequence, SceneKind, SynthConfig};
-use dpvo_trainer::run::run_sequence;
+use dpvo_trainer::commands::run::run_sequence;
+use dpvo_trainer::datasets::synth::{write_sequence, SceneKind, SynthConfig};
 
 /// AddressSanitizer checks every access; its leak checker, which needs
 /// ptrace and fails in some containers, is off (the examples free what they

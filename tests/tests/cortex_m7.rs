@@ -14,8 +14,8 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use dpvo_tests::{repo, run_args, tools_present};
-use dpvo_trainer::data::synth::{write_sequence, SceneKind, SynthConfig};
-use dpvo_trainer::run::run_sequence;
+use dpvo_trainer::commands::run::run_sequence;
+use dpvo_trainer::datasets::synth::{write_sequence, SceneKind, SynthConfig};
 
 const QEMU: &str = "qemu-system-arm";
 const FRAMES: usize = 4;

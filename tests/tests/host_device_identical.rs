@@ -15,8 +15,8 @@ use dpvo_core::flash_writer::set_flags;
 
 use dpvo_firmware_sim as fw;
 use dpvo_tests::{arrange_kitti_gray, device_args, run_args, small_spec, tree, write_flash};
-use dpvo_trainer::data::synth::{write_sequence, SceneKind, SynthConfig};
-use dpvo_trainer::run::run_sequence;
+use dpvo_trainer::commands::run::run_sequence;
+use dpvo_trainer::datasets::synth::{write_sequence, SceneKind, SynthConfig};
 
 /// Runs `dpvo run`; returns the frames it reports.
 fn host(flash: &Path, data: &Path, out: &Path, threads: usize) -> u64 {

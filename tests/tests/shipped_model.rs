@@ -13,8 +13,8 @@ use dpvo_core::flash_image::{FLAG_POSE_MIRROR_AVERAGE, FLAG_POSE_PHOTOMETRIC_REF
 use dpvo_core::flash_writer::set_flags;
 use dpvo_core::FlashImage;
 use dpvo_tests::run_args;
-use dpvo_trainer::data::synth::{write_sequence, SceneKind, SynthConfig};
-use dpvo_trainer::run::run_sequence;
+use dpvo_trainer::commands::run::run_sequence;
+use dpvo_trainer::datasets::synth::{write_sequence, SceneKind, SynthConfig};
 
 fn shipped() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/tiny.dpvo")
