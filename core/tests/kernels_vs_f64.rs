@@ -10,7 +10,7 @@
 mod common;
 
 use dpvo_core::flash_writer::SplitMix64;
-use dpvo_core::kernels::{self, Activation, BinaryOp, Conv2d, Pool2d, PoolKind, ResizeMode, Upsample};
+use dpvo_core::kernels::{self, Activation, Conv2d, Pool2d, PoolKind, ResizeMode, Upsample};
 use half::f16;
 
 fn rand_vec(rng: &mut SplitMix64, n: usize, scale: f32) -> Vec<f16> {
@@ -249,26 +249,13 @@ fn linear_attention_and_elementwise_match_f64() {
             }
             assert_close(a_c[o], 1.0 / (1.0 + (-s).exp()), 2 * hid + 4, mag, "channel attention");
         }
-        // element-wise ops and scaling
+        // the activations, on f16 inputs, rounded to f16
         let n = 1 + (rng.next_u64() % 50) as usize;
-        let (a, b) = (rand_vec(&mut rng, n, 8.0), rand_vec(&mut rng, n, 8.0));
-        for op in [BinaryOp::Add, BinaryOp::Mul] {
-            let mut y = vec![f16::ZERO; n];
-            kernels::binary(op, &a, &b, &mut y).unwrap();
-            for i in 0..n {
-                let r = match op {
-                    BinaryOp::Add => a[i].to_f64() + b[i].to_f64(),
-                    BinaryOp::Mul => a[i].to_f64() * b[i].to_f64(),
-                };
-                assert_close(y[i], r, 1, r.abs(), "binary");
-            }
-        }
+        let a = rand_vec(&mut rng, n, 8.0);
         for act in [Activation::Relu, Activation::Elu(1.0), Activation::Sigmoid, Activation::Softplus { scale: 2.0, offset: 0.5 }] {
-            let mut y = vec![f16::ZERO; n];
-            kernels::unary(act, &a, &mut y).unwrap();
-            for i in 0..n {
-                let r = act64(act, a[i].to_f64());
-                assert_close(y[i], r, 4, r.abs() + 1.0, "unary");
+            for &x in &a {
+                let r = act64(act, x.to_f64());
+                assert_close(f16::from_f32(act.apply(x.to_f32())), r, 4, r.abs() + 1.0, "activation");
             }
         }
     }
@@ -283,6 +270,5 @@ fn kernels_reject_wrong_lengths_without_panicking() {
     let mut y = vec![f16::ZERO; p.out_len()];
     assert!(kernels::conv2d(&p, &x, &[], &w, &b, None, &mut y).is_err());
     let mut short = vec![f16::ZERO; 3];
-    assert!(kernels::unary(Activation::Relu, &x, &mut short).is_err());
     assert!(kernels::scale_pixels(&[], &mut short).is_err());
 }

@@ -11,13 +11,15 @@
 //! Cases outside the operators' use here are skipped by rule, and the test
 //! asserts how many cases of each operator ran: ConvTranspose (the decoders
 //! upsample then convolve), Resize by sizes, cubic, antialiased, cropping or
-//! axes-restricted resizes, and reductions over empty tensors.
+//! axes-restricted resizes, reductions over empty tensors, and Add, Mul and
+//! Concat, which the core has no kernels for (a convolution adds its
+//! residual and reads its two inputs in place).
 
 mod common;
 
 use std::collections::BTreeMap;
 
-use dpvo_core::kernels::{self, pool_out_size, Activation, BinaryOp, Conv2d, Pool2d, PoolKind, ResizeMode, Upsample};
+use dpvo_core::kernels::{self, pool_out_size, Activation, Conv2d, Pool2d, PoolKind, ResizeMode, Upsample};
 use half::f16;
 use serde_json::Value;
 
@@ -267,32 +269,8 @@ fn kernels_pass_the_onnx_conformance_cases_of_their_operators() {
                     "Sigmoid" => Activation::Sigmoid,
                     _ => Activation::Softplus { scale: 1.0, offset: 0.0 },
                 };
-                let mut y = vec![f16::ZERO; x.data.len()];
-                kernels::unary(act, &f16s(&x.data), &mut y).unwrap();
-                check(&name, &y, &want, 0.0);
-                true
-            }
-            "Add" | "Mul" => {
-                let b = inputs[1].as_ref().unwrap();
-                let opk = if op == "Add" { BinaryOp::Add } else { BinaryOp::Mul };
-                let mut y = vec![f16::ZERO; x.data.len()];
-                if b.shape == x.shape {
-                    kernels::binary(opk, &f16s(&x.data), &f16s(&b.data), &mut y).unwrap();
-                } else {
-                    assert_eq!(b.shape[..], x.shape[x.shape.len() - b.shape.len()..], "{name}: broadcast shape");
-                    kernels::binary_broadcast_inner(opk, &f16s(&x.data), &f16s(&b.data), &mut y).unwrap();
-                }
-                check(&name, &y, &want, max_abs(&x.data) * max_abs(&b.data).max(1.0));
-                true
-            }
-            "Concat" => {
-                let b = inputs[1].as_ref().unwrap();
-                let rank = x.shape.len() as i64;
-                let axis = attrs["axis"].as_i64().unwrap().rem_euclid(rank) as usize;
-                let outer: usize = x.shape[..axis].iter().product();
-                let (ia, ib) = (x.data.len() / outer, b.data.len() / outer);
-                let mut y = vec![f16::ZERO; x.data.len() + b.data.len()];
-                kernels::concat(outer, ia, ib, &f16s(&x.data), &f16s(&b.data), &mut y).unwrap();
+                // The activation every convolution ends in, on f16 inputs, rounded.
+                let y: Vec<f16> = f16s(&x.data).iter().map(|v| f16::from_f32(act.apply(v.to_f32()))).collect();
                 check(&name, &y, &want, 0.0);
                 true
             }
@@ -317,9 +295,6 @@ fn kernels_pass_the_onnx_conformance_cases_of_their_operators() {
         ("Elu", 3),
         ("Sigmoid", 2),
         ("Softplus", 2),
-        ("Add", 2),
-        ("Mul", 3),
-        ("Concat", 6),
         ("Resize", 3),
         ("Upsample", 1),
         ("ReduceMean", 8),

@@ -305,16 +305,7 @@ impl Upsample {
     }
 }
 
-/// Element-wise binary operation.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum BinaryOp {
-    /// a + b.
-    Add,
-    /// a · b.
-    Mul,
-}
-
 pub use reference::{
-    binary, binary_broadcast_inner, channel_attention, channel_mean_max, concat, conv2d, global_avg_max_pool, linear, pool2d,
-    scale_channels, scale_pixels, sigmoid_f16_into, unary, upsample,
+    channel_attention, channel_mean_max, conv2d, global_avg_max_pool, linear, pool2d, scale_channels, scale_pixels, sigmoid_f16_into,
+    upsample,
 };

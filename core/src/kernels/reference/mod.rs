@@ -6,7 +6,7 @@
 
 use half::f16;
 
-use super::{Activation, BinaryOp, Conv2d, Pool2d, PoolKind, ResizeMode, Upsample};
+use super::{Activation, Conv2d, Pool2d, PoolKind, ResizeMode, Upsample};
 use crate::error::{Error, Result};
 
 fn check(ok: bool, what: &'static str) -> Result<()> {
@@ -242,59 +242,6 @@ pub fn upsample(p: &Upsample, x: &[f16], y: &mut [f16]) -> Result<()> {
         }
     }
     Ok(())
-}
-
-/// Copies `outer` blocks: `a` rows of `inner_a` then `b` rows of `inner_b`,
-/// the general concatenation along one axis (ONNX `Concat`). The nets never
-/// call it: they concatenate by layout, reading two buffers in [`conv2d`].
-pub fn concat(outer: usize, inner_a: usize, inner_b: usize, a: &[f16], b: &[f16], y: &mut [f16]) -> Result<()> {
-    check(a.len() == outer * inner_a, "concat a")?;
-    check(b.len() == outer * inner_b, "concat b")?;
-    check(y.len() == outer * (inner_a + inner_b), "concat output")?;
-    for o in 0..outer {
-        let row = &mut y[o * (inner_a + inner_b)..(o + 1) * (inner_a + inner_b)];
-        row[..inner_a].copy_from_slice(&a[o * inner_a..(o + 1) * inner_a]);
-        row[inner_a..].copy_from_slice(&b[o * inner_b..(o + 1) * inner_b]);
-    }
-    Ok(())
-}
-
-/// Element-wise activation: `y[i] = round(act(x[i]))`.
-pub fn unary(act: Activation, x: &[f16], y: &mut [f16]) -> Result<()> {
-    check(x.len() == y.len(), "unary output")?;
-    for (o, &v) in y.iter_mut().zip(x) {
-        *o = f16::from_f32(act.apply(v.to_f32()));
-    }
-    Ok(())
-}
-
-/// Element-wise `y[i] = round(a[i] op b[i])`.
-pub fn binary(op: BinaryOp, a: &[f16], b: &[f16], y: &mut [f16]) -> Result<()> {
-    check(a.len() == b.len() && a.len() == y.len(), "binary operands")?;
-    for ((o, &u), &v) in y.iter_mut().zip(a).zip(b) {
-        *o = f16::from_f32(apply_binary(op, u.to_f32(), v.to_f32()));
-    }
-    Ok(())
-}
-
-/// `y[o, i] = round(a[o, i] op b[i])` for `a` of `outer × b.len()`: NumPy
-/// broadcasting of a vector over the last axis.
-pub fn binary_broadcast_inner(op: BinaryOp, a: &[f16], b: &[f16], y: &mut [f16]) -> Result<()> {
-    check(!b.is_empty() && a.len() % b.len() == 0 && a.len() == y.len(), "binary_broadcast_inner operands")?;
-    for (yr, ar) in y.chunks_exact_mut(b.len()).zip(a.chunks_exact(b.len())) {
-        for ((o, &u), &v) in yr.iter_mut().zip(ar).zip(b) {
-            *o = f16::from_f32(apply_binary(op, u.to_f32(), v.to_f32()));
-        }
-    }
-    Ok(())
-}
-
-#[inline]
-fn apply_binary(op: BinaryOp, a: f32, b: f32) -> f32 {
-    match op {
-        BinaryOp::Add => a + b,
-        BinaryOp::Mul => a * b,
-    }
 }
 
 /// Per-channel global average and maximum of `x` (`c × hw`).
