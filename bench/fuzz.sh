@@ -1,20 +1,27 @@
 #!/usr/bin/env bash
-# Runs a cargo-fuzz target of the core for SECONDS and prints libFuzzer's
-# final statistics (executions, rate, corpus, any crash):
+# Runs a cargo-fuzz target for SECONDS and prints libFuzzer's final
+# statistics (executions, rate, corpus, any crash):
 #
-#   bash bench/fuzz.sh flash_image 600
-#   bash bench/fuzz.sh flash_image_resealed 600
+#   bash bench/fuzz.sh flash_image 600           # core/fuzz
+#   bash bench/fuzz.sh flash_image_resealed 600  # core/fuzz
+#   bash bench/fuzz.sh png_frame 600             # firmware-sim/fuzz
 #
-# Needs the nightly toolchain and `cargo install cargo-fuzz`. New inputs go
-# to a temporary corpus seeded from core/fuzz/corpus/TARGET (the committed
-# seeds stay as they are); a crash is written to core/fuzz/artifacts/TARGET/.
+# The target is looked up in each crate's fuzz/ folder. Needs the nightly
+# toolchain and `cargo install cargo-fuzz`. New inputs go to a temporary
+# corpus seeded from CRATE/fuzz/corpus/TARGET (the committed seeds stay as
+# they are); a crash is written to CRATE/fuzz/artifacts/TARGET/.
 set -euo pipefail
 target=$1
 seconds=${2:-60}
 root=$(cd "$(dirname "$0")/.." && pwd)
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
-cd "$root/core"
+crate=""
+for c in core firmware-sim; do
+    [ -f "$root/$c/fuzz/fuzz_targets/$target.rs" ] && crate=$c
+done
+[ -n "$crate" ] || { echo "fuzz.sh: no fuzz target $target in core/fuzz or firmware-sim/fuzz" >&2; exit 2; }
+cd "$root/$crate"
 cargo +nightly fuzz run "$target" "$work" "fuzz/corpus/$target" -- \
     -max_total_time="$seconds" -max_len=65536 -print_final_stats=1 2>&1 |
     grep -E "^(stat::|Done|==|SUMMARY|artifact_prefix|Test unit written)|panicked|ERROR" || true

@@ -76,8 +76,13 @@ fn frame_path(dir: &Path, i: usize) -> PathBuf {
 /// One PNG file → interleaved RGB at `width × height` (see the module docs:
 /// this is the conversion the host must reuse).
 pub fn decode_frame(path: &Path, width: u32, height: u32) -> Result<Vec<u8>, CliError> {
-    let img = image::ImageReader::open(path)
-        .map_err(|e| CliError::input(path, format!("cannot open: {e}")))?
+    let bytes = std::fs::read(path).map_err(|e| CliError::input(path, format!("cannot open: {e}")))?;
+    decode_frame_bytes(&bytes, path, width, height)
+}
+
+/// [`decode_frame`] of a file's bytes (`path` names it in errors).
+pub fn decode_frame_bytes(bytes: &[u8], path: &Path, width: u32, height: u32) -> Result<Vec<u8>, CliError> {
+    let img = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
         .map_err(|e| CliError::input(path, format!("cannot read: {e}")))?
         .decode()
