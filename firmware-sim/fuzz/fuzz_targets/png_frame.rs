@@ -5,26 +5,23 @@
 #![no_main]
 
 use std::path::Path;
+use std::sync::OnceLock;
 
 use dpvo_core::pipeline::VoPipeline;
-use dpvo_core::FlashImage;
+use dpvo_firmware_sim::device::{boot, load_flash};
 use dpvo_firmware_sim::feed::decode_frame_bytes;
 use libfuzzer_sys::fuzz_target;
 
-/// The shipped image, 8-byte aligned (the core reads f16 in place).
-fn image_words() -> &'static [u64] {
-    static WORDS: std::sync::OnceLock<Vec<u64>> = std::sync::OnceLock::new();
-    WORDS.get_or_init(|| {
-        let bytes = include_bytes!("../../../models/tiny.dpvo");
-        let mut w = vec![0u64; bytes.len().div_ceil(8)];
-        bytemuck::cast_slice_mut::<u64, u8>(&mut w)[..bytes.len()].copy_from_slice(bytes);
-        w
-    })
+/// The shipped image, read once as `dpvo-fw` reads it.
+const FLASH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/tiny.dpvo");
+
+fn flash() -> &'static [u8] {
+    static BYTES: OnceLock<Vec<u8>> = OnceLock::new();
+    BYTES.get_or_init(|| load_flash(Path::new(FLASH), None).expect("the shipped image"))
 }
 
 fuzz_target!(|data: &[u8]| {
-    let len = include_bytes!("../../../models/tiny.dpvo").len();
-    let image = FlashImage::new_checked(&bytemuck::cast_slice::<u64, u8>(image_words())[..len]).expect("the shipped image");
+    let image = boot(Path::new(FLASH), flash()).expect("the shipped image boots");
     let spec = *image.spec();
     let Ok(frame) = decode_frame_bytes(data, Path::new("fuzz.png"), spec.width as u32, spec.height as u32) else { return };
     let mut arena = vec![0u8; VoPipeline::arena_layout(&image).total()];
