@@ -236,8 +236,12 @@ pub fn parse_tum(text: &str) -> Result<Trajectory, ParseError> {
             }
         }
         let q = Quaternion::new(v[7], v[4], v[5], v[6]);
-        if q.norm() < 1e-9 {
+        let length = q.norm();
+        if length < 1e-9 {
             return Err(ParseError { line, msg: "quaternion has zero length".into() });
+        }
+        if !length.is_finite() {
+            return Err(ParseError { line, msg: "quaternion's length overflows".into() });
         }
         let r = UnitQuaternion::from_quaternion(q).to_rotation_matrix();
         let mut p = PoseMatrix::identity();
@@ -392,6 +396,17 @@ mod tests {
         for (a, b) in tum.poses().iter().zip(dense.poses()) {
             assert!((a - b).abs().max() < 1e-12);
         }
+    }
+
+    /// A TUM quaternion whose length overflows (components near 1e200) gave
+    /// a rotation block of zeros; it is refused, naming the line.
+    #[test]
+    fn tum_quaternions_must_have_a_finite_length() {
+        let e = parse_tum("0.0 0 0 0 0 0 0 1\n0.1 0 0 0 1e200 0 0 1e200\n").unwrap_err();
+        assert_eq!(e.line, 2);
+        assert!(e.msg.contains("overflows"), "{}", e.msg);
+        let t = parse_tum("0.0 0 0 0 0 0 0 1e150\n").unwrap();
+        assert_eq!(t.poses()[0], PoseMatrix::identity());
     }
 
     #[test]

@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 
 use image::codecs::png::{CompressionType, FilterType, PngEncoder};
 use image::{ExtendedColorType, ImageEncoder};
+use nalgebra::Matrix3;
 
 use crate::cli_error::CliError;
 use crate::datasets::camera::{pose_from_row_major, Pose};
@@ -92,6 +93,17 @@ pub enum DataError {
         line: usize,
         /// The token.
         token: String,
+    },
+    /// Numbers that parse but mean nothing: a pose whose rotation block is no
+    /// rotation, a timestamp that does not increase.
+    #[error("{}: line {line}: {what}", .path.display())]
+    BadValue {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong.
+        what: String,
     },
     /// A camera projection no camera has (a focal length that is not positive).
     #[error("{}: camera projection has {what}", .path.display())]
@@ -214,10 +226,15 @@ impl Calib {
     }
 }
 
-/// Reads `calib.txt`. Lines labelled `P<digit>:` or `Tr:` and unlabelled lines must
-/// hold 12 numbers; other labelled lines are ignored.
+/// Reads `calib.txt` ([`parse_calib`]).
 pub fn read_calib(path: &Path) -> Result<Calib, DataError> {
-    let text = read_text(path)?;
+    parse_calib(path, &read_text(path)?)
+}
+
+/// Parses the text of calibration file `path` (named in errors). Lines labelled
+/// `P<digit>:` or `Tr:` and unlabelled lines must hold 12 finite numbers; other
+/// labelled lines are ignored.
+pub fn parse_calib(path: &Path, text: &str) -> Result<Calib, DataError> {
     let mut calib = Calib::default();
     for (i, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -240,29 +257,70 @@ pub fn read_calib(path: &Path) -> Result<Calib, DataError> {
     Ok(calib)
 }
 
-/// Reads a KITTI pose file: one camera-to-world `[R | t]` per line, 12 numbers.
+/// Reads a KITTI pose file ([`parse_poses`]).
 pub fn read_poses(path: &Path) -> Result<Vec<Pose>, DataError> {
-    let text = read_text(path)?;
+    parse_poses(path, &read_text(path)?)
+}
+
+/// Parses the text of KITTI pose file `path` (named in errors): one
+/// camera-to-world `[R | t]` per non-blank line, 12 finite numbers.
+pub fn parse_poses(path: &Path, text: &str) -> Result<Vec<Pose>, DataError> {
     let mut poses = Vec::new();
     for (i, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
             continue;
         }
         let v = twelve(path, i + 1, parse_numbers(path, i + 1, line)?)?;
+        check_rotation(path, i + 1, &v)?;
         poses.push(pose_from_row_major(&v));
     }
     Ok(poses)
 }
 
-/// Reads `times.txt`: one timestamp (seconds) per line.
+/// How far a pose's rotation block may be from orthonormal, as the largest
+/// entry of `|RᵀR − I|`: ground truth printed with 6 significant digits is
+/// within 1e-5; a block that is further off is a different matrix.
+const ROTATION_TOLERANCE: f64 = 1e-3;
+
+/// Refuses a pose line whose rotation block (row-major `v[0..3]`, `v[4..7]`,
+/// `v[8..11]`) is not a rotation: far from orthonormal, or a reflection.
+fn check_rotation(path: &Path, line: usize, v: &[f64; 12]) -> Result<(), DataError> {
+    let r = Matrix3::new(v[0], v[1], v[2], v[4], v[5], v[6], v[8], v[9], v[10]);
+    let off = (r.transpose() * r - Matrix3::identity()).abs().max();
+    let det = r.determinant();
+    if off <= ROTATION_TOLERANCE && det > 0.0 {
+        Ok(())
+    } else {
+        Err(DataError::BadValue {
+            path: path.to_path_buf(),
+            line,
+            what: format!("the rotation block is not a rotation (largest entry of |RᵀR − I| {off:.3e}, det R {det:.3e})"),
+        })
+    }
+}
+
+/// Reads `times.txt` ([`parse_times`]).
 pub fn read_times(path: &Path) -> Result<Vec<f64>, DataError> {
-    let text = read_text(path)?;
-    let mut times = Vec::new();
+    parse_times(path, &read_text(path)?)
+}
+
+/// Parses the text of timestamp file `path` (named in errors): one finite
+/// timestamp (seconds) per non-blank line, each later than the one before.
+pub fn parse_times(path: &Path, text: &str) -> Result<Vec<f64>, DataError> {
+    let mut times: Vec<f64> = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let v = parse_numbers(path, i + 1, line)?;
         match v.len() {
             0 => continue,
-            1 => times.push(v[0]),
+            1 => {
+                if let Some(&last) = times.last() {
+                    if v[0] <= last {
+                        let what = format!("timestamp {} does not increase (previous {last})", v[0]);
+                        return Err(DataError::BadValue { path: path.to_path_buf(), line: i + 1, what });
+                    }
+                }
+                times.push(v[0])
+            }
             count => return Err(DataError::WrongCount { path: path.to_path_buf(), line: i + 1, count }),
         }
     }
@@ -401,6 +459,38 @@ mod tests {
         assert!(e.contains("times.txt") && e.contains("line 2") && e.contains("not a finite number"), "{e}");
         std::fs::write(&times, "0.0\n0.1\n").unwrap();
         assert_eq!(read_times(&times).unwrap(), vec![0.0, 0.1]);
+    }
+
+    /// Found by the `text_readers` fuzz target: a `times.txt` whose
+    /// timestamps repeat or go back was read, and `dpvo run --format tum`
+    /// wrote a file that `dpvo eval` refuses.
+    #[test]
+    fn times_must_increase() {
+        let p = Path::new("times.txt");
+        for (text, line) in [("0.0\n0.1\n0.1\n", 3), ("1.0\n\n0.5\n", 3)] {
+            let e = parse_times(p, text).unwrap_err().to_string();
+            assert!(e.contains("times.txt") && e.contains(&format!("line {line}")) && e.contains("does not increase"), "{e}");
+        }
+        assert_eq!(parse_times(p, "0\n0.1\n\n0.2\n").unwrap(), vec![0.0, 0.1, 0.2]);
+    }
+
+    /// A pose line whose rotation block is no rotation gave a pose of NaN (all
+    /// zeros) or was silently turned into another rotation (a reflection, a
+    /// scaled block); each is refused, naming the line. KITTI's own 6-digit
+    /// ground truth passes.
+    #[test]
+    fn pose_rotation_blocks_must_be_rotations() {
+        let p = Path::new("00.txt");
+        let good = "1 0 0 0 0 1 0 0 0 0 1 0\n";
+        for bad in ["0 0 0 0 0 0 0 0 0 0 0 0", "1 0 0 0 0 1 0 0 0 0 -1 0", "2 0 0 0 0 2 0 0 0 0 2 0", "1 1 0 0 0 1 0 0 0 0 1 0"] {
+            let e = parse_poses(p, &format!("{good}{bad}\n")).unwrap_err().to_string();
+            assert!(e.contains("00.txt") && e.contains("line 2") && e.contains("not a rotation"), "{bad}: {e}");
+        }
+        let kitti = "1.000000e+00 9.043680e-12 2.326809e-11 5.551115e-17 9.043683e-12 1.000000e+00 2.392370e-10 3.330669e-16 2.326810e-11 2.392370e-10 9.999999e-01 -4.440892e-16\n\
+                     9.999978e-01 5.272628e-04 -2.066935e-03 -4.690294e-02 -5.296506e-04 9.999992e-01 -1.154865e-03 -2.839928e-02 2.066324e-03 1.155958e-03 9.999971e-01 8.586941e-01\n";
+        let poses = parse_poses(p, kitti).unwrap();
+        assert_eq!(poses.len(), 2);
+        assert!((poses[1].translation.vector.z - 0.8586941).abs() < 1e-12);
     }
 
     #[test]

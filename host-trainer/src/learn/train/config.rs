@@ -411,10 +411,17 @@ fn overlay(base: &mut serde_json::Value, over: serde_json::Value, prefix: &str) 
     }
 }
 
-/// `config` with the overrides of the JSON file `path` (unknown keys refused).
+/// `config` with the overrides of the JSON file `path` ([`apply_config_text`]).
 pub(crate) fn apply_config_file(config: TrainConfig, path: &Path) -> CliResult<TrainConfig> {
     let text = fs::read_to_string(path).map_err(|e| CliError::input(path, format!("cannot read the config file: {e}")))?;
-    let over: serde_json::Value = serde_json::from_str(&text).map_err(|e| CliError::input(path, e))?;
+    apply_config_text(config, path, &text)
+}
+
+/// `config` with the overrides of `text`, a JSON object of config keys read
+/// from `path` (named in errors): unknown keys are refused, and the result is
+/// validated as the command-line flags are ([`TrainConfig::validate`]).
+pub fn apply_config_text(config: TrainConfig, path: &Path, text: &str) -> CliResult<TrainConfig> {
+    let over: serde_json::Value = serde_json::from_str(text).map_err(|e| CliError::input(path, e))?;
     if !over.is_object() {
         return Err(CliError::input(path, "expected a JSON object of config keys"));
     }

@@ -178,10 +178,8 @@ impl Trainer {
         fs::create_dir_all(run).map_err(|e| CliError::input(run, format!("cannot create the run directory: {e}")))?;
         if resume {
             let bytes = fs::read(&ckpt).map_err(|e| CliError::input(&ckpt, format!("cannot read the checkpoint: {e}")))?;
-            let (state, model, opt) = checkpoint::parse(&bytes).map_err(|e| CliError::input(&ckpt, e))?;
-            let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(model)).map_err(|e| CliError::input(&ckpt, e))?;
-            nets = nets.try_load_record(record).map_err(|e| CliError::input(&ckpt, e))?;
-            optim = optim.from_bytes(Bytes::from_bytes_vec(opt)).map_err(|e| CliError::input(&ckpt, e))?;
+            let state;
+            (state, nets, optim) = restore_checkpoint(nets, optim, &bytes, &ckpt)?;
             step = state.step;
             logs::resume_at(run, step).map_err(CliError::Internal)?;
         } else {
@@ -440,9 +438,23 @@ pub fn read_run_config(run: &Path) -> CliResult<(TrainConfig, NetSpec)> {
 pub fn load_checkpoint(config: &TrainConfig, spec: &NetSpec, ckpt: &Path, device: &Device) -> CliResult<(CkptState, Nets, Vec<u8>)> {
     let bytes = fs::read(ckpt).map_err(|e| CliError::input(ckpt, format!("cannot read: {e}")))?;
     let (state, model, opt) = checkpoint::parse(&bytes).map_err(|e| CliError::input(ckpt, e))?;
-    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(model)).map_err(|e| CliError::input(ckpt, e))?;
     let depth = DepthNet::new(spec, device).with_coarse_heads(config.loss.coarse_depth_levels, &config.init, device);
-    let nets = Nets { depth, pose: PoseNet::new(spec, device) };
-    let nets = nets.try_load_record(record).map_err(|e| CliError::input(ckpt, e))?;
+    let nets = load_nets(Nets { depth, pose: PoseNet::new(spec, device) }, model, ckpt)?;
     Ok((state, nets, opt))
+}
+
+/// Checkpoint `bytes` (read from `ckpt`, named in errors) restored into
+/// `nets` and `optim`, which give the shapes: its state, the networks and
+/// Adam. A checkpoint of other networks, or any damage, is an input error.
+pub fn restore_checkpoint(nets: Nets, optim: ModuleOptimizer, bytes: &[u8], ckpt: &Path) -> CliResult<(CkptState, Nets, ModuleOptimizer)> {
+    let (state, model, opt) = checkpoint::parse(bytes).map_err(|e| CliError::input(ckpt, e))?;
+    let nets = load_nets(nets, model, ckpt)?;
+    let optim = optim.from_bytes(Bytes::from_bytes_vec(opt)).map_err(|e| CliError::input(ckpt, e))?;
+    Ok((state, nets, optim))
+}
+
+/// `nets` with the weights of burnpack record `model` from checkpoint `ckpt`.
+fn load_nets(nets: Nets, model: Vec<u8>, ckpt: &Path) -> CliResult<Nets> {
+    let record = ModuleRecord::from_bytes(Bytes::from_bytes_vec(model)).map_err(|e| CliError::input(ckpt, e))?;
+    nets.try_load_record(record).map_err(|e| CliError::input(ckpt, e))
 }
