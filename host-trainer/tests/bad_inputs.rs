@@ -203,6 +203,8 @@ fn cases(inp: &mut Inputs) -> Vec<Case> {
         ("poses short line", format!("{row}{row}1 0 0 0 0 1 0 0 0 0 1\n{row}{row}{row}")),
         ("poses count", format!("{row}{row}")),
         ("poses text", format!("{row}x\n{row}{row}{row}{row}")),
+        ("poses zero rotation", format!("{row}{row}0 0 0 0 0 0 0 0 0 0 0 0\n{row}{row}{row}")),
+        ("poses reflection", format!("{row}{row}{row}1 0 0 0 0 1 0 0 0 0 -1 0\n{row}{row}")),
     ] {
         let root = inp.data_with(poses, &text);
         let names = s(&root.join(poses));
@@ -210,9 +212,13 @@ fn cases(inp: &mut Inputs) -> Vec<Case> {
         cases.push(dpvo(format!("run: {what}"), run_args(&good_img, &s(&root), &o, &[]), names, o));
     }
     let times = "sequences/00/times.txt";
-    for (what, text) in
-        [("times NaN", "0\n0.1\nNaN\n0.3\n0.4\n0.5\n"), ("times inf", "0\n0.1\n0.2\ninf\n0.4\n0.5\n"), ("times count", "0\n0.1\n")]
-    {
+    for (what, text) in [
+        ("times NaN", "0\n0.1\nNaN\n0.3\n0.4\n0.5\n"),
+        ("times inf", "0\n0.1\n0.2\ninf\n0.4\n0.5\n"),
+        ("times count", "0\n0.1\n"),
+        ("times repeated", "0\n0.1\n0.1\n0.3\n0.4\n0.5\n"),
+        ("times backwards", "0\n0.1\n0.2\n0.3\n0.25\n0.5\n"),
+    ] {
         let root = inp.data_with(times, text);
         let names = s(&root.join(times));
         let o = inp.out();

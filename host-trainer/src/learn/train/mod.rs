@@ -58,7 +58,6 @@ use validate::{validate_sequence, ValMetrics};
 
 use crate::atomic_write::write_atomic;
 use crate::cli_error::{CliError, CliResult};
-use crate::learn::model::{DepthNet, PoseNet};
 
 /// When a run stops.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -438,8 +437,9 @@ pub fn read_run_config(run: &Path) -> CliResult<(TrainConfig, NetSpec)> {
 pub fn load_checkpoint(config: &TrainConfig, spec: &NetSpec, ckpt: &Path, device: &Device) -> CliResult<(CkptState, Nets, Vec<u8>)> {
     let bytes = fs::read(ckpt).map_err(|e| CliError::input(ckpt, format!("cannot read: {e}")))?;
     let (state, model, opt) = checkpoint::parse(&bytes).map_err(|e| CliError::input(ckpt, e))?;
-    let depth = DepthNet::new(spec, device).with_coarse_heads(config.loss.coarse_depth_levels, &config.init, device);
-    let nets = load_nets(Nets { depth, pose: PoseNet::new(spec, device) }, model, ckpt)?;
+    // Drawn as a run draws them (under `Nets::init`'s lock on the seeded
+    // generator), so that loading never shifts a concurrent run's weights.
+    let nets = load_nets(Nets::init(config, spec, device), model, ckpt)?;
     Ok((state, nets, opt))
 }
 
