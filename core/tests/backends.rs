@@ -247,21 +247,22 @@ fn de_pixel_kernels(backend: &'static Backend) {
     for case in 0..80 {
         let c = 1 + (rng.next_u64() % 20) as usize;
         let hw = 1 + (rng.next_u64() % 70) as usize;
-        let x = rand_vec(&mut rng, c * hw, 4.0);
+        // Every fifth case holds a NaN or an infinity (a maximum that keeps
+        // its running value past a NaN, a NaN rounded to f16).
+        let mut x = rand_vec(&mut rng, c * hw, 4.0);
+        if case % 5 == 0 {
+            let i = case % x.len();
+            x[i] = [f16::NAN, f16::INFINITY, f16::NEG_INFINITY][case % 3];
+        }
         let (mut m_ref, mut x_ref) = (vec![f16::ZERO; hw], vec![f16::ZERO; hw]);
         let (mut m_opt, mut x_opt) = (vec![f16::ONE; hw], vec![f16::ONE; hw]);
         kernels::channel_mean_max(c, hw, &x, &mut m_ref, &mut x_ref).unwrap();
         backend.channel_mean_max(c, hw, &x, &mut m_opt, &mut x_opt).unwrap();
         assert!(bits(&m_ref) == bits(&m_opt) && bits(&x_ref) == bits(&x_opt), "channel_mean_max case {case}: c {c}, hw {hw}");
-        let mut xg = x.clone();
-        if case % 5 == 0 {
-            let i = case % xg.len();
-            xg[i] = [f16::NAN, f16::INFINITY, f16::NEG_INFINITY][case % 3];
-        }
         let (mut a_ref, mut g_ref) = (vec![f16::ZERO; c], vec![f16::ZERO; c]);
         let (mut a_opt, mut g_opt) = (vec![f16::ONE; c], vec![f16::ONE; c]);
-        kernels::global_avg_max_pool(c, hw, &xg, &mut a_ref, &mut g_ref).unwrap();
-        backend.global_avg_max_pool(c, hw, &xg, &mut a_opt, &mut g_opt).unwrap();
+        kernels::global_avg_max_pool(c, hw, &x, &mut a_ref, &mut g_ref).unwrap();
+        backend.global_avg_max_pool(c, hw, &x, &mut a_opt, &mut g_opt).unwrap();
         assert!(bits(&a_ref) == bits(&a_opt) && bits(&g_ref) == bits(&g_opt), "global_avg_max_pool case {case}: c {c}, hw {hw}");
         let sc = rand_vec(&mut rng, c, 2.0);
         let (mut a, mut b) = (x.clone(), x.clone());

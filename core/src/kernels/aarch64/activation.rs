@@ -22,6 +22,8 @@ use core::arch::aarch64::{
     vreinterpretq_u32_s32, vshlq_n_s32, vshrq_n_u32, vst1q_f32, vsubq_f32, vsubq_s32,
 };
 
+use half::f16;
+
 use super::super::Activation;
 
 // libm's expm1f constants, by their bits.
@@ -48,6 +50,15 @@ const LG1: f32 = f32::from_bits(0x3f2a_aaaa);
 const LG2: f32 = f32::from_bits(0x3ecc_ce13);
 const LG3: f32 = f32::from_bits(0x3e91_e9ee);
 const LG4: f32 = f32::from_bits(0x3e78_9e26);
+
+/// `dst[i] = sigmoid(src[i])` for f16 inputs (PoseNet's mask plane), with
+/// [`super::super::sigmoid`]'s bits; `dst` and `src` of equal length.
+pub(super) fn sigmoid_f16_into(src: &[f16], dst: &mut [f32]) {
+    for (d, s) in dst.iter_mut().zip(src) {
+        *d = s.to_f32();
+    }
+    activate_in_place(Activation::Sigmoid, dst);
+}
 
 /// Applies `act` to every value in place, with [`Activation::apply`]'s bits:
 /// ELU, sigmoid and softplus four lanes at a time, the others lane by lane.
