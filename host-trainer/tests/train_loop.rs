@@ -9,7 +9,7 @@ use std::path::Path;
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
 use dpvo_trainer::datasets::SceneKind;
-use dpvo_trainer::learn::train::{compute_losses, Nets, StopRule, TrainConfig, Trainer};
+use dpvo_trainer::learn::train::{adam, compute_losses, read_run_config, restore_checkpoint, Nets, StopRule, TrainConfig, Trainer};
 
 fn dataset(root: &Path) {
     train_common::synth(root, "00", SceneKind::Tunnel, 10, 3);
@@ -229,6 +229,26 @@ fn twenty_steps_lower_the_loss() {
     let csv = std::fs::read_to_string(run.join("losses.csv")).unwrap();
     assert!(csv.starts_with("step,total,photometric,smoothness,geometry,cycle_rotation,"));
     assert_eq!(csv.lines().count(), 21);
+}
+
+/// Found by the `checkpoint` fuzz target: an optimizer record with a state
+/// tensor that names no parameter (one byte of the golden checkpoint's Adam
+/// section zeroed, the CRC resealed) made Burn's loader panic in `--resume`.
+/// It is an input error naming the checkpoint.
+#[test]
+fn an_optimizer_tensor_without_a_parameter_is_refused() {
+    let run = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/trained-3-steps");
+    let (config, spec) = read_run_config(&run).unwrap();
+    let mut bytes = std::fs::read(run.join("checkpoint.bin")).unwrap();
+    bytes[198_408] = 0;
+    let end = bytes.len() - 4;
+    let crc = crc::Crc::<u32>::new(&crc::CRC_32_ISO_HDLC).checksum(&bytes[..end]);
+    bytes[end..].copy_from_slice(&crc.to_le_bytes());
+    let nets = Nets::init(&config, &spec, &device());
+    match restore_checkpoint(nets, adam(&config), &bytes, Path::new("ckpt.bin")) {
+        Ok(_) => panic!("a record whose tensor names no parameter was restored"),
+        Err(e) => assert!(e.to_string().contains("ckpt.bin") && e.to_string().contains("names no parameter"), "{e}"),
+    }
 }
 
 /// Resuming from the last checkpoint gives exactly the losses of the

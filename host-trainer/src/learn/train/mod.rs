@@ -449,8 +449,21 @@ pub fn load_checkpoint(config: &TrainConfig, spec: &NetSpec, ckpt: &Path, device
 pub fn restore_checkpoint(nets: Nets, optim: ModuleOptimizer, bytes: &[u8], ckpt: &Path) -> CliResult<(CkptState, Nets, ModuleOptimizer)> {
     let (state, model, opt) = checkpoint::parse(bytes).map_err(|e| CliError::input(ckpt, e))?;
     let nets = load_nets(nets, model, ckpt)?;
+    check_optimizer_record(&opt).map_err(|e| CliError::input(ckpt, format!("optimizer state: {e}")))?;
     let optim = optim.from_bytes(Bytes::from_bytes_vec(opt)).map_err(|e| CliError::input(ckpt, e))?;
     Ok((state, nets, optim))
+}
+
+/// Refuses an optimizer record (burnpack bytes) that Burn's loader would
+/// panic on rather than refuse: a state tensor that names no parameter.
+fn check_optimizer_record(opt: &[u8]) -> Result<(), String> {
+    let reader = burn_pack::Reader::from_bytes(Bytes::from_bytes_vec(opt.to_vec())).map_err(|e| e.to_string())?;
+    for t in reader.into_tensors().map_err(|e| e.to_string())? {
+        if t.param_id.is_none() {
+            return Err(format!("tensor {:?} names no parameter", t.name));
+        }
+    }
+    Ok(())
 }
 
 /// `nets` with the weights of burnpack record `model` from checkpoint `ckpt`.
