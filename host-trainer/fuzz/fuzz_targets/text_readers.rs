@@ -13,6 +13,11 @@ use dpvo_trainer::eval::poses_io::{parse_kitti, parse_tum};
 use dpvo_trainer::eval::{evaluate_odometry, OdometryOptions, Trajectory};
 use libfuzzer_sys::fuzz_target;
 
+/// Whether `r` is orthonormal to within rounding.
+fn is_rotation(r: &nalgebra::Matrix3<f64>) -> bool {
+    (r.transpose() * r - nalgebra::Matrix3::identity()).abs().max() < 1e-6
+}
+
 fn check_calib(text: &str) {
     let path = Path::new("calib.txt");
     let Ok(calib) = parse_calib(path, text) else { return };
@@ -28,8 +33,7 @@ fn check_poses(text: &str) {
     let Ok(poses) = parse_poses(Path::new("poses.txt"), text) else { return };
     for p in &poses {
         let r = p.rotation.to_rotation_matrix();
-        let err = (r.matrix().transpose() * r.matrix() - nalgebra::Matrix3::identity()).abs().max();
-        assert!(p.translation.vector.iter().all(|v| v.is_finite()) && err < 1e-6, "pose {p:?} accepted");
+        assert!(p.translation.vector.iter().all(|v| v.is_finite()) && is_rotation(r.matrix()), "pose {p:?} accepted");
     }
 }
 
@@ -66,10 +70,7 @@ fuzz_target!(|data: &[u8]| {
         }
         _ => {
             if let Ok(t) = parse_tum(&text) {
-                let r_ok = t.poses().iter().all(|p| {
-                    let r = p.fixed_view::<3, 3>(0, 0);
-                    (r.transpose() * r - nalgebra::Matrix3::identity()).abs().max() < 1e-6
-                });
+                let r_ok = t.poses().iter().all(|p| is_rotation(&p.fixed_view::<3, 3>(0, 0).into_owned()));
                 assert!(r_ok, "a TUM quaternion that gives no rotation accepted");
                 check_trajectory(&t)
             }
