@@ -7,9 +7,13 @@ seed-to-seed spread (max - min). Figures, from WORK/eval/run-LABEL-MODE-NN/repor
 short tunnel / street = the mean over the four 300-frame held-out sequences
 of each scene (tunnel 30, 51-53; street 40, 61-63); long = the 2000-frame
 sequences (tunnel 70, street 80); "refined" is the image as exported (the
-photometric refinement on), "alone" PoseNet alone. Below the table, every
-difference from the shipped arm larger than both arms' seed spreads (arms
-with two seeds or more).
+photometric refinement on), "alone" PoseNet alone; scale drift is its size
+(a drift of either sign is a scale that does not persist), spread the
+window-to-window wander (docs/design.md, odometry metrics). Every figure is
+lower-is-better. Below the table, every difference from the paper arm (the
+paper's ablation removes one piece from it; the shipped arm two) larger than
+both arms' seed spreads (max - min, arms with two seeds or more), and whether
+the arm is better or worse for it.
 """
 import json
 import os
@@ -28,9 +32,15 @@ FIGURES = [
     ("t_err % street, refined", lambda r: mean(r["image", s]["odometry"]["t_err_pct"] for s in SHORT["street"]), 1),
     ("t_err % tunnel, alone", lambda r: mean(r["posenet-alone", s]["odometry"]["t_err_pct"] for s in SHORT["tunnel"]), 1),
     ("t_err % street, alone", lambda r: mean(r["posenet-alone", s]["odometry"]["t_err_pct"] for s in SHORT["street"]), 1),
-    ("long t_err % tunnel / street", lambda r: (r["image", LONG["tunnel"]]["odometry"]["t_err_pct"], r["image", LONG["street"]]["odometry"]["t_err_pct"]), 1),
-    ("scale drift %/100 m tunnel / street", lambda r: (r["image", LONG["tunnel"]]["odometry"]["scale_drift_pct_per_100m"], r["image", LONG["street"]]["odometry"]["scale_drift_pct_per_100m"]), 2),
+    ("long t_err % tunnel / street", lambda r: long_figure(r, lambda o: o["t_err_pct"]), 1),
+    ("long scale drift, size, %/100 m tunnel / street", lambda r: long_figure(r, lambda o: abs(o["scale_drift_pct_per_100m"])), 2),
+    ("long scale spread % tunnel / street", lambda r: long_figure(r, lambda o: o["scale_spread_pct"]), 1),
 ]
+
+
+def long_figure(r, get):
+    """(tunnel, street) of `get` on the refined image's long-sequence odometry."""
+    return tuple(get(r["image", LONG[scene]]["odometry"]) for scene in ("tunnel", "street"))
 
 
 def reports(work):
@@ -71,12 +81,12 @@ def main(work):
                 speeds.append(f"{s['steps_per_s']:.2f}")
             cells = [summary([get(r) for r in seeds], digits) for _, get, digits in FIGURES]
             print(f"| {arm} | {len(seeds)} | {', '.join(steps)} | {', '.join(speeds)} | " + " | ".join(cells) + " |")
-    base = per_arm["shipped"]
+    base = per_arm["paper"]
     if len(base) < 2:
         return
     print()
     for arm, seeds in per_arm.items():
-        if arm == "shipped" or len(seeds) < 2:
+        if arm == "paper" or len(seeds) < 2:
             continue
         for name, get, digits in FIGURES:
             a, b = [get(r) for r in seeds], [get(r) for r in base]
@@ -86,8 +96,8 @@ def main(work):
                 diff = mean(x) - mean(y)
                 if abs(diff) > max(max(x) - min(x), max(y) - min(y)):
                     part = "" if len(parts) == 1 else [" (tunnel)", " (street)"][i]
-                    print(f"- {arm} vs shipped, {name}{part}: {diff:+.{digits}f}, beyond the seed spread")
-
+                    verdict = "worse" if diff > 0 else "better"
+                    print(f"- {arm}: {name}{part} {diff:+.{digits}f} against paper, {verdict}, beyond the seed spread")
 
 if __name__ == "__main__":
     main(sys.argv[1])
