@@ -1,6 +1,7 @@
 """The ablation table from bench/ablation.sh's runs: python3 bench/ablation_table.py WORK
 
-One row per arm: the steps of its runs and their training speed in steps/s
+One row per arm: the steps of its runs, the step of the checkpoint exported
+(RUN/best/, the best validation depth) and their training speed in steps/s
 (from WORK/runs/LABEL/summary.json, the speed of each run's last invocation:
 a run that shared the machine shows it here), then the mean over its seeds of each figure and, in brackets, the
 seed-to-seed spread (max - min). Figures, from WORK/eval/run-LABEL-MODE-NN/report.json:
@@ -69,18 +70,25 @@ def summary(values, digits):
 def main(work):
     runs = reports(work)
     per_arm = {arm: [runs[k] for k in sorted(runs) if k[0] == arm] for arm in ARMS}
-    print("| arm | seeds | steps | steps/s | " + " | ".join(name for name, _, _ in FIGURES) + " |")
-    print("|---|---:|---:|---:|" + "---:|" * len(FIGURES))
+    print("| arm | seeds | steps | exported step | steps/s | " + " | ".join(name for name, _, _ in FIGURES) + " |")
+    print("|---|---:|---:|---:|---:|" + "---:|" * len(FIGURES))
     for arm, seeds in per_arm.items():
         if seeds:
-            steps, speeds = [], []
+            steps, speeds, exported = [], [], []
             for arm_, seed in sorted(k for k in runs if k[0] == arm):
-                with open(os.path.join(work, "runs", f"{arm_}-seed{seed}", "summary.json")) as f:
+                run = os.path.join(work, "runs", f"{arm_}-seed{seed}")
+                with open(os.path.join(run, "summary.json")) as f:
                     s = json.load(f)
                 steps.append(str(s["steps"]))
                 speeds.append(f"{s['steps_per_s']:.2f}")
+                best = os.path.join(run, "best", "best.json")
+                if os.path.isfile(best):
+                    with open(best) as f:
+                        exported.append(str(json.load(f)["step"]))
+                else:
+                    exported.append(str(s["steps"]))
             cells = [summary([get(r) for r in seeds], digits) for _, get, digits in FIGURES]
-            print(f"| {arm} | {len(seeds)} | {', '.join(steps)} | {', '.join(speeds)} | " + " | ".join(cells) + " |")
+            print(f"| {arm} | {len(seeds)} | {', '.join(steps)} | {', '.join(exported)} | {', '.join(speeds)} | " + " | ".join(cells) + " |")
     base = per_arm["paper"]
     if len(base) < 2:
         return
