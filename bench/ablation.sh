@@ -1,23 +1,27 @@
 #!/usr/bin/env bash
 # The paper's ablation on this project's benchmark: six arms of stage-1
-# training, one step budget each, SEEDS seeds each, every run exported the
-# way the shipped image is (mirror average and photometric refinement flags)
-# and scored by bench/heldout_eval.sh on the short and long held-out
-# sequences, with and without the refinement. Then
+# training, one budget each, SEEDS seeds each, every run exported the way
+# the shipped image is (mirror average and photometric refinement flags) and
+# scored by bench/heldout_eval.sh on the short and long held-out sequences,
+# with and without the refinement. Then
 # `python3 bench/ablation_table.py WORK` prints the table.
 #
-#   bash bench/ablation.sh WORK [STEPS] [SEEDS]
+#   bash bench/ablation.sh WORK [BUDGET] [SEEDS]
 #
-# STEPS (default 2000) is each run's number of training steps, the same for
-# every arm (the paper's protocol: equal updates, whatever a step costs; a
-# step count is also immune to the machine's other load, where a wall
-# budget is not). Each run's steps/s is in RUN/summary.json. SEEDS (default
-# 2) is the seeds per arm (1, 2, ...), taken seed by seed so that every arm
-# has one seed before any has two. Resumable: run the same command again; a
-# finished run is skipped, an interrupted one resumes from its last
-# checkpoint, a scored one is not scored again. DPVO names the binary
-# (default: the release build through cargo); ARMS, a space-separated list,
-# runs only those arms.
+# BUDGET is each run's budget, the same for every arm: a number of training
+# steps (default 2000: equal updates, whatever a step costs, immune to the
+# machine's other load) or minutes of wall time with an m after it (e.g.
+# 10m: equal compute, so that an arm whose step costs more gets fewer). Each
+# run's steps and steps/s are in RUN/summary.json. SEEDS (default 2) is the
+# seeds per arm (1, 2, ...), taken seed by seed so that every arm has one
+# seed before any has two; SEED, if set, runs that seed alone (two
+# invocations with SEED=1 and SEED=2 and THREADS=1 share a 2-core machine,
+# one seed each). THREADS (default: all cores) is the training threads.
+# Resumable: run the same command again; a finished run is skipped, an
+# interrupted step-budget run resumes from its last checkpoint (an
+# interrupted wall-budget run starts again), a scored one is not scored
+# again. DPVO names the binary (default: the release build through cargo);
+# ARMS, a space-separated list, runs only those arms.
 #
 # Arms (docs/training.md, "The paper's ablation"):
 #   shipped       residual field off, no geometry term: the shipped recipe's stage 1
@@ -28,14 +32,22 @@
 #   no-residual   the paper without the residual translation field
 set -euo pipefail
 work=$1
-steps=${2:-2000}
+budget=${2:-2000}
 seeds=${3:-2}
+case $budget in
+    *m) stop="--minutes ${budget%m}" ;;
+    *) stop="--steps $budget" ;;
+esac
+[ -n "${THREADS:-}" ] && export RAYON_NUM_THREADS=$THREADS
 HERE=$(cd "$(dirname "$0")" && pwd)
 REPO=$(cd "$HERE/.." && pwd)
 DPVO=${DPVO:-"cargo run --release -q --manifest-path $REPO/Cargo.toml -p dpvo-trainer --"}
 mkdir -p "$work/runs" "$work/images" "$work/eval"
 data="$work/data"
-# The shipped recipe's training and validation sequences (models/train_tiny.sh).
+# The shipped recipe's training and validation sequences (models/train_tiny.sh),
+# made once, under a lock for invocations that run side by side.
+exec 9> "$work/.data.lock"
+flock 9
 while read -r nn scene seed; do
     if [ ! -f "$data/poses/$nn.txt" ]; then
         movers=""
@@ -50,6 +62,7 @@ done <<< "10 tunnel 101
 12 tunnel 103
 22 urban 203"
 echo '{"spec": {"residual_field": false}}' > "$work/no-residual.json"
+flock -u 9
 
 # The flags of arm $1.
 arm_flags() {
@@ -62,27 +75,36 @@ arm_flags() {
     esac
 }
 
-# Trains run $1 with flags $2 and seed $3 to $steps steps.
+# Trains run $1 with flags $2 and seed $3 for the budget.
 train() {
     local run=$1 flags=$2 seed=$3 resume=""
-    if [ -f "$run/checkpoint.bin" ]; then
+    if [ -f "$run/checkpoint.bin" ] && [ "${stop%% *}" = --steps ]; then
         resume="--resume"
     else
-        rm -rf "$run" # stopped before its first checkpoint: start again
+        rm -rf "$run" # new, or stopped where it cannot resume: start again
     fi
     # shellcheck disable=SC2086
     $DPVO train --data "$data" --sequences 10,11,20,21 --val-sequences 12,22 --preset tiny \
-        --out "$run" --steps "$steps" --val-every 500 --checkpoint-every 250 --seed "$seed" \
+        --out "$run" $stop --val-every "$val_every" --checkpoint-every "$checkpoint_every" --seed "$seed" \
         $flags $resume >> "$run.log" 2>&1 || { echo "training $run failed: $run.log" >&2; exit 1; }
 }
 
-for seed in $(seq 1 "$seeds"); do
+# Validations (each a candidate for best/) every 500 steps and checkpoints
+# every 250; in a wall budget, which does not resume, about five validations
+# (counted at 0.8 steps/s: one training thread, stage 1 at tiny) and a
+# checkpoint at each.
+val_every=500 checkpoint_every=250
+if [ "${stop%% *}" = --minutes ]; then
+    val_every=$(python3 -c 'import sys; print(max(50, round(float(sys.argv[1]) * 60 * 0.8 / 5 / 50) * 50))' "${budget%m}")
+    checkpoint_every=$val_every
+fi
+
+for seed in ${SEED:-$(seq 1 "$seeds")}; do
     for arm in ${ARMS:-shipped paper no-geometry no-occlusion no-de no-residual}; do
         label="$arm-seed$seed"
         run="$work/runs/$label"
         image="$work/images/$label.dpvo"
-        done_steps=$(python3 -c 'import json, sys; print(json.load(open(sys.argv[1]))["steps"])' "$run/summary.json" 2>/dev/null || echo 0)
-        [ "$done_steps" -ge "$steps" ] || train "$run" "$(arm_flags $arm)" "$seed"
+        [ -f "$run/summary.json" ] || train "$run" "$(arm_flags $arm)" "$seed"
         if [ ! -f "$image" ]; then
             best="$run"
             [ -d "$run/best" ] && best="$run/best"

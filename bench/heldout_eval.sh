@@ -28,6 +28,9 @@ seqs="30 tunnel 4242 300 7,14,21,28,35
 63 urban 6003 300 25,50,75,100
 70 tunnel 7001 2000 100,200,300,400,500,600,700,800
 80 urban 8001 2000 100,200,300,400,500,600,700,800"
+# Made once, under a lock for invocations that run side by side.
+exec 9> "$work/.data.lock"
+flock 9
 while read -r nn scene seed frames lengths; do
     if [ ! -f "$data/poses/$nn.txt" ]; then
         movers=""
@@ -36,6 +39,7 @@ while read -r nn scene seed frames lengths; do
         $DPVO synth --scene "$scene" --frames "$frames" --seed "$seed" $movers --out "$data" --sequence "$nn" >/dev/null 2>&1
     fi
 done <<< "$seqs"
+flock -u 9
 alone="$work/$label.posenet-alone.dpvo"
 $DPVO configure --flash "$img" --out "$alone" --photometric-refine off >/dev/null 2>&1
 echo "| sequence | scene | seed | frames | mode | depth AbsRel | t_err % | r_err °/100 m | ATE m | scale drift %/100 m | scale spread % |"
