@@ -14,7 +14,8 @@ window-to-window wander (docs/design.md, odometry metrics). Every figure is
 lower-is-better. Below the table, every difference from the paper arm (the
 paper's ablation removes one piece from it; the shipped arm two) larger than
 both arms' seed spreads (max - min, arms with two seeds or more), and whether
-the arm is better or worse for it.
+the arm is better or worse for it; then the same against the shipped arm,
+the recipe the table has to support.
 """
 import json
 import os
@@ -89,12 +90,20 @@ def main(work):
                     exported.append(str(s["steps"]))
             cells = [summary([get(r) for r in seeds], digits) for _, get, digits in FIGURES]
             print(f"| {arm} | {len(seeds)} | {', '.join(steps)} | {', '.join(exported)} | {', '.join(speeds)} | " + " | ".join(cells) + " |")
-    base = per_arm["paper"]
+    for reference in ("paper", "shipped"):
+        print()
+        for line in beyond_spread(per_arm, reference):
+            print(line)
+
+
+def beyond_spread(per_arm, reference):
+    """Every difference of an arm from arm `reference` larger than both arms'
+    seed spreads (arms with two seeds or more), with better or worse."""
+    base = per_arm[reference]
     if len(base) < 2:
         return
-    print()
     for arm, seeds in per_arm.items():
-        if arm == "paper" or len(seeds) < 2:
+        if arm == reference or len(seeds) < 2:
             continue
         for name, get, digits in FIGURES:
             a, b = [get(r) for r in seeds], [get(r) for r in base]
@@ -105,7 +114,8 @@ def main(work):
                 if abs(diff) > max(max(x) - min(x), max(y) - min(y)):
                     part = "" if len(parts) == 1 else [" (tunnel)", " (street)"][i]
                     verdict = "worse" if diff > 0 else "better"
-                    print(f"- {arm}: {name}{part} {diff:+.{digits}f} against paper, {verdict}, beyond the seed spread")
+                    yield f"- {arm}: {name}{part} {diff:+.{digits}f} against {reference}, {verdict}, beyond the seed spread"
+
 
 if __name__ == "__main__":
     main(sys.argv[1])
