@@ -34,9 +34,17 @@ set -euo pipefail
 work=$1
 budget=${2:-2000}
 seeds=${3:-2}
+# Validations (each a candidate for best/) every 500 steps and checkpoints
+# every 250; a wall budget does not resume, and validates about five times
+# (counted at 0.8 steps/s, one training thread at tiny, below every arm's
+# rate) with a checkpoint at each.
 case $budget in
-    *m) stop="--minutes ${budget%m}" ;;
-    *) stop="--steps $budget" ;;
+    *m)
+        stop="--minutes ${budget%m}" resumable=no
+        val_every=$(python3 -c 'import sys; print(max(50, round(float(sys.argv[1]) * 60 * 0.8 / 5 / 50) * 50))' "${budget%m}")
+        checkpoint_every=$val_every
+        ;;
+    *) stop="--steps $budget" resumable=yes val_every=500 checkpoint_every=250 ;;
 esac
 [ -n "${THREADS:-}" ] && export RAYON_NUM_THREADS=$THREADS
 HERE=$(cd "$(dirname "$0")" && pwd)
@@ -61,16 +69,17 @@ done <<< "10 tunnel 101
 21 urban 202
 12 tunnel 103
 22 urban 203"
-echo '{"spec": {"residual_field": false}}' > "$work/no-residual.json"
 flock -u 9
+# The shipped stage 1's overlay, whose one key turns the residual field off.
+no_residual="$REPO/models/tiny.recipe.json"
 
 # The flags of arm $1.
 arm_flags() {
     case $1 in
-        shipped) echo "--config $work/no-residual.json --ablation no-geometry" ;;
+        shipped) echo "--config $no_residual --ablation no-geometry" ;;
         paper) echo "" ;;
         no-geometry | no-occlusion | no-de) echo "--ablation $1" ;;
-        no-residual) echo "--config $work/no-residual.json" ;;
+        no-residual) echo "--config $no_residual" ;;
         *) echo "unknown arm $1" >&2; exit 2 ;;
     esac
 }
@@ -78,7 +87,7 @@ arm_flags() {
 # Trains run $1 with flags $2 and seed $3 for the budget.
 train() {
     local run=$1 flags=$2 seed=$3 resume=""
-    if [ -f "$run/checkpoint.bin" ] && [ "${stop%% *}" = --steps ]; then
+    if [ -f "$run/checkpoint.bin" ] && [ $resumable = yes ]; then
         resume="--resume"
     else
         rm -rf "$run" # new, or stopped where it cannot resume: start again
@@ -88,16 +97,6 @@ train() {
         --out "$run" $stop --val-every "$val_every" --checkpoint-every "$checkpoint_every" --seed "$seed" \
         $flags $resume >> "$run.log" 2>&1 || { echo "training $run failed: $run.log" >&2; exit 1; }
 }
-
-# Validations (each a candidate for best/) every 500 steps and checkpoints
-# every 250; in a wall budget, which does not resume, about five validations
-# (counted at 0.8 steps/s: one training thread, stage 1 at tiny) and a
-# checkpoint at each.
-val_every=500 checkpoint_every=250
-if [ "${stop%% *}" = --minutes ]; then
-    val_every=$(python3 -c 'import sys; print(max(50, round(float(sys.argv[1]) * 60 * 0.8 / 5 / 50) * 50))' "${budget%m}")
-    checkpoint_every=$val_every
-fi
 
 for seed in ${SEED:-$(seq 1 "$seeds")}; do
     for arm in ${ARMS:-shipped paper no-geometry no-occlusion no-de no-residual}; do
