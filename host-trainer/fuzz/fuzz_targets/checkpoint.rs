@@ -7,11 +7,19 @@
 //! sections, the state, and Burn's records of the networks and of Adam.
 //! Every read returns a typed error or a checkpoint; none panics, and the
 //! unedited fixture restores.
+//!
+//! Each input's restore builds tracked (autodiff) parameters that no
+//! backward pass uses. Burn 0.22 frees the graph entries of such tensors
+//! only when some backward pass runs (its sweep of orphaned entries;
+//! tracel-ai/burn#4970), so without one every restore stays in memory, about
+//! 0.3 MB here, until libFuzzer's RSS limit stops the campaign. After each
+//! restore the target runs a backward pass through one scalar to sweep them,
+//! as a training step does.
 #![no_main]
 
 use std::path::Path;
 
-use burn::tensor::Device;
+use burn::tensor::{Device, Tensor};
 use dpvo_trainer::learn::train::{adam, checkpoint, read_run_config, restore_checkpoint, Nets};
 use libfuzzer_sys::fuzz_target;
 
@@ -22,15 +30,17 @@ struct Fixture {
     bytes: Vec<u8>,
     config: dpvo_trainer::learn::train::TrainConfig,
     nets: Nets,
+    device: Device,
 }
 
 thread_local! {
     static FIXTURE: Fixture = {
         let run = Path::new(RUN);
         let (config, spec) = read_run_config(run).expect("the fixture's config");
-        let nets = Nets::init(&config, &spec, &Device::flex().autodiff());
+        let device = Device::flex().autodiff();
+        let nets = Nets::init(&config, &spec, &device);
         let bytes = std::fs::read(run.join("checkpoint.bin")).expect("the fixture's checkpoint");
-        Fixture { bytes, config, nets }
+        Fixture { bytes, config, nets, device }
     };
 }
 
@@ -63,5 +73,7 @@ fuzz_target!(|data: &[u8]| {
         if bytes == f.bytes {
             assert!(restored.is_ok(), "the golden checkpoint does not restore: {:?}", restored.err());
         }
+        drop(restored);
+        let _ = Tensor::<1>::zeros([1], &f.device).require_grad().sum().backward();
     });
 });
