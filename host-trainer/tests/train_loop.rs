@@ -1,15 +1,18 @@
 //! The training loop on tiny synthetic sequences: gradients reach both
-//! networks, a few steps lower the loss, and a resumed run reproduces the
-//! uninterrupted run's losses bit for bit.
+//! networks, a few steps lower the loss, a resumed run reproduces the
+//! uninterrupted run's losses bit for bit, and a checkpoint holds the
+//! networks that validation scored.
 
 mod train_common;
 
 use std::path::Path;
 
-use burn::module::Module;
+use burn::module::{Module, RunningState};
 use burn::tensor::{Device, Tensor};
 use dpvo_trainer::datasets::SceneKind;
-use dpvo_trainer::learn::train::{adam, compute_losses, read_run_config, restore_checkpoint, Nets, StopRule, TrainConfig, Trainer};
+use dpvo_trainer::learn::train::{
+    adam, compute_losses, load_run, read_run_config, restore_checkpoint, Nets, StopRule, TrainConfig, Trainer,
+};
 
 fn dataset(root: &Path) {
     train_common::synth(root, "00", SceneKind::Tunnel, 10, 3);
@@ -251,8 +254,39 @@ fn an_optimizer_tensor_without_a_parameter_is_refused() {
     }
 }
 
-/// Resuming from the last checkpoint gives exactly the losses of the
-/// uninterrupted run, and a checkpoint with a flipped bit is refused. Burn's CPU backend reduces in parallel with rayon, whose
+/// Batch norm's running statistics of DepthNet's stem and PoseNet's first
+/// layer, and those two layers' weights, in that order.
+fn stats_and_weights(n: &Nets) -> [(&'static str, Vec<f32>); 6] {
+    let s = |r: &RunningState<Tensor<1>>| r.value().into_data().try_into_vec_as::<f32>().unwrap();
+    let w = |t: Tensor<4>| t.into_data().try_into_vec_as::<f32>().unwrap();
+    let (d, p) = (&n.depth.stem, &n.pose.enc[0]);
+    [
+        ("DepthNet stem mean", s(&d.bn.running_mean)),
+        ("DepthNet stem variance", s(&d.bn.running_var)),
+        ("PoseNet conv1 mean", s(&p.bn.running_mean)),
+        ("PoseNet conv1 variance", s(&p.bn.running_var)),
+        ("DepthNet stem weights", w(d.conv.weight.val())),
+        ("PoseNet conv1 weights", w(p.conv.weight.val())),
+    ]
+}
+
+/// The checkpoint a run ends with holds batch norm's running statistics as
+/// validation (and so `best/`) used them, the last step's update included.
+/// Burn commits an update only at the next one or when the module is made
+/// `valid`: a record of the training networks is one update behind.
+#[test]
+fn a_checkpoint_holds_the_last_steps_batch_norm_statistics() {
+    let (dir, mut t) = fresh_trainer();
+    t.run(StopRule::Steps(2), false, false).unwrap();
+    let (_, saved) = load_run(&dir.path().join("run"), &Device::flex()).unwrap();
+    for ((name, a), (_, b)) in stats_and_weights(&t.nets.valid()).into_iter().zip(stats_and_weights(&saved)) {
+        assert!(a.iter().any(|&x| x != 0.0 && x != 1.0), "{name}: untrained");
+        assert_eq!(a, b, "{name}: the checkpoint differs from the validated networks");
+    }
+}
+
+/// Resuming from the last checkpoint gives exactly the losses and the final
+/// networks of the uninterrupted run, and a checkpoint with a flipped bit is refused. Burn's CPU backend reduces in parallel with rayon, whose
 /// work splitting depends on timing, so bit-exact reproduction holds on one
 /// thread: the test runs both in a 1-thread pool (as `RAYON_NUM_THREADS=1`
 /// does for `dpvo train`).
@@ -296,6 +330,12 @@ fn resume_reproduces_the_uninterrupted_losses() {
         let lb = std::fs::read_to_string(b.join("losses.csv")).unwrap();
         assert_eq!(la, lb, "resumed losses differ");
         assert_eq!(la.lines().count(), 7);
+        // And ends with the same networks, batch norm's statistics included.
+        let (_, na) = load_run(&a, &Device::flex()).unwrap();
+        let (_, nb) = load_run(&b, &Device::flex()).unwrap();
+        for ((name, x), (_, y)) in stats_and_weights(&na).into_iter().zip(stats_and_weights(&nb)) {
+            assert_eq!(x, y, "{name}: the resumed run ends with other networks");
+        }
     });
 }
 

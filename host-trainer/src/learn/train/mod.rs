@@ -266,7 +266,10 @@ impl Trainer {
 
     /// The checkpoint of the current state ([`checkpoint`]).
     fn checkpoint_bytes(&self) -> CliResult<Vec<u8>> {
-        let model = self.nets.clone().into_record().into_bytes().map_err(CliError::internal)?;
+        // From the `valid` networks: making them valid commits batch norm's
+        // last running-statistics update, which Burn holds back until the
+        // next update and a record of the training networks would miss.
+        let model = self.nets.valid().into_record().into_bytes().map_err(CliError::internal)?;
         let opt = self.optim.into_bytes().map_err(CliError::internal)?;
         let state = CkptState { step: self.step, seed: self.config.seed };
         checkpoint::encode(&state, &model, &opt).map_err(CliError::internal)
