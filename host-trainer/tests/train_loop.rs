@@ -286,7 +286,8 @@ fn a_checkpoint_holds_the_last_steps_batch_norm_statistics() {
 }
 
 /// Resuming from the last checkpoint gives exactly the losses and the final
-/// networks of the uninterrupted run, and a checkpoint with a flipped bit is refused. Burn's CPU backend reduces in parallel with rayon, whose
+/// networks of the uninterrupted run, and a checkpoint with a flipped bit is
+/// refused. Burn's CPU backend reduces in parallel with rayon, whose
 /// work splitting depends on timing, so bit-exact reproduction holds on one
 /// thread: the test runs both in a 1-thread pool (as `RAYON_NUM_THREADS=1`
 /// does for `dpvo train`).
