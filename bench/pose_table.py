@@ -1,0 +1,81 @@
+"""Pose figures of stage-2 candidates: python3 bench/pose_table.py DIR [LABEL...]
+
+For each LABEL (default: every DIR/LABEL.mirror.val.csv), one row:
+- the mirror-averaged validation, the selection figure: t_err % on each of the
+  six validation sequences (12-14 tunnel, 22-24 urban) and their mean, from the
+  last step's rows of DIR/LABEL.mirror.val.csv (the validation log of a no-step
+  continuation with {"pose_mirror_average": true}, as models/train_tiny.sh writes
+  it);
+- where DIR/LABEL.heldout.md exists (bench/heldout_eval.sh's table), the mean
+  t_err % over the four 300-frame unseen sequences of each scene, PoseNet alone
+  and refined (the image as exported), and the 2000-frame sequences, refined.
+Rows are sorted by the validation mean, best first. Every figure is
+lower-is-better.
+"""
+import csv
+import os
+import sys
+from statistics import mean
+
+VALIDATION = ["12", "13", "14", "22", "23", "24"]
+SCENES = ["tunnel", "urban"]
+
+
+def validation(path):
+    """{sequence: t_err %} of the last step in a validation log."""
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    last = max(int(r["step"]) for r in rows)
+    found = {r["sequence"]: float(r["t_err_pct"]) for r in rows if int(r["step"]) == last}
+    missing = [s for s in VALIDATION if s not in found]
+    if missing:
+        sys.exit(f"{path}: step {last} has no row for sequence(s) {', '.join(missing)}")
+    return found
+
+
+def heldout(path):
+    """{(scene, mode, frames): [t_err %]} from a heldout_eval.sh table."""
+    found = {}
+    with open(path) as f:
+        for line in f:
+            cells = [c.strip() for c in line.strip().strip("|").split("|")]
+            if len(cells) < 7 or not cells[0].isdigit():
+                continue
+            scene, frames, mode, t_err = cells[1], int(cells[3]), cells[4], float(cells[6])
+            found.setdefault((scene, mode, frames), []).append(t_err)
+    return found
+
+
+def row(directory, label):
+    """The table row of one candidate, as strings."""
+    val = validation(os.path.join(directory, f"{label}.mirror.val.csv"))
+    cells = [label] + [f"{val[s]:.1f}" for s in VALIDATION] + [f"**{mean(val.values()):.1f}**"]
+    md = os.path.join(directory, f"{label}.heldout.md")
+    if os.path.isfile(md):
+        h = heldout(md)
+        for mode in ("posenet-alone", "image"):
+            cells += [f"{mean(h[scene, mode, 300]):.1f}" for scene in SCENES]
+        cells.append(" / ".join(f"{mean(h[scene, 'image', 2000]):.1f}" for scene in SCENES))
+    else:
+        cells += [""] * 5
+    return mean(val.values()), cells
+
+
+def main():
+    if len(sys.argv) < 2:
+        sys.exit(__doc__)
+    directory = sys.argv[1]
+    labels = sys.argv[2:] or sorted(n[: -len(".mirror.val.csv")] for n in os.listdir(directory) if n.endswith(".mirror.val.csv"))
+    if not labels:
+        sys.exit(f"{directory}: no LABEL.mirror.val.csv")
+    head = ["candidate"] + [f"val {s}" for s in VALIDATION] + ["val mean"]
+    head += ["unseen tunnels, alone", "unseen streets, alone", "unseen tunnels, refined", "unseen streets, refined"]
+    head += ["2000-frame tunnel / street, refined"]
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    for _, cells in sorted(row(directory, label) for label in labels):
+        print("| " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
