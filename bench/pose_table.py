@@ -22,7 +22,11 @@ SCENES = ["tunnel", "urban"]
 
 
 def validation(path):
-    """{sequence: t_err %} of the last step in a validation log."""
+    """{sequence: t_err %} of the last step in a validation log.
+
+    A continuation's log repeats the last step: stage 2's own rows for 12 and 22,
+    then the continuation's six; the later row of a sequence wins.
+    """
     with open(path) as f:
         rows = list(csv.DictReader(f))
     last = max(int(r["step"]) for r in rows)

@@ -102,8 +102,7 @@ fn kept_checkpoints_average_into_a_run_that_exports_and_continues() {
 
     // It continues like any run: the continuation starts from the mean weights.
     let cont = root.join("cont");
-    let data = continuation::Data { root: root.to_path_buf(), sequences: vec!["00".into()], val_sequences: vec![] };
-    let c = continuation::prepare(&avg, &cont, None, &data).unwrap();
+    let c = continuation::prepare(&avg, &cont, train_common::on_data(root)).unwrap();
     let mut t = Trainer::open(c, &cont, true, Device::flex().autodiff()).expect("open the continuation");
     assert_eq!(t.step, 3);
     t.run(StopRule::Steps(4), false, false).unwrap();

@@ -89,8 +89,7 @@ fn best_holds_the_checkpoint_of_the_lowest_validation_and_exports() {
     // best step with the run's logs cut back there, and trains on.
     let best_step = record(&run).step;
     let stage = root.join("stage");
-    let data = continuation::Data { root: root.to_path_buf(), sequences: vec!["00".into()], val_sequences: Vec::new() };
-    continuation::prepare(&run.join("best"), &stage, None, &data).expect("continue from RUN/best");
+    continuation::prepare(&run.join("best"), &stage, train_common::on_data(root)).expect("continue from RUN/best");
     let steps = |p: &Path| -> Vec<u64> {
         fs::read_to_string(p).unwrap().lines().skip(1).map(|l| l.split(',').next().unwrap().parse().unwrap()).collect()
     };

@@ -1,7 +1,9 @@
 //! `dpvo train --config FILE`: the file's keys override the defaults (nested
 //! objects key by key), the flags override the file, and a file with an
 //! unknown key or bad JSON, a bad value or a bad `--minutes` exits 2 naming
-//! it before the run directory exists.
+//! it before the run directory exists. `--continue-from` lays the flags over
+//! its source's config; `--resume` takes flags that repeat its run's config
+//! and refuses ones that would change it.
 
 mod train_common;
 
@@ -90,4 +92,78 @@ fn bad_values_are_refused_before_the_run_directory_exists() {
         assert!(err.contains(what), "{what}: {err}");
         assert!(!run.exists(), "{what}: the run directory was created");
     }
+}
+
+/// `--continue-from RUN0` with `--seed` and `--lr`: the new stage's config is
+/// RUN0's (its spec and batch, though no `--config` is given) with those two
+/// flags laid over it; a `--preset` other than RUN0's networks is refused
+/// with exit 2 before the new run directory exists.
+#[test]
+fn continue_from_lays_the_flags_over_its_source() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("data");
+    train_common::synth(&root, "00", SceneKind::Urban, 4, 2);
+    let cfg = dir.path().join("recipe.json");
+    std::fs::write(&cfg, format!("{{{SMALL_SPEC}}}")).unwrap();
+    let src = dir.path().join("src");
+    let (code, err) = train(&root, &src, &cfg, &[]);
+    assert_eq!(code, 0, "{err}");
+    let stage = |out: &Path, extra: &[&str]| {
+        let mut args = vec!["train", "--continue-from", src.to_str().unwrap(), "--out", out.to_str().unwrap()];
+        args.extend_from_slice(&["--data", root.to_str().unwrap(), "--sequences", "00", "--steps", "1"]);
+        args.extend_from_slice(extra);
+        dpvo(&args)
+    };
+    let out = dir.path().join("stage");
+    let (code, err) = stage(&out, &["--seed", "5", "--lr", "0.0005"]);
+    assert_eq!(code, 0, "{err}");
+    let saved: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
+    assert_eq!((saved["seed"].as_u64(), saved["lr"].as_f64()), (Some(5), Some(0.0005)), "the flags' values");
+    assert_eq!((saved["spec"]["width"].as_u64(), saved["batch"].as_u64()), (Some(64), Some(1)), "the source's spec and batch");
+
+    let never = dir.path().join("never");
+    let (code, err) = stage(&never, &["--preset", "edge"]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--preset edge") && err.contains("custom"), "{err}");
+    assert!(!never.exists(), "a refused continuation created its run directory");
+}
+
+/// `--resume` with a flag that changes its run's config (`--seed`, `--lr`, or
+/// `--config` keys) exits 2 naming the key and both values, with the run's
+/// files untouched; the same command line repeating the run's own settings
+/// resumes it.
+#[test]
+fn resume_refuses_flags_that_change_its_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("data");
+    train_common::synth(&root, "00", SceneKind::Urban, 4, 2);
+    let cfg = dir.path().join("recipe.json");
+    std::fs::write(&cfg, format!(r#"{{{SMALL_SPEC}, "seed": 3}}"#)).unwrap();
+    let run = dir.path().join("run");
+    let (code, err) = train(&root, &run, &cfg, &[]);
+    assert_eq!(code, 0, "{err}");
+    let files = || ["config.json", "checkpoint.bin", "losses.csv"].map(|f| std::fs::read(run.join(f)).unwrap());
+    let before = files();
+    let other = dir.path().join("other.json");
+    std::fs::write(&other, format!(r#"{{{SMALL_SPEC}, "seed": 3, "loss": {{"smoothness": 0.5}}}}"#)).unwrap();
+    let resume = |config: &Path, extra: &[&str]| {
+        let mut args = vec!["train", "--data", root.to_str().unwrap(), "--sequences", "00", "--out", run.to_str().unwrap()];
+        args.extend_from_slice(&["--config", config.to_str().unwrap(), "--batch", "1", "--steps", "2", "--resume"]);
+        args.extend_from_slice(extra);
+        dpvo(&args)
+    };
+    for (config, extra, what) in [
+        (&cfg, &["--seed", "4"][..], "seed 3 → 4"),
+        (&cfg, &["--lr", "0.5"][..], "lr 0.001 → 0.5"),
+        (&other, &[][..], "loss.smoothness 0.01 → 0.5"),
+    ] {
+        let (code, err) = resume(config, extra);
+        assert_eq!(code, 2, "{what}: {err}");
+        assert!(err.contains(what) && err.contains("--continue-from"), "{what}: {err}");
+        assert!(files() == before, "{what}: the refused resume changed the run");
+    }
+    let (code, err) = resume(&cfg, &["--seed", "3"]);
+    assert_eq!(code, 0, "{err}");
+    let rows = std::fs::read_to_string(run.join("losses.csv")).unwrap().lines().count() - 1;
+    assert_eq!(rows, 2, "resumed to step 2");
 }

@@ -493,14 +493,19 @@ fn lr_milestones_scale_the_steps_after_them() {
 /// nothing written.
 #[test]
 fn continue_from_starts_a_patched_stage_and_leaves_the_source() {
-    use dpvo_trainer::learn::train::continuation::{self, Data};
+    use dpvo_trainer::learn::train::config::apply_config_text;
+    use dpvo_trainer::learn::train::continuation;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
     pool.install(|| {
         let dir = tempfile::tempdir().unwrap();
         dataset(dir.path());
         let src = dir.path().join("src");
         let cfg = config(dir.path());
-        let data = Data { root: cfg.data.clone(), sequences: cfg.sequences.clone(), val_sequences: Vec::new() };
+        // The settings of `dpvo train --continue-from src --config FILE`.
+        let patched = |file: &Path| {
+            let (file, text) = (file.to_path_buf(), std::fs::read_to_string(file).unwrap());
+            move |c| apply_config_text(c, &file, &text)
+        };
         let mut first = Trainer::open(cfg.clone(), &src, false, device()).unwrap();
         first.run(StopRule::Steps(2), false, false).unwrap();
         drop(first);
@@ -514,17 +519,17 @@ fn continue_from_starts_a_patched_stage_and_leaves_the_source() {
 
         let bad = dir.path().join("bad.json");
         std::fs::write(&bad, r#"{"freeze_depth": true, "no_such_key": 1}"#).unwrap();
-        let e = continuation::prepare(&src, &dir.path().join("never"), Some(&bad), &data).unwrap_err();
+        let e = continuation::prepare(&src, &dir.path().join("never"), patched(&bad)).unwrap_err();
         assert!(e.to_string().contains("no_such_key"), "{e}");
         assert!(!dir.path().join("never").exists(), "a refused continuation wrote files");
-        assert!(continuation::prepare(&dir.path().join("none"), &dir.path().join("never"), None, &data).is_err());
+        assert!(continuation::prepare(&dir.path().join("none"), &dir.path().join("never"), Ok).is_err());
 
         let patch = dir.path().join("stage2.json");
         std::fs::write(&patch, r#"{"freeze_depth": true, "loss": {"cycle_rotation": 0.0}}"#).unwrap();
         let out = dir.path().join("stage2");
-        let new = continuation::prepare(&src, &out, Some(&patch), &data).unwrap();
+        let new = continuation::prepare(&src, &out, patched(&patch)).unwrap();
         assert!(new.freeze_depth && new.loss.cycle_rotation == 0.0);
-        assert!(continuation::prepare(&src, &out, Some(&patch), &data).is_err(), "a second prepare overwrote the new run");
+        assert!(continuation::prepare(&src, &out, patched(&patch)).is_err(), "a second prepare overwrote the new run");
         let mut stage = Trainer::open(cfg, &out, true, device()).unwrap();
         assert_eq!(stage.step, 2);
         assert!(stage.config.freeze_depth);

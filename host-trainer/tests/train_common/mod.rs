@@ -6,7 +6,9 @@ use std::path::Path;
 
 use dpvo_core::spec::Preset;
 use dpvo_core::NetSpec;
+use dpvo_trainer::cli_error::CliResult;
 use dpvo_trainer::datasets::{write_sequence, SceneKind, SynthConfig};
+use dpvo_trainer::learn::train::TrainConfig;
 
 /// A small spec (widths 4–8, 64×32 input) for fast tests.
 pub fn small_spec() -> NetSpec {
@@ -30,7 +32,7 @@ pub fn synth(root: &Path, name: &str, scene: SceneKind, frames: usize, seed: u64
 /// check tests.
 pub fn train_two_steps(root: &Path, run: &Path, seed: u64, lr: f64) {
     use burn::tensor::Device;
-    use dpvo_trainer::learn::train::{StopRule, TrainConfig, Trainer};
+    use dpvo_trainer::learn::train::{StopRule, Trainer};
     let mut c = TrainConfig::new(&small_spec(), root.to_path_buf(), vec!["00".into()]);
     c.batch = 2;
     c.lr = lr;
@@ -64,8 +66,13 @@ pub fn two_step_fixture(name: &str, frames: usize) -> (std::path::PathBuf, std::
 /// turn that into lr-sized weight changes), so figures judged against bounds
 /// are measured on these fixed weights.
 pub fn golden_run(root: &Path, run: &Path) {
-    use dpvo_trainer::learn::train::continuation::{prepare, Data};
     let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/fixtures/trained-3-steps");
-    let data = Data { root: root.to_path_buf(), sequences: vec!["00".into()], val_sequences: Vec::new() };
-    prepare(&golden, run, None, &data).expect("golden run copied");
+    dpvo_trainer::learn::train::continuation::prepare(&golden, run, on_data(root)).expect("golden run copied");
+}
+
+/// Continuation settings that train on sequence 00 of `root` and change
+/// nothing else.
+pub fn on_data(root: &Path) -> impl FnOnce(TrainConfig) -> CliResult<TrainConfig> {
+    let root = root.to_path_buf();
+    move |c| Ok(TrainConfig { data: root, sequences: vec!["00".into()], ..c })
 }

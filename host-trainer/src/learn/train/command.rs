@@ -2,14 +2,14 @@
 //! `--config FILE`, then the flags), the device, and the run (new, `--resume`
 //! or `--continue-from`), with a summary on stderr.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use burn::tensor::Device;
 use dpvo_core::spec::Preset;
 use dpvo_core::NetSpec;
 
 use super::config::{apply_config_file, TrainConfig};
-use super::{best, continuation, StopRule, Trainer};
+use super::{best, continuation, read_run_config, StopRule, Trainer};
 use crate::cli_error::{CliError, CliResult};
 
 /// `dpvo train` arguments.
@@ -24,9 +24,11 @@ pub struct TrainArgs {
     /// Held-out validation sequences, comma-separated.
     #[arg(long, value_delimiter = ',')]
     pub val_sequences: Vec<String>,
-    /// Network preset: paper, edge or tiny.
-    #[arg(long, default_value = "tiny")]
-    pub preset: String,
+    /// Network preset of a new run: paper, edge or tiny (default tiny). A
+    /// resumed or continued run keeps its networks; naming another preset
+    /// there is refused.
+    #[arg(long)]
+    pub preset: Option<String>,
     /// Run directory (config, losses, checkpoints, plots; RUN/best/ holds the
     /// checkpoint of the best validation, a run directory of its own).
     #[arg(long)]
@@ -37,16 +39,17 @@ pub struct TrainArgs {
     /// Train for this many minutes of wall time (this invocation).
     #[arg(long)]
     pub minutes: Option<f64>,
-    /// Continue the run in --out from its last checkpoint (with its own
-    /// config: the flags that set training options are ignored).
+    /// Continue the run in --out from its last checkpoint with its own
+    /// config. Flags and --config keys may repeat the run's settings; one
+    /// that would change them is refused (exit 2): use --continue-from.
     #[arg(long)]
     pub resume: bool,
     /// Start --out as a copy of run RUN at its last checkpoint (weights,
     /// Adam's state, step, logs) and continue it there, with --config's keys
-    /// laid over RUN's config and --data, --sequences and --val-sequences
-    /// replacing RUN's (the other flags are ignored): a second training
-    /// stage, e.g. PoseNet alone. RUN is not modified. RUN may be a run's
-    /// best/ (its logs are then the run's up to the best step).
+    /// and then the flags (--seed, --lr, --batch, ...) laid over RUN's config
+    /// and --data, --sequences and --val-sequences replacing RUN's: a second
+    /// training stage, e.g. PoseNet alone. RUN is not modified. RUN may be a
+    /// run's best/ (its logs are then the run's up to the best step).
     #[arg(long, value_name = "RUN", conflicts_with = "resume")]
     pub continue_from: Option<PathBuf>,
     /// Snippets per step (default 4).
@@ -103,47 +106,15 @@ pub fn make_device(name: &str) -> CliResult<Device> {
 
 /// `dpvo train`.
 pub fn run(args: &TrainArgs) -> CliResult {
-    let preset = Preset::from_name(&args.preset)
-        .ok_or_else(|| CliError::usage(format!("--preset {:?}: expected paper, edge or tiny", args.preset)))?;
-    let spec = NetSpec::preset(preset);
+    let preset_name = args.preset.as_deref().unwrap_or("tiny");
+    let preset =
+        Preset::from_name(preset_name).ok_or_else(|| CliError::usage(format!("--preset {preset_name:?}: expected paper, edge or tiny")))?;
     if !args.data.is_dir() {
         return Err(CliError::input(&args.data, "no such dataset directory"));
     }
     // Absolute, so that `dpvo export` finds the calibration from any directory.
     let data = std::fs::canonicalize(&args.data).map_err(|e| CliError::input(&args.data, e))?;
-    let mut config = TrainConfig::new(&spec, data.clone(), args.sequences.clone());
-    if let Some(path) = &args.config {
-        config = apply_config_file(config, path)?;
-        config.data = data.clone();
-        config.sequences = args.sequences.clone();
-    }
-    if !args.val_sequences.is_empty() || args.config.is_none() {
-        config.val_sequences = args.val_sequences.clone();
-    }
-    if let Some(b) = args.batch {
-        config.batch = b;
-    }
-    if let Some(lr) = args.lr {
-        config.lr = lr;
-    }
-    if let Some(s) = args.seed {
-        config.seed = s;
-    }
-    if let Some(n) = args.checkpoint_every {
-        config.checkpoint_every = n;
-    }
-    if args.keep_checkpoints {
-        config.keep_checkpoints = true;
-    }
-    if let Some(n) = args.val_every {
-        config.val_every = n;
-    }
-    if let Some(a) = &args.ablation {
-        config.apply_ablation(a).map_err(CliError::usage)?;
-    }
-    // Checked before anything is written: the config's keys and flags by one
-    // set of rules, and the stop rule.
-    config.validate().map_err(CliError::usage)?;
+    // Like the settings below, checked before anything is written.
     let stop = match (args.steps, args.minutes) {
         (_, Some(m)) if !(m.is_finite() && m > 0.0 && m <= 1e6) => {
             return Err(CliError::usage(format!("--minutes {m}: must be positive (at most 1e6)")))
@@ -152,17 +123,37 @@ pub fn run(args: &TrainArgs) -> CliResult {
         (Some(n), None) => StopRule::Steps(n),
         (None, None) => StopRule::Steps(1000),
     };
-    config.device = args.device.clone();
     let device = make_device(&args.device)?;
-    let resume = match &args.continue_from {
-        Some(src) => {
-            let data =
-                continuation::Data { root: data.clone(), sequences: args.sequences.clone(), val_sequences: args.val_sequences.clone() };
-            continuation::prepare(src, &args.out, args.config.as_deref(), &data)?;
+    // `resume`: the run in --out, whose own config Trainer::open reads.
+    let (config, resume) = match (&args.continue_from, args.resume) {
+        (Some(src), _) => {
+            let config = continuation::prepare(src, &args.out, |base| {
+                keeps_networks(args, preset, &base, src)?;
+                settings(base, args, &data)
+            })?;
             eprintln!("dpvo train: {} continues {} from its last checkpoint", args.out.display(), src.display());
-            true
+            (config, true)
         }
-        None => args.resume,
+        (None, true) => {
+            let (stored, _) = read_run_config(&args.out)?;
+            keeps_networks(args, preset, &stored, &args.out)?;
+            let asked = settings(stored.clone(), args, &data)?;
+            let changed = changed_keys(&stored, &asked);
+            if !changed.is_empty() {
+                return Err(CliError::usage(format!(
+                    "--resume keeps {}'s config, and the command line changes {}; start a new stage with --continue-from {} --out NEW",
+                    args.out.display(),
+                    changed.join(", "),
+                    args.out.display()
+                )));
+            }
+            (stored, true)
+        }
+        (None, false) => {
+            let mut config = settings(TrainConfig::new(&NetSpec::preset(preset), data.clone(), Vec::new()), args, &data)?;
+            config.device = args.device.clone();
+            (config, false)
+        }
     };
     let mut trainer = Trainer::open(config, &args.out, resume, device)?;
     eprintln!(
@@ -198,4 +189,77 @@ pub fn run(args: &TrainArgs) -> CliResult {
         );
     }
     Ok(())
+}
+
+/// `base` with the command line's settings laid over it: `--config`'s keys,
+/// then `--data` and `--sequences` (and `--val-sequences` when given), then
+/// the flags; validated. A new run's `base` is the defaults, a continuation's
+/// its source run's config, and a resume checks that the result is its own.
+fn settings(base: TrainConfig, args: &TrainArgs, data: &Path) -> CliResult<TrainConfig> {
+    let mut config = match &args.config {
+        Some(path) => apply_config_file(base, path)?,
+        None => base,
+    };
+    config.data = data.to_path_buf();
+    config.sequences = args.sequences.clone();
+    if !args.val_sequences.is_empty() {
+        config.val_sequences = args.val_sequences.clone();
+    }
+    if let Some(b) = args.batch {
+        config.batch = b;
+    }
+    if let Some(lr) = args.lr {
+        config.lr = lr;
+    }
+    if let Some(s) = args.seed {
+        config.seed = s;
+    }
+    if let Some(n) = args.checkpoint_every {
+        config.checkpoint_every = n;
+    }
+    if args.keep_checkpoints {
+        config.keep_checkpoints = true;
+    }
+    if let Some(n) = args.val_every {
+        config.val_every = n;
+    }
+    if let Some(a) = &args.ablation {
+        config.apply_ablation(a).map_err(CliError::usage)?;
+    }
+    config.validate().map_err(CliError::usage)?;
+    Ok(config)
+}
+
+/// Refuses a `--preset` other than the networks of `run` (whose config is
+/// `config`): a resumed or continued run loads its checkpoint's weights.
+fn keeps_networks(args: &TrainArgs, preset: Preset, config: &TrainConfig, run: &Path) -> CliResult {
+    match &args.preset {
+        Some(name) if preset != config.spec.preset => Err(CliError::usage(format!(
+            "--preset {name}: {} holds {} networks, which a resumed or continued run keeps",
+            run.display(),
+            config.spec.preset.name()
+        ))),
+        _ => Ok(()),
+    }
+}
+
+/// The dotted keys whose values differ between two configs, with both
+/// values (`seed 1 → 2`).
+fn changed_keys(a: &TrainConfig, b: &TrainConfig) -> Vec<String> {
+    fn walk(a: &serde_json::Value, b: &serde_json::Value, prefix: &str, out: &mut Vec<String>) {
+        match (a, b) {
+            (serde_json::Value::Object(x), serde_json::Value::Object(y)) => {
+                for (k, v) in x {
+                    walk(v, y.get(k).unwrap_or(&serde_json::Value::Null), &format!("{prefix}{k}."), out);
+                }
+            }
+            _ if a != b => out.push(format!("{} {a} → {b}", prefix.trim_end_matches('.'))),
+            _ => {}
+        }
+    }
+    let mut out = Vec::new();
+    // Through the text form, so that an f32 reads as written (0.01, not 0.009999999776482582).
+    let value = |c: &TrainConfig| serde_json::to_string(c).and_then(|t| serde_json::from_str(&t)).unwrap_or(serde_json::Value::Null);
+    walk(&value(a), &value(b), "", &mut out);
+    out
 }

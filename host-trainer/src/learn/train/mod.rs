@@ -136,10 +136,7 @@ impl Trainer {
     pub fn open(config: TrainConfig, run: &Path, resume: bool, device: Device) -> CliResult<Trainer> {
         let ckpt = run.join("checkpoint.bin");
         let config = if resume {
-            let p = run.join("config.json");
-            let text = fs::read_to_string(&p)
-                .map_err(|e| CliError::input(&p, format!("cannot read the run's config ({e}); is this a run directory?")))?;
-            serde_json::from_str::<TrainConfig>(&text).map_err(|e| CliError::input(&p, e))?
+            read_run_config(run)?.0
         } else {
             if ckpt.exists() {
                 return Err(CliError::input(run, "already holds a run (checkpoint.bin); pass --resume or choose another --out"));
