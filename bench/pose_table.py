@@ -9,7 +9,8 @@ For each LABEL (default: every DIR/LABEL.mirror.val.csv), one row:
 - where DIR/LABEL.heldout.md exists (bench/heldout_eval.sh's table), the mean
   t_err % over the four 300-frame unseen sequences of each scene, PoseNet alone
   and refined (the image as exported), and the 2000-frame sequences, refined.
-Rows are sorted by the validation mean, best first. Every figure is
+Rows are sorted by the validation mean, best first; the last row is constant
+velocity on the same sequences (the logs' cv_t_err_pct). Every figure is
 lower-is-better.
 """
 import csv
@@ -21,8 +22,8 @@ VALIDATION = ["12", "13", "14", "22", "23", "24"]
 SCENES = ["tunnel", "urban"]
 
 
-def validation(path):
-    """{sequence: t_err %} of the last step in a validation log.
+def validation(path, column="t_err_pct"):
+    """{sequence: figure in `column`} of the last step in a validation log.
 
     A continuation's log repeats the last step: stage 2's own rows for 12 and 22,
     then the continuation's six; the later row of a sequence wins.
@@ -30,7 +31,7 @@ def validation(path):
     with open(path) as f:
         rows = list(csv.DictReader(f))
     last = max(int(r["step"]) for r in rows)
-    found = {r["sequence"]: float(r["t_err_pct"]) for r in rows if int(r["step"]) == last}
+    found = {r["sequence"]: float(r[column]) for r in rows if int(r["step"]) == last}
     missing = [s for s in VALIDATION if s not in found]
     if missing:
         sys.exit(f"{path}: step {last} has no row for sequence(s) {', '.join(missing)}")
@@ -79,6 +80,9 @@ def main():
     print("|" + "---|" * len(head))
     for _, cells in sorted(row(directory, label) for label in labels):
         print("| " + " | ".join(cells) + " |")
+    cv = validation(os.path.join(directory, f"{labels[0]}.mirror.val.csv"), "cv_t_err_pct")
+    cells = ["constant velocity"] + [f"{cv[s]:.1f}" for s in VALIDATION] + [f"{mean(cv.values()):.1f}"] + [""] * 5
+    print("| " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
