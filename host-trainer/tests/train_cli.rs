@@ -7,7 +7,7 @@
 
 mod train_common;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use dpvo_trainer::datasets::SceneKind;
@@ -94,6 +94,20 @@ fn bad_values_are_refused_before_the_run_directory_exists() {
     }
 }
 
+/// A one-step run `dir/run` of the small spec on `dir/data`, its config file
+/// `dir/recipe.json` (the spec and the keys in `more`, `, "key": value`...).
+/// Returns `(data, config file, run)`.
+fn one_step_run(dir: &Path, more: &str) -> (PathBuf, PathBuf, PathBuf) {
+    let root = dir.join("data");
+    train_common::synth(&root, "00", SceneKind::Urban, 4, 2);
+    let cfg = dir.join("recipe.json");
+    std::fs::write(&cfg, format!("{{{SMALL_SPEC}{more}}}")).unwrap();
+    let run = dir.join("run");
+    let (code, err) = train(&root, &run, &cfg, &[]);
+    assert_eq!(code, 0, "{err}");
+    (root, cfg, run)
+}
+
 /// `--continue-from RUN0` with `--seed` and `--lr`: the new stage's config is
 /// RUN0's (its spec and batch, though no `--config` is given) with those two
 /// flags laid over it; a `--preset` other than RUN0's networks is refused
@@ -101,13 +115,7 @@ fn bad_values_are_refused_before_the_run_directory_exists() {
 #[test]
 fn continue_from_lays_the_flags_over_its_source() {
     let dir = tempfile::tempdir().unwrap();
-    let root = dir.path().join("data");
-    train_common::synth(&root, "00", SceneKind::Urban, 4, 2);
-    let cfg = dir.path().join("recipe.json");
-    std::fs::write(&cfg, format!("{{{SMALL_SPEC}}}")).unwrap();
-    let src = dir.path().join("src");
-    let (code, err) = train(&root, &src, &cfg, &[]);
-    assert_eq!(code, 0, "{err}");
+    let (root, _, src) = one_step_run(dir.path(), "");
     let stage = |out: &Path, extra: &[&str]| {
         let mut args = vec!["train", "--continue-from", src.to_str().unwrap(), "--out", out.to_str().unwrap()];
         args.extend_from_slice(&["--data", root.to_str().unwrap(), "--sequences", "00", "--steps", "1"]);
@@ -135,13 +143,7 @@ fn continue_from_lays_the_flags_over_its_source() {
 #[test]
 fn resume_refuses_flags_that_change_its_run() {
     let dir = tempfile::tempdir().unwrap();
-    let root = dir.path().join("data");
-    train_common::synth(&root, "00", SceneKind::Urban, 4, 2);
-    let cfg = dir.path().join("recipe.json");
-    std::fs::write(&cfg, format!(r#"{{{SMALL_SPEC}, "seed": 3}}"#)).unwrap();
-    let run = dir.path().join("run");
-    let (code, err) = train(&root, &run, &cfg, &[]);
-    assert_eq!(code, 0, "{err}");
+    let (root, cfg, run) = one_step_run(dir.path(), r#", "seed": 3"#);
     let files = || ["config.json", "checkpoint.bin", "losses.csv"].map(|f| std::fs::read(run.join(f)).unwrap());
     let before = files();
     let other = dir.path().join("other.json");
