@@ -6,12 +6,10 @@
 //! line's settings laid over `RUN/config.json` (`--config FILE`'s keys, the
 //! data flags, then the training flags such as `--seed`), and then resumes, so
 //! a stage may train on other footage or draw another seed. `RUN` is left as
-//! it was. `RUN` may be
-//! a run's `best/`: its logs are then the run's, which the resume cuts back to
-//! the best step. Used for
-//! PoseNet-only stages (`freeze_depth`, `rotation_deg`) after a joint run;
-//! see `docs/training.md`, sections "Rotation: PoseNet under-turns" and
-//! "Rotation equivariance".
+//! it was. `RUN` may be a run's `best/`: its logs are then the run's, which
+//! the resume cuts back to the best step. Used for PoseNet-only stages
+//! (`freeze_depth`, `rotation_deg`) after a joint run; see `docs/training.md`,
+//! sections "Rotation: PoseNet under-turns" and "Rotation equivariance".
 
 use std::fs;
 use std::path::Path;
