@@ -493,7 +493,7 @@ fn lr_milestones_scale_the_steps_after_them() {
 /// nothing written.
 #[test]
 fn continue_from_starts_a_patched_stage_and_leaves_the_source() {
-    use dpvo_trainer::learn::train::config::apply_config_text;
+    use dpvo_trainer::learn::train::config::apply_config_file;
     use dpvo_trainer::learn::train::continuation;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
     pool.install(|| {
@@ -503,8 +503,8 @@ fn continue_from_starts_a_patched_stage_and_leaves_the_source() {
         let cfg = config(dir.path());
         // The settings of `dpvo train --continue-from src --config FILE`.
         let patched = |file: &Path| {
-            let (file, text) = (file.to_path_buf(), std::fs::read_to_string(file).unwrap());
-            move |c| apply_config_text(c, &file, &text)
+            let file = file.to_path_buf();
+            move |c| apply_config_file(c, &file)
         };
         let mut first = Trainer::open(cfg.clone(), &src, false, device()).unwrap();
         first.run(StopRule::Steps(2), false, false).unwrap();

@@ -412,7 +412,7 @@ fn overlay(base: &mut serde_json::Value, over: serde_json::Value, prefix: &str) 
 }
 
 /// `config` with the overrides of the JSON file `path` ([`apply_config_text`]).
-pub(crate) fn apply_config_file(config: TrainConfig, path: &Path) -> CliResult<TrainConfig> {
+pub fn apply_config_file(config: TrainConfig, path: &Path) -> CliResult<TrainConfig> {
     let text = fs::read_to_string(path).map_err(|e| CliError::input(path, format!("cannot read the config file: {e}")))?;
     apply_config_text(config, path, &text)
 }
