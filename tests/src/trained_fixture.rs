@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 
 use burn::tensor::Device;
 use dpvo_trainer::datasets::synth::{write_sequence, SceneKind, SynthConfig};
-use dpvo_trainer::learn::train::continuation::{self, Data};
+use dpvo_trainer::learn::train::continuation;
 use dpvo_trainer::learn::train::{StopRule, TrainConfig, Trainer};
 
 use crate::small_spec;
@@ -72,8 +72,8 @@ pub fn train_small_run(root: &Path, run: &Path, steps: u64, seed: u64) {
 /// starts a run: the export reads the run's calibration from there.
 pub fn install_golden_run(root: &Path, run: &Path) {
     fixture_sequence(root);
-    let data = Data { root: root.to_path_buf(), sequences: vec!["00".into()], val_sequences: Vec::new() };
-    continuation::prepare(&golden_run_dir(), run, None, &data).expect("golden run copied");
+    let on_root = |c| Ok(TrainConfig { data: root.to_path_buf(), sequences: vec!["00".into()], val_sequences: Vec::new(), ..c });
+    continuation::prepare(&golden_run_dir(), run, on_root).expect("golden run copied");
 }
 
 /// Trains the golden run afresh and writes its files into `dir` (the
