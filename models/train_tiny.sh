@@ -1,9 +1,16 @@
 #!/usr/bin/env bash
 # How models/tiny.* were made (the data, the training run, the export).
 # Run from an empty working directory; DPVO defaults to the repository's binary.
+# Another draw of the recipe: SEED (default 1, the shipped model's) sets the
+# training seed of both stages, and STAGE1_STEPS (e.g. 4513, what 88 minutes
+# gave) replaces stage 1's wall-time budget with a step count, so that a draw
+# does not depend on the machine's speed or load.
 set -euo pipefail
 HERE=$(cd "$(dirname "$0")" && pwd)
 DPVO=${DPVO:-"cargo run --release -q -p dpvo-trainer --"}
+SEED=${SEED:-1}
+budget=(--minutes 88)
+[ -n "${STAGE1_STEPS:-}" ] && budget=(--steps "$STAGE1_STEPS")
 # Training and validation sequences (192x64, the tiny preset's resolution).
 $DPVO synth --scene tunnel --frames 400 --seed 101 --out data --sequence 10
 $DPVO synth --scene tunnel --frames 400 --seed 102 --out data --sequence 11
@@ -16,8 +23,8 @@ $DPVO synth --scene urban --frames 400 --seed 203 --movers 3 --out data --sequen
 # (tiny.recipe.json) and without the geometry-consistency term (the
 # no-geometry ablation); the run's whole config is models/tiny.config.json.
 $DPVO train --data data --sequences 10,11,20,21 --val-sequences 12,22 --preset tiny \
-    --out tiny-run --minutes 88 --val-every 500 --checkpoint-every 250 \
-    --config "$HERE/tiny.recipe.json" --ablation no-geometry
+    --out tiny-run "${budget[@]}" --val-every 500 --checkpoint-every 250 \
+    --config "$HERE/tiny.recipe.json" --ablation no-geometry --seed "$SEED"
 # Stage 2, PoseNet only (DepthNet and its batch-norm statistics frozen, cycle
 # terms off; half of the snippets have their source frames turned by up to 5
 # degrees, and the rotation-equivariance term holds PoseNet to those turns):
@@ -25,7 +32,7 @@ $DPVO train --data data --sequences 10,11,20,21 --val-sequences 12,22 --preset t
 steps=$(python3 -c 'import json; print(json.load(open("tiny-run/summary.json"))["steps"])')
 $DPVO train --continue-from tiny-run --out tiny-stage2 --data data \
     --sequences 10,11,20,21 --val-sequences 12,22 \
-    --config "$HERE/tiny.stage2.json" --steps $((steps + 1661))
+    --config "$HERE/tiny.stage2.json" --seed "$SEED" --steps $((steps + 1661))
 # Pose mirror-averaged (PoseNet on each snippet and on its mirror image), validated
 # on six sequences: a continuation with no steps only validates. Its config is
 # models/tiny.config.json; export sets the flash image's mirror-average flag from it.
