@@ -319,6 +319,13 @@ fn cases(inp: &mut Inputs) -> Vec<Case> {
         let o = inp.out();
         cases.push(fw(format!("dpvo-fw: {what}"), run_args(&good_img, &data, &o, &extra), extra[0].into(), o));
     }
+    for (what, extra) in [("--demo-frames with --data", ["--demo-frames", "20"]), ("--demo-seed with --data", ["--demo-seed", "7"])] {
+        let o = inp.out();
+        cases.push(dpvo(format!("run: {what}"), run_args(&good_img, &data, &o, &extra), extra[0].into(), o));
+    }
+    let o = inp.out();
+    let demo = vec!["run".into(), "--flash".into(), s(&good_img), "--demo-frames".into(), "2".into(), "--out".into(), s(&o)];
+    cases.push(dpvo("run: --demo-frames 2".into(), demo, "--demo-frames".into(), o));
     let o = inp.out();
     cases.push(dpvo("train: --minutes -1".into(), train_args(&data, &o, &["--minutes=-1"]), "--minutes".into(), o));
     let o = inp.out();

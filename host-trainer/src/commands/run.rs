@@ -72,11 +72,11 @@ pub struct RunArgs {
     /// the ground-truth path, or KITTI's 100…800 m for paths of 800 m and more.
     #[arg(long, value_delimiter = ',')]
     pub lengths: Option<Vec<f64>>,
-    /// Frames of the demo sequence (without --data).
-    #[arg(long, default_value_t = 150)]
+    /// Frames of the demo sequence (without --data; at least 3, one snippet).
+    #[arg(long, default_value_t = 150, conflicts_with = "data")]
     pub demo_frames: usize,
     /// Seed of the demo sequence (one the shipped model never saw).
-    #[arg(long, default_value_t = 9001)]
+    #[arg(long, default_value_t = 9001, conflicts_with = "data")]
     pub demo_seed: u64,
     /// Cores to split each convolution across (outputs are bit-identical for any count).
     #[arg(long, default_value_t = 1)]
@@ -268,10 +268,13 @@ fn sequence_root(args: &RunArgs, size: (u32, u32)) -> CliResult<(Option<tempfile
     if let Some(d) = &args.data {
         return Ok((None, d.clone()));
     }
+    if args.demo_frames < 3 {
+        return Err(CliError::usage(format!("--demo-frames {}: the demo needs at least 3 frames", args.demo_frames)));
+    }
     let demo_dir = tempfile::tempdir().context("creating a temporary directory for the demo")?;
     let cfg = SynthConfig {
         scene: SceneKind::Tunnel,
-        frames: args.demo_frames.max(3),
+        frames: args.demo_frames,
         seed: args.demo_seed,
         width: size.0,
         height: size.1,
