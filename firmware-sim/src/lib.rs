@@ -58,8 +58,8 @@ pub struct DeviceRunArgs {
     /// Camera rate: pace frames at F per second and count deadline misses.
     #[arg(long)]
     pub fps: Option<f64>,
-    /// Seed of the drop pattern.
-    #[arg(long, default_value_t = 0)]
+    /// Seed of the drop pattern (only with --drop-frames).
+    #[arg(long, default_value_t = 0, requires = "drop_frames")]
     pub seed: u64,
     /// Run only the first K frames.
     #[arg(long)]

@@ -315,6 +315,7 @@ fn cases(inp: &mut Inputs) -> Vec<Case> {
         ("--arena-bytes huge", vec!["--arena-bytes", "18446744073709551615"]),
         ("--fps 1e-300", vec!["--fps", "1e-300"]),
         ("--threads 0", vec!["--threads", "0"]),
+        ("--seed without --drop-frames", vec!["--seed", "5"]),
     ] {
         let o = inp.out();
         cases.push(fw(format!("dpvo-fw: {what}"), run_args(&good_img, &data, &o, &extra), extra[0].into(), o));
