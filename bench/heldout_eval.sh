@@ -10,6 +10,9 @@
 # the long ones, 2000 frames of tunnel seed 7001 and urban seed 8001, on
 # segments of 100-800 m. DPVO names the binary (default: the release build
 # through cargo). LABEL names the runs (default: the image's file name).
+# SET=validation scores the recipe's six validation sequences instead (12-14
+# tunnel, 22-24 urban, 400 frames, seeds as in models/train_tiny.sh): the
+# selection figure of the pipeline as shipped, refinement included.
 set -euo pipefail
 img=$1
 work=$2
@@ -18,7 +21,15 @@ DPVO=${DPVO:-"cargo run --release -q -p dpvo-trainer --"}
 mkdir -p "$work"
 data="$work/data"
 # sequence number, scene, seed, frames, segment lengths (m)
-seqs="30 tunnel 4242 300 7,14,21,28,35
+if [ "${SET:-heldout}" = validation ]; then
+    seqs="12 tunnel 103 400 7,14,21,28,35
+13 tunnel 104 400 7,14,21,28,35
+14 tunnel 105 400 7,14,21,28,35
+22 urban 203 400 25,50,75,100
+23 urban 204 400 25,50,75,100
+24 urban 205 400 25,50,75,100"
+else
+    seqs="30 tunnel 4242 300 7,14,21,28,35
 51 tunnel 5001 300 7,14,21,28,35
 52 tunnel 5002 300 7,14,21,28,35
 53 tunnel 5003 300 7,14,21,28,35
@@ -28,6 +39,7 @@ seqs="30 tunnel 4242 300 7,14,21,28,35
 63 urban 6003 300 25,50,75,100
 70 tunnel 7001 2000 100,200,300,400,500,600,700,800
 80 urban 8001 2000 100,200,300,400,500,600,700,800"
+fi
 # Made once, under a lock for invocations that run side by side.
 exec 9> "$work/.data.lock"
 flock 9

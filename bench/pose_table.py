@@ -1,17 +1,20 @@
 """Pose figures of stage-2 candidates: python3 bench/pose_table.py DIR [LABEL...]
 
-For each LABEL (default: every DIR/LABEL.mirror.val.csv), one row:
-- the mirror-averaged validation, the selection figure: t_err % on each of the
-  six validation sequences (12-14 tunnel, 22-24 urban) and their mean, from the
-  last step's rows of DIR/LABEL.mirror.val.csv (the validation log of a no-step
-  continuation with {"pose_mirror_average": true}, as models/train_tiny.sh writes
-  it);
+For each LABEL (default: every LABEL with one of the files below), one row:
+- PoseNet's mirror-averaged validation: t_err % on each of the six validation
+  sequences (12-14 tunnel, 22-24 urban) and their mean, from the last step's
+  rows of DIR/LABEL.mirror.val.csv (the validation log of a no-step
+  continuation with {"pose_mirror_average": true}, as models/train_tiny.sh
+  writes it);
+- where DIR/LABEL.validation.md exists (`SET=validation bash
+  bench/heldout_eval.sh`), the mean t_err % of the image as exported,
+  refinement included, on the same six sequences: the figure of what ships;
 - where DIR/LABEL.heldout.md exists (bench/heldout_eval.sh's table), the mean
   t_err % over the four 300-frame unseen sequences of each scene, PoseNet alone
   and refined (the image as exported), and the 2000-frame sequences, refined.
-Rows are sorted by the validation mean, best first; the last row is constant
-velocity on the same sequences (the logs' cv_t_err_pct). Every figure is
-lower-is-better.
+Rows are sorted by PoseNet's validation mean, best first (rows without it
+last); the last row is constant velocity on the same sequences (the logs'
+cv_t_err_pct). Every figure is lower-is-better; a missing one is blank.
 """
 import csv
 import os
@@ -51,10 +54,25 @@ def heldout(path):
     return found
 
 
+SUFFIXES = [".mirror.val.csv", ".validation.md", ".heldout.md"]
+
+
 def row(directory, label):
-    """The table row of one candidate, as strings."""
-    val = validation(os.path.join(directory, f"{label}.mirror.val.csv"))
-    cells = [label] + [f"{val[s]:.1f}" for s in VALIDATION] + [f"**{mean(val.values()):.1f}**"]
+    """(sort key, the table row of one candidate as strings)."""
+    csv_path = os.path.join(directory, f"{label}.mirror.val.csv")
+    if os.path.isfile(csv_path):
+        val = validation(csv_path)
+        key = mean(val.values())
+        cells = [label] + [f"{val[s]:.1f}" for s in VALIDATION] + [f"**{key:.1f}**"]
+    else:
+        key = float("inf")
+        cells = [label] + [""] * (len(VALIDATION) + 1)
+    md = os.path.join(directory, f"{label}.validation.md")
+    if os.path.isfile(md):
+        h = heldout(md)
+        cells.append(f"**{mean(h['tunnel', 'image', 400] + h['urban', 'image', 400]):.1f}**")
+    else:
+        cells.append("")
     md = os.path.join(directory, f"{label}.heldout.md")
     if os.path.isfile(md):
         h = heldout(md)
@@ -63,26 +81,30 @@ def row(directory, label):
         cells.append(" / ".join(f"{mean(h[scene, 'image', 2000]):.1f}" for scene in SCENES))
     else:
         cells += [""] * 5
-    return mean(val.values()), cells
+    return key, cells
 
 
 def main():
     if len(sys.argv) < 2:
         sys.exit(__doc__)
     directory = sys.argv[1]
-    labels = sys.argv[2:] or sorted(n[: -len(".mirror.val.csv")] for n in os.listdir(directory) if n.endswith(".mirror.val.csv"))
+    found = {n[: -len(x)] for n in os.listdir(directory) for x in SUFFIXES if n.endswith(x)}
+    labels = sys.argv[2:] or sorted(found)
     if not labels:
-        sys.exit(f"{directory}: no LABEL.mirror.val.csv")
-    head = ["candidate"] + [f"val {s}" for s in VALIDATION] + ["val mean"]
+        sys.exit(f"{directory}: no LABEL{', LABEL'.join(SUFFIXES)}")
+    head = ["candidate"] + [f"val {s}" for s in VALIDATION] + ["val mean", "val mean, refined"]
     head += ["unseen tunnels, alone", "unseen streets, alone", "unseen tunnels, refined", "unseen streets, refined"]
     head += ["2000-frame tunnel / street, refined"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for _, cells in sorted(row(directory, label) for label in labels):
         print("| " + " | ".join(cells) + " |")
-    cv = validation(os.path.join(directory, f"{labels[0]}.mirror.val.csv"), "cv_t_err_pct")
-    cells = ["constant velocity"] + [f"{cv[s]:.1f}" for s in VALIDATION] + [f"{mean(cv.values()):.1f}"] + [""] * 5
-    print("| " + " | ".join(cells) + " |")
+    logs = [os.path.join(directory, f"{l}.mirror.val.csv") for l in labels]
+    logs = [p for p in logs if os.path.isfile(p)]
+    if logs:
+        cv = validation(logs[0], "cv_t_err_pct")
+        cells = ["constant velocity"] + [f"{cv[s]:.1f}" for s in VALIDATION] + [f"{mean(cv.values()):.1f}"] + [""] * 6
+        print("| " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":
