@@ -1,4 +1,4 @@
-"""Pose figures of stage-2 candidates: python3 bench/pose_table.py DIR [LABEL...]
+"""Pose figures of candidate models: python3 bench/pose_table.py DIR [LABEL...]
 
 For each LABEL (default: every LABEL with one of the files below), one row:
 - PoseNet's mirror-averaged validation: t_err % on each of the six validation
@@ -8,12 +8,13 @@ For each LABEL (default: every LABEL with one of the files below), one row:
   writes it);
 - where DIR/LABEL.validation.md exists (`SET=validation bash
   bench/heldout_eval.sh`), the mean t_err % of the image as exported,
-  refinement included, on the same six sequences: the figure of what ships;
+  refinement included, on the same six sequences: the figure of what ships,
+  and the selection figure;
 - where DIR/LABEL.heldout.md exists (bench/heldout_eval.sh's table), the mean
   t_err % over the four 300-frame unseen sequences of each scene, PoseNet alone
   and refined (the image as exported), and the 2000-frame sequences, refined.
-Rows are sorted by PoseNet's validation mean, best first (rows without it
-last); the last row is constant velocity on the same sequences (the logs'
+Rows are sorted by the image's validation mean, then PoseNet's, best first
+(rows without one last); the last row is constant velocity on the same sequences (the logs'
 cv_t_err_pct). Every figure is lower-is-better; a missing one is blank.
 """
 import csv
@@ -58,20 +59,22 @@ SUFFIXES = [".mirror.val.csv", ".validation.md", ".heldout.md"]
 
 
 def row(directory, label):
-    """(sort key, the table row of one candidate as strings)."""
+    """((image's validation mean, PoseNet's), the row as strings); inf where missing."""
     csv_path = os.path.join(directory, f"{label}.mirror.val.csv")
     if os.path.isfile(csv_path):
         val = validation(csv_path)
-        key = mean(val.values())
-        cells = [label] + [f"{val[s]:.1f}" for s in VALIDATION] + [f"**{key:.1f}**"]
+        posenet = mean(val.values())
+        cells = [label] + [f"{val[s]:.1f}" for s in VALIDATION] + [f"**{posenet:.1f}**"]
     else:
-        key = float("inf")
+        posenet = float("inf")
         cells = [label] + [""] * (len(VALIDATION) + 1)
     md = os.path.join(directory, f"{label}.validation.md")
     if os.path.isfile(md):
         h = heldout(md)
-        cells.append(f"**{mean(h['tunnel', 'image', 400] + h['urban', 'image', 400]):.1f}**")
+        image = mean(h["tunnel", "image", 400] + h["urban", "image", 400])
+        cells.append(f"**{image:.1f}**")
     else:
+        image = float("inf")
         cells.append("")
     md = os.path.join(directory, f"{label}.heldout.md")
     if os.path.isfile(md):
@@ -81,7 +84,7 @@ def row(directory, label):
         cells.append(" / ".join(f"{mean(h[scene, 'image', 2000]):.1f}" for scene in SCENES))
     else:
         cells += [""] * 5
-    return key, cells
+    return (image, posenet), cells
 
 
 def main():
@@ -92,7 +95,7 @@ def main():
     labels = sys.argv[2:] or sorted(found)
     if not labels:
         sys.exit(f"{directory}: no LABEL{', LABEL'.join(SUFFIXES)}")
-    head = ["candidate"] + [f"val {s}" for s in VALIDATION] + ["val mean", "val mean, refined"]
+    head = ["candidate"] + [f"val {s}" for s in VALIDATION] + ["PoseNet val mean", "image val mean"]
     head += ["unseen tunnels, alone", "unseen streets, alone", "unseen tunnels, refined", "unseen streets, refined"]
     head += ["2000-frame tunnel / street, refined"]
     print("| " + " | ".join(head) + " |")
