@@ -9,7 +9,8 @@ For each LABEL (default: every LABEL with one of the files below), one row:
 - where DIR/LABEL.validation.md exists (`SET=validation bash
   bench/heldout_eval.sh`), the mean t_err % of the image as exported,
   refinement included, on the same six sequences: the figure of what ships,
-  and the selection figure;
+  and the selection figure; and over the three validation tunnels, the mean
+  t_err % and scale spread % of PoseNet alone, and the refined t_err %;
 - where DIR/LABEL.heldout.md exists (bench/heldout_eval.sh's table), the mean
   t_err % over the four 300-frame unseen sequences of each scene, PoseNet alone
   and refined (the image as exported), and the 2000-frame sequences, refined.
@@ -42,16 +43,20 @@ def validation(path, column="t_err_pct"):
     return found
 
 
-def heldout(path):
-    """{(scene, mode, frames): [t_err %]} from a heldout_eval.sh table."""
+T_ERR, SCALE_SPREAD = 6, 10
+
+
+def heldout(path, column=T_ERR):
+    """{(scene, mode, frames): [figure]} from a heldout_eval.sh table: t_err %
+    or, with column=SCALE_SPREAD, the scale spread %."""
     found = {}
     with open(path) as f:
         for line in f:
             cells = [c.strip() for c in line.strip().strip("|").split("|")]
-            if len(cells) < 7 or not cells[0].isdigit():
+            if len(cells) <= column or not cells[0].isdigit():
                 continue
-            scene, frames, mode, t_err = cells[1], int(cells[3]), cells[4], float(cells[6])
-            found.setdefault((scene, mode, frames), []).append(t_err)
+            scene, frames, mode = cells[1], int(cells[3]), cells[4]
+            found.setdefault((scene, mode, frames), []).append(float(cells[column]))
     return found
 
 
@@ -72,10 +77,12 @@ def row(directory, label):
     if os.path.isfile(md):
         h = heldout(md)
         image = mean(h["tunnel", "image", 400] + h["urban", "image", 400])
-        cells.append(f"**{image:.1f}**")
+        spread = heldout(md, SCALE_SPREAD)["tunnel", "posenet-alone", 400]
+        alone = h["tunnel", "posenet-alone", 400]
+        cells += [f"**{image:.1f}**", f"{mean(alone):.1f} / {mean(spread):.1f} → {mean(h['tunnel', 'image', 400]):.1f}"]
     else:
         image = float("inf")
-        cells.append("")
+        cells += ["", ""]
     md = os.path.join(directory, f"{label}.heldout.md")
     if os.path.isfile(md):
         h = heldout(md)
@@ -96,6 +103,7 @@ def main():
     if not labels:
         sys.exit(f"{directory}: no LABEL{', LABEL'.join(SUFFIXES)}")
     head = ["candidate"] + [f"val {s}" for s in VALIDATION] + ["PoseNet val mean", "image val mean"]
+    head += ["val tunnels: alone t_err / scale spread → refined t_err"]
     head += ["unseen tunnels, alone", "unseen streets, alone", "unseen tunnels, refined", "unseen streets, refined"]
     head += ["2000-frame tunnel / street, refined"]
     print("| " + " | ".join(head) + " |")
@@ -106,7 +114,7 @@ def main():
     logs = [p for p in logs if os.path.isfile(p)]
     if logs:
         cv = validation(logs[0], "cv_t_err_pct")
-        cells = ["constant velocity"] + [f"{cv[s]:.1f}" for s in VALIDATION] + [f"{mean(cv.values()):.1f}"] + [""] * 6
+        cells = ["constant velocity"] + [f"{cv[s]:.1f}" for s in VALIDATION] + [f"{mean(cv.values()):.1f}"] + [""] * 7
         print("| " + " | ".join(cells) + " |")
 
 
