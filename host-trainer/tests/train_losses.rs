@@ -3,7 +3,7 @@
 use burn::tensor::{Device, Distribution, Tensor};
 use dpvo_trainer::learn::loss::{
     auto_mask, box_blur, cycle_consistency, depth_diff, min_over_sources, occlusion_mask, photometric_error, residual_prior,
-    rotation_equivariance, smoothness, smoothness_second_order, ssim,
+    rotation_equivariance, smoothness, smoothness_second_order, ssim, step_length_consistency,
 };
 use dpvo_trainer::learn::warp::{inverse_warp, so3_exp, BatchCamera, Camera};
 
@@ -222,4 +222,28 @@ fn second_order_smoothness_is_zero_on_planes_and_relaxed_at_edges() {
     let edge = map(&|_, x| if x < 6 { 0.1 } else { 0.9 }).expand([1, 3, h, w]);
     let edge_cost = scalar(smoothness_second_order(kink, edge));
     assert!(edge_cost < 0.8 * flat_cost, "{edge_cost} vs {flat_cost}");
+}
+
+/// Two steps of one length cost nothing whatever their directions; the cost
+/// is `|‖a‖ − ‖b‖| / (‖a‖ + ‖b‖)` per sample (lengths 1 and 3: 0.5), the same
+/// at any common scale, and about 1 when one step vanishes; its gradient
+/// shortens the longer step.
+#[test]
+fn step_length_consistency_charges_the_relative_difference_of_the_two_steps() {
+    let device = Device::flex();
+    let t2 = |v: &[f32]| Tensor::<1>::from_floats(v, &device).reshape([v.len() / 3, 3]);
+    let same = scalar(step_length_consistency(t2(&[0.0, 0.0, 1.5, 0.3, 0.0, -0.4]), t2(&[0.9, 0.0, -1.2, 0.0, 0.5, 0.0])));
+    assert!(same.abs() < 1e-6, "equal lengths cost {same}");
+    let one_three = scalar(step_length_consistency(t2(&[0.0, 0.0, 1.0]), t2(&[0.0, 3.0, 0.0])));
+    assert!((one_three - 0.5).abs() < 1e-6, "lengths 1 and 3 cost {one_three}");
+    let scaled = scalar(step_length_consistency(t2(&[0.0, 0.0, 0.01]), t2(&[0.0, 0.03, 0.0])));
+    assert!((scaled - 0.5).abs() < 1e-5, "lengths 0.01 and 0.03 cost {scaled}");
+    let vanished = scalar(step_length_consistency(t2(&[0.0, 0.0, 0.0]), t2(&[1.0, 0.0, 0.0])));
+    assert!((vanished - 1.0).abs() < 1e-5, "a vanished step costs {vanished}");
+    let ad = device.autodiff();
+    let long = Tensor::<1>::from_floats([0.0f32, 0.0, 2.0].as_slice(), &ad).reshape([1, 3]).require_grad();
+    let short = Tensor::<1>::from_floats([0.0f32, 1.0, 0.0].as_slice(), &ad).reshape([1, 3]);
+    let g = step_length_consistency(long.clone(), short).backward();
+    let dz: Vec<f32> = long.grad(&g).expect("gradient").into_data().try_into_vec_as::<f32>().unwrap();
+    assert!(dz[2] > 0.0 && dz[0] == 0.0 && dz[1] == 0.0, "gradient on the longer step {dz:?}");
 }

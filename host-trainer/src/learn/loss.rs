@@ -217,3 +217,22 @@ pub fn rotation_equivariance(a: Tensor<2>, r_plain: Tensor<2>, r_turned: Tensor<
     let diff = so3_exp(r_turned) - want;
     ((diff.powi_scalar(2).sum_dims(&[1, 2]).reshape([b]) + 1e-12).sqrt() / std::f32::consts::SQRT_2).mean()
 }
+
+/// Step-length consistency of the two steps of a snippet `(p, t, n)`: the
+/// translations `a = t_{t→p}` and `b = t_{t→n}` (`[B, 3]`, PoseNet's t0), whose
+/// norms are the camera's displacement over the steps `p → t` and `t → n`.
+/// Per sample `|‖a‖ − ‖b‖| / (‖a‖ + ‖b‖)`, batch mean: 0 for steps of one
+/// length, 1 when one vanishes; invariant to the scale of both.
+///
+/// Why: a vehicle's speed changes little over two frames (the synthetic
+/// cameras' speed varies over tens of frames, and a jolt kicks it by up to
+/// 40 % for two), while PoseNet's translation scale wanders between windows
+/// ("Stage-1 draws" in `docs/training.md`), and the run-time refinement keeps
+/// that scale. The L1 form charges a real change of speed in proportion,
+/// not quadratically. `1e-12` under the roots keeps the gradient finite at
+/// zero motion.
+pub fn step_length_consistency(a: Tensor<2>, b: Tensor<2>) -> Tensor<1> {
+    let norm = |t: Tensor<2>| (t.powi_scalar(2).sum_dim(1) + 1e-12).sqrt();
+    let (na, nb) = (norm(a), norm(b));
+    ((na.clone() - nb.clone()).abs() / (na + nb + EPS)).mean()
+}

@@ -133,6 +133,11 @@ pub struct LossConfig {
     /// their textured edges). The geometry and cycle terms stay on the full
     /// resolution. 0: off (the default; absent in older run directories: 0).
     pub coarse_depth_levels: usize,
+    /// Weight of the step-length consistency of each snippet's two steps
+    /// ([`crate::learn::loss::step_length_consistency`]: PoseNet's `t→p` and
+    /// `t→n` translations should be about as long). 0: off (the default;
+    /// absent in older run directories: 0).
+    pub step_length: f32,
 }
 
 /// Largest loss-image gain of [`LossConfig::gain_target`].
@@ -160,6 +165,7 @@ impl Default for LossConfig {
             photometric_min_over_sources: false,
             auto_mask: false,
             coarse_depth_levels: 0,
+            step_length: 0.0,
         }
     }
 }
@@ -346,6 +352,7 @@ impl TrainConfig {
             ("loss.residual_sparsity", l.residual_sparsity),
             ("loss.residual_smoothness", l.residual_smoothness),
             ("loss.rotation_equivariance", l.rotation_equivariance),
+            ("loss.step_length", l.step_length),
             ("loss.d_n", l.d_n),
             ("loss.gain_target", l.gain_target),
         ] {

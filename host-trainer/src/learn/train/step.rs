@@ -27,7 +27,8 @@
 //! - with rotation augmentation and `rotation_equivariance > 0`, PoseNet's
 //!   call also takes `[p, t, n]` unturned (the teacher, no gradient; or,
 //!   when the image terms see the unturned sources, turned: the student), and
-//!   the turned answer is held to the turn composed with the unturned one.
+//!   the turned answer is held to the turn composed with the unturned one;
+//! - step-length consistency on the forward translations `t→p`, `t→n`.
 
 use std::sync::Mutex;
 
@@ -39,7 +40,7 @@ use super::config::{LossConfig, TrainConfig, MAX_GAIN};
 use super::data::Batch;
 use crate::learn::loss::{
     auto_mask, box_blur, cycle_consistency, depth_diff, masked_mean, min_over_sources, photometric_error, residual_prior,
-    rotation_equivariance, smoothness, smoothness_second_order, EPS,
+    rotation_equivariance, smoothness, smoothness_second_order, step_length_consistency, EPS,
 };
 use crate::learn::model::{DepthNet, PoseNet};
 use crate::learn::warp::{inverse_warp, sample, so3_exp, BatchCamera};
@@ -78,7 +79,7 @@ static SEEDED_DRAWS: Mutex<()> = Mutex::new(());
 /// Names of the logged loss columns, in order (`RUN/losses.csv`).
 /// New terms go last, so that a run continued from an older one keeps its
 /// columns (see [`super::Trainer::open`]).
-pub const TERMS: [&str; 10] = [
+pub const TERMS: [&str; 11] = [
     "total",
     "photometric",
     "smoothness",
@@ -89,6 +90,7 @@ pub const TERMS: [&str; 10] = [
     "residual_smoothness",
     "kept_fraction",
     "equivariance",
+    "step_length",
 ];
 
 /// The loss terms of one step (unweighted, except `total`).
@@ -115,6 +117,8 @@ pub struct LossTerms {
     pub kept_fraction: Tensor<1>,
     /// Rotation equivariance (mean over both sources; 0 when off).
     pub equivariance: Tensor<1>,
+    /// Step-length consistency of the forward motions `t→p`, `t→n`.
+    pub step_length: Tensor<1>,
 }
 
 impl LossTerms {
@@ -131,6 +135,7 @@ impl LossTerms {
             &self.residual_smoothness,
             &self.kept_fraction,
             &self.equivariance,
+            &self.step_length,
         ];
         let v = Tensor::cat(all.iter().map(|t| (*t).clone().detach()).collect(), 0);
         v.into_data().try_into_vec_as::<f32>().expect("f32 losses")
@@ -375,6 +380,7 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
         }
         None => Tensor::<1>::zeros([1], &device),
     };
+    let steps = step_length_consistency(part2(pose.trans(0), 0), part2(pose.trans(1), 0));
     let total = photo.clone() * cfg.photometric
         + smooth.clone() * cfg.smoothness
         + geo.clone() * cfg.geometry
@@ -382,7 +388,8 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
         + cyc_t.clone() * cfg.cycle_translation
         + sparse.clone() * cfg.residual_sparsity
         + rsmooth.clone() * cfg.residual_smoothness
-        + equi.clone() * cfg.rotation_equivariance;
+        + equi.clone() * cfg.rotation_equivariance
+        + steps.clone() * cfg.step_length;
     LossTerms {
         total,
         photometric: photo,
@@ -394,6 +401,7 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
         residual_smoothness: rsmooth,
         kept_fraction: kept,
         equivariance: equi,
+        step_length: steps,
     }
 }
 
