@@ -225,12 +225,13 @@ pub fn rotation_equivariance(a: Tensor<2>, r_plain: Tensor<2>, r_turned: Tensor<
 /// length, 1 when one vanishes; invariant to the scale of both.
 ///
 /// Why: a vehicle's speed changes little over two frames (the synthetic
-/// cameras' speed varies over tens of frames, and a jolt kicks it by up to
-/// 40 % for two), while PoseNet's translation scale wanders between windows
-/// ("Stage-1 draws" in `docs/training.md`), and the run-time refinement keeps
-/// that scale. The L1 form charges a real change of speed in proportion,
-/// not quadratically. `1e-12` under the roots keeps the gradient finite at
-/// zero motion.
+/// cameras' by 1–2.5 % a frame, a jolt by up to 40 % for two), while PoseNet's
+/// translation scale can jump by 20 % from one frame to the next, and the
+/// run-time refinement keeps much of that (`docs/training.md`, section
+/// "PoseNet's scale from step to step"). The L1 form charges a real change
+/// of speed in proportion, not quadratically. The term holds lengths, not
+/// directions. `1e-12` under the roots keeps the gradient finite at zero
+/// motion.
 pub fn step_length_consistency(a: Tensor<2>, b: Tensor<2>) -> Tensor<1> {
     let norm = |t: Tensor<2>| (t.powi_scalar(2).sum_dim(1) + 1e-12).sqrt();
     let (na, nb) = (norm(a), norm(b));
