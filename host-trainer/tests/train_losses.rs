@@ -2,8 +2,8 @@
 
 use burn::tensor::{Device, Distribution, Tensor};
 use dpvo_trainer::learn::loss::{
-    auto_mask, box_blur, cycle_consistency, depth_diff, min_over_sources, occlusion_mask, photometric_error, residual_prior,
-    rotation_equivariance, smoothness, smoothness_second_order, ssim, step_length_consistency,
+    auto_mask, box_blur, constant_velocity_consistency, cycle_consistency, depth_diff, min_over_sources, occlusion_mask, photometric_error,
+    residual_prior, rotation_equivariance, smoothness, smoothness_second_order, ssim, step_length_consistency,
 };
 use dpvo_trainer::learn::warp::{inverse_warp, so3_exp, BatchCamera, Camera};
 
@@ -246,4 +246,35 @@ fn step_length_consistency_charges_the_relative_difference_of_the_two_steps() {
     let g = step_length_consistency(long.clone(), short).backward();
     let dz: Vec<f32> = long.grad(&g).expect("gradient").into_data().try_into_vec_as::<f32>().unwrap();
     assert!(dz[2] > 0.0 && dz[0] == 0.0 && dz[1] == 0.0, "gradient on the longer step {dz:?}");
+}
+
+/// Opposite steps of one length cost nothing; steps of one direction cost 1
+/// however long (the flip that [`step_length_consistency`] lets through);
+/// lengths 1 and 3 opposite cost 0.5, as the length term does; the cost is
+/// the same at any common scale; at the flip its gradient is not zero, and
+/// it moves both steps' sum, not their difference.
+#[test]
+fn constant_velocity_consistency_charges_steps_that_are_not_opposite() {
+    let device = Device::flex();
+    let t2 = |v: &[f32]| Tensor::<1>::from_floats(v, &device).reshape([v.len() / 3, 3]);
+    let opposite = scalar(constant_velocity_consistency(t2(&[0.1, 0.0, 1.5, 0.3, 0.0, -0.4]), t2(&[-0.1, 0.0, -1.5, -0.3, 0.0, 0.4])));
+    assert!(opposite.abs() < 1e-5, "opposite steps cost {opposite}");
+    let flipped = scalar(constant_velocity_consistency(t2(&[0.0, 0.0, 1.0]), t2(&[0.0, 0.0, 1.0])));
+    assert!((flipped - 1.0).abs() < 1e-5, "steps of one direction cost {flipped}");
+    let length_only = scalar(step_length_consistency(t2(&[0.0, 0.0, 1.0]), t2(&[0.0, 0.0, 1.0])));
+    assert!(length_only.abs() < 1e-6, "the length term charges the flip {length_only}");
+    let one_three = scalar(constant_velocity_consistency(t2(&[0.0, 0.0, 1.0]), t2(&[0.0, 0.0, -3.0])));
+    assert!((one_three - 0.5).abs() < 1e-5, "opposite lengths 1 and 3 cost {one_three}");
+    let scaled = scalar(constant_velocity_consistency(t2(&[0.0, 0.0, 0.01]), t2(&[0.0, 0.03, 0.0])));
+    let unscaled = scalar(constant_velocity_consistency(t2(&[0.0, 0.0, 1.0]), t2(&[0.0, 3.0, 0.0])));
+    assert!((scaled - unscaled).abs() < 1e-4, "scale 0.01 costs {scaled}, scale 1 {unscaled}");
+    let ad = device.autodiff();
+    let a = Tensor::<1>::from_floats([0.0f32, 0.0, 1.0].as_slice(), &ad).reshape([1, 3]).require_grad();
+    let b = Tensor::<1>::from_floats([0.0f32, 0.0, 1.0].as_slice(), &ad).reshape([1, 3]);
+    let b = b.require_grad();
+    let g = constant_velocity_consistency(a.clone(), b.clone()).backward();
+    let grad = |t: &Tensor<2>| -> Vec<f32> { t.grad(&g).expect("gradient").into_data().try_into_vec_as::<f32>().unwrap() };
+    let (da, db) = (grad(&a), grad(&b));
+    assert!((da[2] - 0.5).abs() < 1e-5 && da[0] == 0.0 && da[1] == 0.0, "gradient at the flip {da:?}");
+    assert_eq!(da, db, "the gradient moves the difference of the steps");
 }

@@ -237,3 +237,29 @@ pub fn step_length_consistency(a: Tensor<2>, b: Tensor<2>) -> Tensor<1> {
     let (na, nb) = (norm(a), norm(b));
     ((na.clone() - nb.clone()).abs() / (na + nb + EPS)).mean()
 }
+
+/// Constant-velocity consistency of the two steps of a snippet `(p, t, n)`:
+/// the translations `a = t_{t→p}` and `b = t_{t→n}` (`[B, 3]`, PoseNet's t0).
+/// At constant velocity the camera is as far behind at `p` as it is ahead at
+/// `n`, so `b ≈ −a`. Per sample `‖a + b‖ / (‖a‖ + ‖b‖)`, batch mean: 0 for
+/// opposite steps of one length, 1 for steps of one direction; invariant to
+/// the scale of both. It is at least [`step_length_consistency`] (triangle
+/// inequality), so it also holds the lengths.
+///
+/// Why: the step-length term held one draw's street steps to one length while
+/// their direction turned backwards (`docs/training.md`, section "PoseNet's
+/// scale from step to step"). Rotation is left out of `b ≈ −a`: over two
+/// frames a turn bends the path by the turn's angle (a few degrees here),
+/// far below the flips this term is for.
+///
+/// The denominator carries no gradient. With it, the ratio is `cos(θ/2)`
+/// for two steps of one length `θ` apart, flat at `θ = 0`: no gradient at
+/// the very flip. Without it, the gradient is `(a + b)/‖a + b‖` on both
+/// steps, which moves their sum and leaves their mean velocity `(a − b)/2`
+/// alone. `1e-12` under the roots keeps the gradient finite at an exact
+/// answer.
+pub fn constant_velocity_consistency(a: Tensor<2>, b: Tensor<2>) -> Tensor<1> {
+    let norm = |t: Tensor<2>| (t.powi_scalar(2).sum_dim(1) + 1e-12).sqrt();
+    let sum = norm(a.clone() + b.clone());
+    (sum / (norm(a) + norm(b) + EPS).detach()).mean()
+}

@@ -138,6 +138,11 @@ pub struct LossConfig {
     /// `t→n` translations should be about as long). 0: off (the default;
     /// absent in older run directories: 0).
     pub step_length: f32,
+    /// Weight of the constant-velocity consistency of each snippet's two
+    /// steps ([`crate::learn::loss::constant_velocity_consistency`]: `t→n`
+    /// should be about `−(t→p)`, in length and direction). 0: off (the
+    /// default; absent in older run directories: 0).
+    pub constant_velocity: f32,
 }
 
 /// Largest loss-image gain of [`LossConfig::gain_target`].
@@ -166,6 +171,7 @@ impl Default for LossConfig {
             auto_mask: false,
             coarse_depth_levels: 0,
             step_length: 0.0,
+            constant_velocity: 0.0,
         }
     }
 }
@@ -353,6 +359,7 @@ impl TrainConfig {
             ("loss.residual_smoothness", l.residual_smoothness),
             ("loss.rotation_equivariance", l.rotation_equivariance),
             ("loss.step_length", l.step_length),
+            ("loss.constant_velocity", l.constant_velocity),
             ("loss.d_n", l.d_n),
             ("loss.gain_target", l.gain_target),
         ] {

@@ -28,7 +28,8 @@
 //!   call also takes `[p, t, n]` unturned (the teacher, no gradient; or,
 //!   when the image terms see the unturned sources, turned: the student), and
 //!   the turned answer is held to the turn composed with the unturned one;
-//! - step-length consistency on the forward translations `t→p`, `t→n`.
+//! - step-length and constant-velocity consistency on the forward
+//!   translations `t→p`, `t→n`.
 
 use std::sync::Mutex;
 
@@ -39,8 +40,8 @@ use dpvo_core::NetSpec;
 use super::config::{LossConfig, TrainConfig, MAX_GAIN};
 use super::data::Batch;
 use crate::learn::loss::{
-    auto_mask, box_blur, cycle_consistency, depth_diff, masked_mean, min_over_sources, photometric_error, residual_prior,
-    rotation_equivariance, smoothness, smoothness_second_order, step_length_consistency, EPS,
+    auto_mask, box_blur, constant_velocity_consistency, cycle_consistency, depth_diff, masked_mean, min_over_sources, photometric_error,
+    residual_prior, rotation_equivariance, smoothness, smoothness_second_order, step_length_consistency, EPS,
 };
 use crate::learn::model::{DepthNet, PoseNet};
 use crate::learn::warp::{inverse_warp, sample, so3_exp, BatchCamera};
@@ -79,7 +80,7 @@ static SEEDED_DRAWS: Mutex<()> = Mutex::new(());
 /// Names of the logged loss columns, in order (`RUN/losses.csv`).
 /// New terms go last, so that a run continued from an older one keeps its
 /// columns (see [`super::Trainer::open`]).
-pub const TERMS: [&str; 11] = [
+pub const TERMS: [&str; 12] = [
     "total",
     "photometric",
     "smoothness",
@@ -91,6 +92,7 @@ pub const TERMS: [&str; 11] = [
     "kept_fraction",
     "equivariance",
     "step_length",
+    "constant_velocity",
 ];
 
 /// The loss terms of one step (unweighted, except `total`).
@@ -119,6 +121,8 @@ pub struct LossTerms {
     pub equivariance: Tensor<1>,
     /// Step-length consistency of the forward motions `t→p`, `t→n`.
     pub step_length: Tensor<1>,
+    /// Constant-velocity consistency of the forward motions `t→p`, `t→n`.
+    pub constant_velocity: Tensor<1>,
 }
 
 impl LossTerms {
@@ -136,6 +140,7 @@ impl LossTerms {
             &self.kept_fraction,
             &self.equivariance,
             &self.step_length,
+            &self.constant_velocity,
         ];
         let v = Tensor::cat(all.iter().map(|t| (*t).clone().detach()).collect(), 0);
         v.into_data().try_into_vec_as::<f32>().expect("f32 losses")
@@ -380,7 +385,9 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
         }
         None => Tensor::<1>::zeros([1], &device),
     };
-    let steps = step_length_consistency(part2(pose.trans(0), 0), part2(pose.trans(1), 0));
+    let (t_p0, t_n0) = (part2(pose.trans(0), 0), part2(pose.trans(1), 0));
+    let steps = step_length_consistency(t_p0.clone(), t_n0.clone());
+    let velocity = constant_velocity_consistency(t_p0, t_n0);
     let total = photo.clone() * cfg.photometric
         + smooth.clone() * cfg.smoothness
         + geo.clone() * cfg.geometry
@@ -389,7 +396,8 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
         + sparse.clone() * cfg.residual_sparsity
         + rsmooth.clone() * cfg.residual_smoothness
         + equi.clone() * cfg.rotation_equivariance
-        + steps.clone() * cfg.step_length;
+        + steps.clone() * cfg.step_length
+        + velocity.clone() * cfg.constant_velocity;
     LossTerms {
         total,
         photometric: photo,
@@ -402,6 +410,7 @@ pub fn compute_losses(nets: &Nets, batch: &Batch, cfg: &LossConfig) -> LossTerms
         kept_fraction: kept,
         equivariance: equi,
         step_length: steps,
+        constant_velocity: velocity,
     }
 }
 
