@@ -140,6 +140,34 @@ fn the_network_motion_is_kept_when_the_pair_says_nothing_or_the_change_is_too_la
     assert_eq!(m, net);
 }
 
+/// The refined motion replaces the network's only when the cost drops by
+/// `min_gain` of itself at least: a margin just above the drop the refinement
+/// finds keeps the network's motion bit for bit, one just below takes the
+/// refined motion.
+#[test]
+fn a_refinement_that_gains_less_than_min_gain_keeps_the_network_motion() {
+    let (reference, _) = render(&Isometry3::identity());
+    let (current, depth) = render(&truth());
+    let net = Isometry3::new(Vector3::new(0.03, 0.0, 0.3), Vector3::new(0.0, 1f64.to_radians(), 0.0));
+    let mut buf = scratch();
+    let mut align = PhotometricAlign::new(K, W, H, &mut buf).unwrap();
+    align.set_config(AlignConfig { min_gain: 0.0, ..AlignConfig::DEFAULT });
+    let (free, report) = align.refine(&reference, &current, &depth, &net).unwrap();
+    assert!(report.refined, "{report:?}");
+    let gain = 1.0 - report.cost_after / report.cost_before;
+    assert!(gain > 0.02, "the test pair gains {gain}");
+
+    align.set_config(AlignConfig { min_gain: gain + 0.01, ..AlignConfig::DEFAULT });
+    let (m, report) = align.refine(&reference, &current, &depth, &net).unwrap();
+    assert!(!report.refined, "{report:?}");
+    assert_eq!(m, net);
+
+    align.set_config(AlignConfig { min_gain: gain - 0.01, ..AlignConfig::DEFAULT });
+    let (m, report) = align.refine(&reference, &current, &depth, &net).unwrap();
+    assert!(report.refined, "{report:?}");
+    assert_eq!(m, free);
+}
+
 #[test]
 fn bad_buffers_and_cameras_are_typed_errors() {
     let mut buf = scratch();

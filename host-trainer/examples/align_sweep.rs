@@ -3,8 +3,10 @@
 //! flag forced on) and prints t_err, r_err and ATE (7-DoF alignment) for each,
 //! with the network's motions unrefined (the flag forced off) as the first row.
 //!
-//! `cargo run --release -p dpvo-trainer --example align_sweep -- FLASH DATA SEQ LENGTHS`
-//! (LENGTHS: comma-separated segment lengths, metres).
+//! `cargo run --release -p dpvo-trainer --example align_sweep -- FLASH DATA SEQ LENGTHS [acceptance]`
+//! (LENGTHS: comma-separated segment lengths, metres; `acceptance`: only the
+//! rows of the rule that keeps the network's motion, `min_gain` and
+//! `max_rotation_change`).
 
 use anyhow::{bail, Context, Result};
 use dpvo_core::flash_image::FLAG_POSE_PHOTOMETRIC_REFINE;
@@ -50,8 +52,13 @@ fn score(
 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    if args.len() != 4 {
-        bail!("usage: align_sweep FLASH DATA SEQ LENGTHS");
+    let acceptance_only = match args.get(4).map(String::as_str) {
+        None => false,
+        Some("acceptance") => true,
+        Some(other) => bail!("unknown row set {other:?} (expected: acceptance)"),
+    };
+    if !(4..=5).contains(&args.len()) {
+        bail!("usage: align_sweep FLASH DATA SEQ LENGTHS [acceptance]");
     }
     let lengths: Vec<f64> = args[3].split(',').map(|s| s.parse().context("segment length")).collect::<Result<_>>()?;
     let flash = FlashBytes::read(std::path::Path::new(&args[0]))?;
@@ -74,17 +81,25 @@ fn main() -> Result<()> {
 
     let d = AlignConfig::DEFAULT;
     let mut settings: Vec<(String, AlignConfig)> = vec![("default".into(), d)];
-    for translation_levels in [0, 2, 3] {
-        settings.push((format!("translation on the {translation_levels} finest levels"), AlignConfig { translation_levels, ..d }));
+    if !acceptance_only {
+        for translation_levels in [0, 2, 3] {
+            settings.push((format!("translation on the {translation_levels} finest levels"), AlignConfig { translation_levels, ..d }));
+        }
+        for huber in [0.04, 0.1] {
+            settings.push((format!("huber {huber}"), AlignConfig { huber, ..d }));
+        }
+        for (normalise, huber) in [(false, 0.04), (false, 0.2)] {
+            settings.push((format!("not normalised, huber {huber}"), AlignConfig { normalise, huber, ..d }));
+        }
+        for iterations in [[2, 3, 4], [8, 12, 16]] {
+            settings.push((format!("iterations {iterations:?}"), AlignConfig { iterations, ..d }));
+        }
     }
-    for huber in [0.04, 0.1] {
-        settings.push((format!("huber {huber}"), AlignConfig { huber, ..d }));
+    for min_gain in [0.01, 0.02, 0.05, 0.1, 0.2] {
+        settings.push((format!("min gain {min_gain}"), AlignConfig { min_gain, ..d }));
     }
-    for (normalise, huber) in [(false, 0.04), (false, 0.2)] {
-        settings.push((format!("not normalised, huber {huber}"), AlignConfig { normalise, huber, ..d }));
-    }
-    for iterations in [[2, 3, 4], [8, 12, 16]] {
-        settings.push((format!("iterations {iterations:?}"), AlignConfig { iterations, ..d }));
+    for max_rotation_change in [0.01, 0.03] {
+        settings.push((format!("max rotation change {max_rotation_change} rad"), AlignConfig { max_rotation_change, ..d }));
     }
 
     println!("| setting | t_err % | r_err °/100 m | ATE m | refined |");

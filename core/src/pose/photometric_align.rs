@@ -41,7 +41,8 @@
 //!
 //! # When the network's motion is kept
 //! The result is the network's motion unchanged unless, at full resolution,
-//! the refined motion has a lower cost, enough pixels stay in view
+//! the refined motion has a lower cost (by [`AlignConfig::min_gain`] at
+//! least, relative), enough pixels stay in view
 //! ([`AlignConfig::min_pixels`]) and its rotation is within
 //! [`AlignConfig::max_rotation_change`] of the network's. So a refinement can
 //! only replace a motion by one that explains the pair better.
@@ -87,6 +88,11 @@ pub struct AlignConfig {
     /// with the rotation; on the coarser ones only the rotation moves, and 0
     /// keeps the network's translation throughout.
     pub translation_levels: u8,
+    /// Smallest relative drop of the full-resolution cost, `1 − after/before`,
+    /// for the refined motion to replace the network's. 0 takes any drop; a
+    /// margin keeps the network's motion where the refinement only fits noise
+    /// (dark frames, where a lower cost need not mean a truer motion).
+    pub min_gain: f32,
 }
 
 impl AlignConfig {
@@ -99,6 +105,7 @@ impl AlignConfig {
         max_rotation_change: 0.15,
         normalise: true,
         translation_levels: 1,
+        min_gain: 0.0,
     };
 }
 
@@ -266,7 +273,9 @@ impl<'a> PhotometricAlign<'a> {
         let finite = pose.translation.vector.iter().chain(pose.rotation.coords.iter()).all(|v| v.is_finite());
         let cost = |n: &Option<Normal>| n.as_ref().map_or(f32::NAN, |n| n.cost as f32);
         let refined = match (&before, &after) {
-            (Some(b), Some(a)) => finite && a.cost < b.cost && rotation_change <= self.config.max_rotation_change,
+            (Some(b), Some(a)) => {
+                finite && a.cost < b.cost * (1.0 - f64::from(self.config.min_gain)) && rotation_change <= self.config.max_rotation_change
+            }
             _ => false,
         };
         let chosen = if refined { &after } else { &before };
