@@ -91,7 +91,9 @@ pub struct AlignConfig {
     /// Smallest relative drop of the full-resolution cost, `1 − after/before`,
     /// for the refined motion to replace the network's. 0 takes any drop; a
     /// margin keeps the network's motion where the refinement only fits noise
-    /// (dark frames, where a lower cost need not mean a truer motion).
+    /// (dark frames, where a lower cost need not mean a truer motion; the
+    /// default's 5 % was chosen on the validation sequences, `docs/training.md`,
+    /// section "The refinement's acceptance margin").
     pub min_gain: f32,
 }
 
@@ -105,7 +107,7 @@ impl AlignConfig {
         max_rotation_change: 0.15,
         normalise: true,
         translation_levels: 1,
-        min_gain: 0.0,
+        min_gain: 0.05,
     };
 }
 
