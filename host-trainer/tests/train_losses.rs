@@ -270,8 +270,7 @@ fn constant_velocity_consistency_charges_steps_that_are_not_opposite() {
     assert!((scaled - unscaled).abs() < 1e-4, "scale 0.01 costs {scaled}, scale 1 {unscaled}");
     let ad = device.autodiff();
     let a = Tensor::<1>::from_floats([0.0f32, 0.0, 1.0].as_slice(), &ad).reshape([1, 3]).require_grad();
-    let b = Tensor::<1>::from_floats([0.0f32, 0.0, 1.0].as_slice(), &ad).reshape([1, 3]);
-    let b = b.require_grad();
+    let b = Tensor::<1>::from_floats([0.0f32, 0.0, 1.0].as_slice(), &ad).reshape([1, 3]).require_grad();
     let g = constant_velocity_consistency(a.clone(), b.clone()).backward();
     let grad = |t: &Tensor<2>| -> Vec<f32> { t.grad(&g).expect("gradient").into_data().try_into_vec_as::<f32>().unwrap() };
     let (da, db) = (grad(&a), grad(&b));

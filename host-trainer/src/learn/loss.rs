@@ -253,8 +253,8 @@ pub fn step_length_consistency(a: Tensor<2>, b: Tensor<2>) -> Tensor<1> {
 /// far below the flips this term is for.
 ///
 /// The denominator carries no gradient. With it, the ratio is `cos(θ/2)`
-/// for two steps of one length `θ` apart, flat at `θ = 0`: no gradient at
-/// the very flip. Without it, the gradient is `(a + b)/‖a + b‖` on both
+/// for two steps of one length at an angle `θ` to each other, flat at
+/// `θ = 0`: no gradient at the very flip. Without it, the gradient is `(a + b)/‖a + b‖` on both
 /// steps, which moves their sum and leaves their mean velocity `(a − b)/2`
 /// alone. `1e-12` under the roots keeps the gradient finite at an exact
 /// answer.
