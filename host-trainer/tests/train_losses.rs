@@ -224,6 +224,11 @@ fn second_order_smoothness_is_zero_on_planes_and_relaxed_at_edges() {
     assert!(edge_cost < 0.8 * flat_cost, "{edge_cost} vs {flat_cost}");
 }
 
+/// `v` as a `[len / 3, 3]` tensor: one translation a row.
+fn rows3(device: &Device, v: &[f32]) -> Tensor<2> {
+    Tensor::<1>::from_floats(v, device).reshape([v.len() / 3, 3])
+}
+
 /// Two steps of one length cost nothing whatever their directions; the cost
 /// is `|‖a‖ − ‖b‖| / (‖a‖ + ‖b‖)` per sample (lengths 1 and 3: 0.5), the same
 /// at any common scale, and about 1 when one step vanishes; its gradient
@@ -231,14 +236,14 @@ fn second_order_smoothness_is_zero_on_planes_and_relaxed_at_edges() {
 #[test]
 fn step_length_consistency_charges_the_relative_difference_of_the_two_steps() {
     let device = Device::flex();
-    let t2 = |v: &[f32]| Tensor::<1>::from_floats(v, &device).reshape([v.len() / 3, 3]);
-    let same = scalar(step_length_consistency(t2(&[0.0, 0.0, 1.5, 0.3, 0.0, -0.4]), t2(&[0.9, 0.0, -1.2, 0.0, 0.5, 0.0])));
+    let same =
+        scalar(step_length_consistency(rows3(&device, &[0.0, 0.0, 1.5, 0.3, 0.0, -0.4]), rows3(&device, &[0.9, 0.0, -1.2, 0.0, 0.5, 0.0])));
     assert!(same.abs() < 1e-6, "equal lengths cost {same}");
-    let one_three = scalar(step_length_consistency(t2(&[0.0, 0.0, 1.0]), t2(&[0.0, 3.0, 0.0])));
+    let one_three = scalar(step_length_consistency(rows3(&device, &[0.0, 0.0, 1.0]), rows3(&device, &[0.0, 3.0, 0.0])));
     assert!((one_three - 0.5).abs() < 1e-6, "lengths 1 and 3 cost {one_three}");
-    let scaled = scalar(step_length_consistency(t2(&[0.0, 0.0, 0.01]), t2(&[0.0, 0.03, 0.0])));
+    let scaled = scalar(step_length_consistency(rows3(&device, &[0.0, 0.0, 0.01]), rows3(&device, &[0.0, 0.03, 0.0])));
     assert!((scaled - 0.5).abs() < 1e-5, "lengths 0.01 and 0.03 cost {scaled}");
-    let vanished = scalar(step_length_consistency(t2(&[0.0, 0.0, 0.0]), t2(&[1.0, 0.0, 0.0])));
+    let vanished = scalar(step_length_consistency(rows3(&device, &[0.0, 0.0, 0.0]), rows3(&device, &[1.0, 0.0, 0.0])));
     assert!((vanished - 1.0).abs() < 1e-5, "a vanished step costs {vanished}");
     let ad = device.autodiff();
     let long = Tensor::<1>::from_floats([0.0f32, 0.0, 2.0].as_slice(), &ad).reshape([1, 3]).require_grad();
@@ -256,17 +261,19 @@ fn step_length_consistency_charges_the_relative_difference_of_the_two_steps() {
 #[test]
 fn constant_velocity_consistency_charges_steps_that_are_not_opposite() {
     let device = Device::flex();
-    let t2 = |v: &[f32]| Tensor::<1>::from_floats(v, &device).reshape([v.len() / 3, 3]);
-    let opposite = scalar(constant_velocity_consistency(t2(&[0.1, 0.0, 1.5, 0.3, 0.0, -0.4]), t2(&[-0.1, 0.0, -1.5, -0.3, 0.0, 0.4])));
+    let opposite = scalar(constant_velocity_consistency(
+        rows3(&device, &[0.1, 0.0, 1.5, 0.3, 0.0, -0.4]),
+        rows3(&device, &[-0.1, 0.0, -1.5, -0.3, 0.0, 0.4]),
+    ));
     assert!(opposite.abs() < 1e-5, "opposite steps cost {opposite}");
-    let flipped = scalar(constant_velocity_consistency(t2(&[0.0, 0.0, 1.0]), t2(&[0.0, 0.0, 1.0])));
+    let flipped = scalar(constant_velocity_consistency(rows3(&device, &[0.0, 0.0, 1.0]), rows3(&device, &[0.0, 0.0, 1.0])));
     assert!((flipped - 1.0).abs() < 1e-5, "steps of one direction cost {flipped}");
-    let length_only = scalar(step_length_consistency(t2(&[0.0, 0.0, 1.0]), t2(&[0.0, 0.0, 1.0])));
+    let length_only = scalar(step_length_consistency(rows3(&device, &[0.0, 0.0, 1.0]), rows3(&device, &[0.0, 0.0, 1.0])));
     assert!(length_only.abs() < 1e-6, "the length term charges the flip {length_only}");
-    let one_three = scalar(constant_velocity_consistency(t2(&[0.0, 0.0, 1.0]), t2(&[0.0, 0.0, -3.0])));
+    let one_three = scalar(constant_velocity_consistency(rows3(&device, &[0.0, 0.0, 1.0]), rows3(&device, &[0.0, 0.0, -3.0])));
     assert!((one_three - 0.5).abs() < 1e-5, "opposite lengths 1 and 3 cost {one_three}");
-    let scaled = scalar(constant_velocity_consistency(t2(&[0.0, 0.0, 0.01]), t2(&[0.0, 0.03, 0.0])));
-    let unscaled = scalar(constant_velocity_consistency(t2(&[0.0, 0.0, 1.0]), t2(&[0.0, 3.0, 0.0])));
+    let scaled = scalar(constant_velocity_consistency(rows3(&device, &[0.0, 0.0, 0.01]), rows3(&device, &[0.0, 0.03, 0.0])));
+    let unscaled = scalar(constant_velocity_consistency(rows3(&device, &[0.0, 0.0, 1.0]), rows3(&device, &[0.0, 3.0, 0.0])));
     assert!((scaled - unscaled).abs() < 1e-4, "scale 0.01 costs {scaled}, scale 1 {unscaled}");
     let ad = device.autodiff();
     let a = Tensor::<1>::from_floats([0.0f32, 0.0, 1.0].as_slice(), &ad).reshape([1, 3]).require_grad();

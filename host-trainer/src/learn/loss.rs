@@ -233,8 +233,7 @@ pub fn rotation_equivariance(a: Tensor<2>, r_plain: Tensor<2>, r_turned: Tensor<
 /// directions. `1e-12` under the roots keeps the gradient finite at zero
 /// motion.
 pub fn step_length_consistency(a: Tensor<2>, b: Tensor<2>) -> Tensor<1> {
-    let norm = |t: Tensor<2>| (t.powi_scalar(2).sum_dim(1) + 1e-12).sqrt();
-    let (na, nb) = (norm(a), norm(b));
+    let (na, nb) = (row_norm(a), row_norm(b));
     ((na.clone() - nb.clone()).abs() / (na + nb + EPS)).mean()
 }
 
@@ -254,12 +253,17 @@ pub fn step_length_consistency(a: Tensor<2>, b: Tensor<2>) -> Tensor<1> {
 ///
 /// The denominator carries no gradient. With it, the ratio is `cos(θ/2)`
 /// for two steps of one length at an angle `θ` to each other, flat at
-/// `θ = 0`: no gradient at the very flip. Without it, the gradient is `(a + b)/‖a + b‖` on both
-/// steps, which moves their sum and leaves their mean velocity `(a − b)/2`
-/// alone. `1e-12` under the roots keeps the gradient finite at an exact
-/// answer.
+/// `θ = 0`: no gradient at the very flip. Without it, the gradient is
+/// `(a + b)/‖a + b‖` on both steps, which moves their sum and leaves their
+/// mean velocity `(a − b)/2` alone. `1e-12` under the roots keeps the
+/// gradient finite at an exact answer.
 pub fn constant_velocity_consistency(a: Tensor<2>, b: Tensor<2>) -> Tensor<1> {
-    let norm = |t: Tensor<2>| (t.powi_scalar(2).sum_dim(1) + 1e-12).sqrt();
-    let sum = norm(a.clone() + b.clone());
-    (sum / (norm(a) + norm(b) + EPS).detach()).mean()
+    let sum = row_norm(a.clone() + b.clone());
+    (sum / (row_norm(a) + row_norm(b) + EPS).detach()).mean()
+}
+
+/// Euclidean norm of each row of `t` (`[B, 3]` → `[B, 1]`); `1e-12` under the
+/// root keeps the gradient finite at a zero row.
+fn row_norm(t: Tensor<2>) -> Tensor<2> {
+    (t.powi_scalar(2).sum_dim(1) + 1e-12).sqrt()
 }
