@@ -52,14 +52,14 @@ fn score(
 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    if !(4..=5).contains(&args.len()) {
+        bail!("usage: align_sweep FLASH DATA SEQ LENGTHS [acceptance]");
+    }
     let acceptance_only = match args.get(4).map(String::as_str) {
         None => false,
         Some("acceptance") => true,
         Some(other) => bail!("unknown row set {other:?} (expected: acceptance)"),
     };
-    if !(4..=5).contains(&args.len()) {
-        bail!("usage: align_sweep FLASH DATA SEQ LENGTHS [acceptance]");
-    }
     let lengths: Vec<f64> = args[3].split(',').map(|s| s.parse().context("segment length")).collect::<Result<_>>()?;
     let flash = FlashBytes::read(std::path::Path::new(&args[0]))?;
     let flags = FlashImage::new_checked(flash.bytes()).map_err(|e| anyhow::anyhow!("{}: {e}", args[0]))?.flags();
